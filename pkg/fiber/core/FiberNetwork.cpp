@@ -1,0 +1,146 @@
+#include "FiberNetwork.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+namespace yadefiber {
+
+void FiberParams::validate() const {
+  requirePositive("D", D);
+  requireNonNegative("KS", KS);
+  requireNonNegative("KB", KB);
+  requireNonNegative("KI", KI);
+  requirePositive("mass", mass);
+  if (!(KS > 0 || KB > 0 || KI > 0))
+    throwBadParameter("KS, KB, KI", "all 0", "at least one stiffness must be > 0");
+}
+
+Real FiberParams::forceScaleK() const { return KB > 0 ? KB : std::max(KS, KI); }
+
+FiberNetwork::FiberNetwork(const PeriodicCell& cell, std::vector<Vec3> p,
+                           std::vector<Index> fiberOffsets, const FiberParams& params)
+    : pos(std::move(p)), cell_(cell), params_(params), offsets_(std::move(fiberOffsets)) {
+  params_.validate();
+  const Index n = static_cast<Index>(pos.size());
+  if (offsets_.size() < 2)
+    throwBadParameter("fiberOffsets", "of length " + std::to_string(offsets_.size()),
+                      "needs at least 2 entries (one fiber): [0, n_0, n_0 + n_1, ..., N]");
+  if (offsets_.front() != 0 || offsets_.back() != n)
+    throwBadParameter("fiberOffsets", "[" + std::to_string(offsets_.front()) + ", ..., " +
+                                          std::to_string(offsets_.back()) + "]",
+                      "must start at 0 and end at the number of nodes " + std::to_string(n));
+  for (std::size_t f = 0; f + 1 < offsets_.size(); ++f)
+    if (offsets_[f + 1] - offsets_[f] < 1)
+      throwBadParameter("fiberOffsets", "with fiber " + std::to_string(f) + " of " +
+                                            std::to_string(offsets_[f + 1] - offsets_[f]) + " nodes",
+                        "must be strictly increasing (every fiber has >= 1 node)");
+  for (Index i = 0; i < n; ++i)
+    if (!pos[i].allFinite())
+      throwBadParameter("pos", "with a non-finite row " + std::to_string(i), "positions must be finite");
+  links_.assign(n, 0);
+  for (Index f = 0; f + 1 < static_cast<Index>(offsets_.size()); ++f)
+    for (Index i = offsets_[f]; i < offsets_[f + 1]; ++i)
+      links_[i] = static_cast<std::uint8_t>((i > offsets_[f] ? 1 : 0) | (i + 1 < offsets_[f + 1] ? 2 : 0));
+  vel.assign(n, Vec3::Zero());
+  force.assign(n, Vec3::Zero());
+  skin_ = 0.3 * params_.D;
+  cell_.requireCutoff(params_.D, "interaction cutoff D");
+}
+
+Index FiberNetwork::fiberOf(Index i) const {
+  return static_cast<Index>(std::upper_bound(offsets_.begin(), offsets_.end(), i) - offsets_.begin()) - 1;
+}
+
+void FiberNetwork::setParams(const FiberParams& p) {
+  p.validate();
+  cell_.requireCutoff(p.D, "interaction cutoff D");
+  const bool dChanged = p.D != params_.D;
+  params_ = p;
+  if (dChanged) {
+    skin_ = 0.3 * p.D;
+    nlist_ = NeighborList();
+  }
+}
+
+void FiberNetwork::setSkin(Real s) {
+  requireNonNegative("skin", s);
+  skin_ = s;
+  nlist_ = NeighborList();
+}
+
+Vec3 FiberNetwork::fiberCentre(Index f) const {
+  Vec3 c = Vec3::Zero();
+  for (Index i = offsets_[f]; i < offsets_[f + 1]; ++i) c += pos[i];
+  return c / static_cast<Real>(offsets_[f + 1] - offsets_[f]);
+}
+
+void FiberNetwork::deformCell(const Mat3& hNew, AffineMode mode) {
+  PeriodicCell next(hNew);  // validates
+  next.requireCutoff(params_.D, "interaction cutoff D");
+  const Mat3 F = hNew * cell_.invHSize();  // affine map x -> F x
+  const Index nf = numFibers();
+  if (mode == AffineMode::Nodes) {
+#pragma omp parallel for schedule(static)
+    for (Index i = 0; i < numNodes(); ++i) pos[i] = F * pos[i];
+  } else if (mode == AffineMode::FiberCentres) {
+#pragma omp parallel for schedule(static)
+    for (Index f = 0; f < nf; ++f) {
+      const Vec3 c = fiberCentre(f);
+      const Vec3 shift = F * c - c;
+      for (Index i = offsets_[f]; i < offsets_[f + 1]; ++i) pos[i] += shift;
+    }
+  }
+  cell_ = next;
+}
+
+Real FiberNetwork::density() const {
+  const Real D = params_.D;
+  Real vol = 0;
+  for (Index f = 0; f < numFibers(); ++f)
+    vol += M_PI * D * D * D * (3.0 * static_cast<Real>(fiberSize(f)) - 1.0) / 12.0;
+  return vol / cell_.volume();
+}
+
+Real FiberNetwork::kineticEnergy() const {
+  const Index n = numNodes();
+  const Index block = 4096;
+  std::vector<Real> scratch;
+  const Real s = deterministicSum((n + block - 1) / block, scratch, [&](Index b) {
+    Real e = 0;
+    for (Index i = b * block; i < std::min(n, (b + 1) * block); ++i) e += vel[i].squaredNorm();
+    return e;
+  });
+  return 0.5 * params_.mass * s;
+}
+
+void FiberNetwork::updateNeighbors(bool forceRebuild) {
+  if (forceRebuild || nlist_.needsRebuild(pos, cell_)) {
+    requireFiniteState();
+    nlist_.build(pos, cell_, links_, params_.D, skin_);
+  }
+}
+
+void FiberNetwork::requireFiniteState() const {
+  for (Index i = 0; i < numNodes(); ++i) {
+    if (!pos[i].allFinite())
+      throwBadParameter("pos", "with a non-finite row " + std::to_string(i) + " (fiber " +
+                                   std::to_string(fiberOf(i)) + ")",
+                        "positions must be finite");
+    if (!vel[i].allFinite())
+      throwBadParameter("vel", "with a non-finite row " + std::to_string(i), "velocities must be finite");
+  }
+}
+
+Mat3 FiberNetwork::stress() {
+  Mat3 w;
+  computeForces(nullptr, &w);
+  return -w / cell_.volume();
+}
+
+Real FiberNetwork::pressure() {
+  Mat3 w;
+  computeForces(nullptr, &w);
+  return w.trace() / (3.0 * cell_.volume());
+}
+
+}  // namespace yadefiber

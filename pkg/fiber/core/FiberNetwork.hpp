@@ -1,0 +1,113 @@
+// yade-fiber: the scene object, a network of bead-chain fibers in a periodic cell.
+#pragma once
+
+#include "NeighborList.hpp"
+#include "PeriodicCell.hpp"
+
+namespace yadefiber {
+
+/// Model parameters (Eq. 1 of the reference). Energies in units of the stiffnesses.
+struct FiberParams {
+  Real D = 1;     ///< bead diameter = rest spacing of consecutive nodes
+  Real KS = 1;    ///< stretch stiffness K_S (energy)
+  Real KB = 1;    ///< bending stiffness K_B (energy)
+  Real KI = 1;    ///< Hertz interaction stiffness K_I (energy)
+  Real mass = 1;  ///< mass of one node
+  void validate() const;
+  /// Stiffness used to make forces dimensionless: K_B, or max(K_S, K_I) when K_B = 0.
+  Real forceScaleK() const;
+};
+
+/// Energies split by term of Eq. 1.
+struct Energies {
+  Real stretch = 0, bend = 0, contact = 0;
+  Real total() const { return stretch + bend + contact; }
+};
+
+/// How nodes follow a change of the cell matrix (see FiberNetwork::deformCell).
+enum class AffineMode {
+  FiberCentres,  ///< each fiber translated rigidly; its centre of mass follows the affine map
+  Nodes,         ///< every node follows the affine map (fibers deform with the cell)
+  None           ///< nodes stay where they are
+};
+
+/// A network of fibers: contiguous node ranges of a structure-of-arrays node store
+/// (positions, velocities, forces; one mass for all nodes). Fiber f owns the nodes
+/// fiberOffsets[f] .. fiberOffsets[f+1]-1. Positions are unwrapped: a fiber is a continuous
+/// chain even when it crosses the periodic boundary or is longer than the cell, so bonded
+/// terms need no minimum image; non-bonded pairs use the minimum image.
+class FiberNetwork {
+ public:
+  FiberNetwork(const PeriodicCell& cell, std::vector<Vec3> pos, std::vector<Index> fiberOffsets,
+               const FiberParams& params);
+
+  Index numNodes() const { return static_cast<Index>(pos.size()); }
+  Index numFibers() const { return static_cast<Index>(offsets_.size()) - 1; }
+  const std::vector<Index>& fiberOffsets() const { return offsets_; }
+  Index fiberSize(Index f) const { return offsets_[f + 1] - offsets_[f]; }
+  /// Fiber owning node i (binary search).
+  Index fiberOf(Index i) const;
+  const std::vector<std::uint8_t>& links() const { return links_; }
+
+  const FiberParams& params() const { return params_; }
+  void setParams(const FiberParams& p);
+  const PeriodicCell& cell() const { return cell_; }
+  /// Replace the cell matrix and move the nodes per mode.
+  void deformCell(const Mat3& hNew, AffineMode mode);
+  /// Centre of mass of fiber f (unwrapped).
+  Vec3 fiberCentre(Index f) const;
+
+  /// Verlet skin (default 0.3 D); shrunk automatically in small cells.
+  Real skin() const { return skin_; }
+  void setSkin(Real s);
+  /// Rebuild the neighbour list if it is stale (or always when force is true).
+  void updateNeighbors(bool force = false);
+  const NeighborList& neighbors() const { return nlist_; }
+
+  /// Relative density rho = pi D^3 (3 alpha - 1)/12 N_F / V generalised to any lengths:
+  /// sum over fibers of the capped-cylinder volume pi D^2/4 (n - 1/3) D, divided by V.
+  Real density() const;
+  Real kineticEnergy() const;
+
+  /// Evaluate forces into `force`. When wanted, also the energies by term, the
+  /// configurational virial W = sum over interactions of r (x) F (pair and triple forms, see
+  /// ForceField.cpp) and the per-fiber energies. Rebuilds the neighbour list when stale.
+  void computeForces(Energies* energies = nullptr, Mat3* virial = nullptr,
+                     std::vector<Energies>* perFiber = nullptr);
+  /// Virial stress with YADE's sign convention (compression negative): sigma = -W / V.
+  Mat3 stress();
+  /// Pressure P = tr(W) / (3V) = -dE/dV under affine deformation (positive in compression).
+  Real pressure();
+
+  /// Reject non-finite positions/velocities with a clear error naming the node.
+  void requireFiniteState() const;
+
+  // Structure-of-arrays node data (public for the engines; sizes never change).
+  std::vector<Vec3> pos, vel, force;
+
+  /// Scratch per fiber for deterministic reductions (sum in fiber order).
+  std::vector<Real>& fiberScratch() { return scratch_; }
+
+ private:
+  PeriodicCell cell_;
+  FiberParams params_;
+  std::vector<Index> offsets_;
+  std::vector<std::uint8_t> links_;
+  NeighborList nlist_;
+  Real skin_;
+  std::vector<Real> scratch_;
+};
+
+/// Sum f(b) for blocks b = 0..nBlocks-1 computed in parallel and added in block order, so
+/// the result does not depend on the thread count or schedule.
+template <class F>
+Real deterministicSum(Index nBlocks, std::vector<Real>& scratch, F&& f) {
+  if (static_cast<Index>(scratch.size()) < nBlocks) scratch.resize(nBlocks);
+#pragma omp parallel for schedule(static)
+  for (Index b = 0; b < nBlocks; ++b) scratch[b] = f(b);
+  Real s = 0;
+  for (Index b = 0; b < nBlocks; ++b) s += scratch[b];
+  return s;
+}
+
+}  // namespace yadefiber

@@ -1,0 +1,141 @@
+#include "FireIntegrator.hpp"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+namespace yadefiber {
+
+void FireIntegrator::validate() const {
+  requirePositive("dtFactor", dtFactor);
+  requireNonNegative("dt", dt);
+  requirePositive("dtMaxRatio", dtMaxRatio);
+  requirePositive("dtMinRatio", dtMinRatio);
+  if (dtMinRatio > dtMaxRatio)
+    throwBadParameter("dtMinRatio", formatReal(dtMinRatio), "must not exceed dtMaxRatio = " + formatReal(dtMaxRatio));
+  if (nDelay < 0) throwBadParameter("nDelay", std::to_string(nDelay), "must be >= 0");
+  if (!(std::isfinite(fInc) && fInc >= 1)) throwBadParameter("fInc", formatReal(fInc), "must be >= 1");
+  if (!(fDec > 0 && fDec < 1)) throwBadParameter("fDec", formatReal(fDec), "must be in (0, 1)");
+  if (!(alphaStart >= 0 && alphaStart <= 1)) throwBadParameter("alphaStart", formatReal(alphaStart), "must be in [0, 1]");
+  if (!(fAlpha > 0 && fAlpha <= 1)) throwBadParameter("fAlpha", formatReal(fAlpha), "must be in (0, 1]");
+  requirePositive("dmax", dmax);
+  requirePositive("tolerance", tolerance);
+}
+
+Real FireIntegrator::initialTimeStep(const FiberNetwork& net) const {
+  return dt > 0 ? dt : defaultTimeStep(net.params(), dtFactor);
+}
+
+RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
+  validate();
+  if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
+  const auto t0 = std::chrono::steady_clock::now();
+  const Real dt0 = initialTimeStep(net), dtMax = dtMaxRatio * dt0, dtMin = dtMinRatio * dt0;
+  const Real invM = 1.0 / net.params().mass;
+  const Real D = net.params().D, stepCap = dmax * D;
+  const Index n = net.numNodes();
+  Vec3* x = net.pos.data();
+  Vec3* v = net.vel.data();
+  Vec3* F = net.force.data();
+  const Index block = 1024, nBlocks = (n + block - 1) / block;
+  std::vector<Real> scratch(3 * nBlocks);
+  RelaxResult res;
+
+  net.requireFiniteState();
+  net.computeForces();
+  if (Index bad = firstNonFiniteForce(net); bad >= 0) throwInstability(net, 0, bad, "has a non-finite force", dt0);
+  res.residual = forceResidual(net, residualNorm);
+  res.converged = res.residual <= tolerance;
+
+  Real h = dt0, alpha = alphaStart;
+  Index nPos = 0;
+  // block sums of (F.v, |F|^2) then (|v|^2, max|v|^2), added in block order (deterministic)
+  auto reduce2 = [&](auto&& term, Real& s0, Real& s1, bool secondIsMax) {
+#pragma omp parallel for schedule(static)
+    for (Index b = 0; b < nBlocks; ++b) {
+      Real a0 = 0, a1 = 0;
+      for (Index i = b * block; i < std::min(n, (b + 1) * block); ++i) {
+        Real t0_, t1_;
+        term(i, t0_, t1_);
+        a0 += t0_;
+        a1 = secondIsMax ? std::max(a1, t1_) : a1 + t1_;
+      }
+      scratch[2 * b] = a0;
+      scratch[2 * b + 1] = a1;
+    }
+    s0 = s1 = 0;
+    for (Index b = 0; b < nBlocks; ++b) {
+      s0 += scratch[2 * b];
+      s1 = secondIsMax ? std::max(s1, scratch[2 * b + 1]) : s1 + scratch[2 * b + 1];
+    }
+  };
+
+  while (!res.converged && res.steps < maxSteps) {
+    const Index step = res.steps;
+    Real P, F2;
+    reduce2([&](Index i, Real& a, Real& b) { a = F[i].dot(v[i]); b = F[i].squaredNorm(); }, P, F2, false);
+    if (P > 0) {
+      // downhill: after nDelay steps, accelerate and mix less
+      if (++nPos > nDelay) {
+        h = std::min(h * fInc, dtMax);
+        alpha *= fAlpha;
+      }
+    } else {
+      // uphill: shrink dt (not during the initial delay), restart mixing, step back half a
+      // step and stop (FIRE 2.0 correction)
+      nPos = 0;
+      if (!(initialDelay && step < nDelay)) {
+        if (h * fDec >= dtMin) h *= fDec;
+        alpha = alphaStart;
+      }
+#pragma omp parallel for schedule(static)
+      for (Index i = 0; i < n; ++i) {
+        x[i] -= 0.5 * h * v[i];
+        v[i].setZero();
+      }
+    }
+    // semi-implicit Euler: velocity update first ...
+    Real v2, vmax2;
+    reduce2([&](Index i, Real& a, Real& b) {
+      v[i] += h * invM * F[i];
+      a = v[i].squaredNorm();
+      b = a;
+    }, v2, vmax2, true);
+    // ... then mixing v = (1 - alpha) v + alpha |v| F^, with the global norms ...
+    const Real Fn = std::sqrt(F2), vn = std::sqrt(v2);
+    const Real mixF = (Fn > 0) ? alpha * vn / Fn : 0;
+    // ... and the drift, its step length capped at dmax D.
+    const Real vmax = std::sqrt(vmax2) * (1 - alpha) + alpha * vn;  // bound on |v_i| after mixing
+    Real hx = h;
+    if (vmax * hx > stepCap) hx = stepCap / vmax;
+    Index bad = std::numeric_limits<Index>::max();
+#pragma omp parallel for schedule(static) reduction(min : bad)
+    for (Index i = 0; i < n; ++i) {
+      v[i] = (1 - alpha) * v[i] + mixF * F[i];
+      const Vec3 d = hx * v[i];
+      if (!d.allFinite()) bad = std::min(bad, i);
+      else x[i] += d;
+    }
+    if (bad != std::numeric_limits<Index>::max()) {
+      // undo the partial drift so the last good positions remain (to round-off)
+#pragma omp parallel for schedule(static)
+      for (Index i = 0; i < n; ++i) {
+        const Vec3 d = hx * v[i];
+        if (d.allFinite()) x[i] -= d;
+        v[i].setZero();
+      }
+      throwInstability(net, step, bad, "has a non-finite velocity", h);
+    }
+    net.computeForces();
+    ++res.steps;
+    if (Index nb = firstNonFiniteForce(net); nb >= 0)
+      throwInstability(net, res.steps, nb, "has a non-finite force", h);
+    res.residual = forceResidual(net, residualNorm);
+    res.converged = res.residual <= tolerance;
+  }
+  res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
+  return res;
+}
+
+}  // namespace yadefiber

@@ -1,0 +1,31 @@
+// yade-fiber: FIRE minimiser (Bitzek et al., PRL 97, 170201, 2006) with the FIRE 2.0
+// refinements of Guenole et al., Comput. Mater. Sci. 175, 109584 (2020): semi-implicit
+// Euler, velocity mixing after the velocity update, half-step back-off on P <= 0, an
+// initial delay before the time step may shrink, and a cap on the step length (dmax).
+#pragma once
+
+#include "Relaxation.hpp"
+
+namespace yadefiber {
+
+class FireIntegrator {
+ public:
+  Real dtFactor = 0.16;  ///< initial dt0 = defaultTimeStep(params, dtFactor) unless dt > 0
+  Real dt = 0;           ///< explicit initial time step; 0 = from dtFactor
+  Real dtMaxRatio = 2.5;  ///< dt_max = dtMaxRatio dt0
+  Real dtMinRatio = 0.02; ///< dt_min = dtMinRatio dt0
+  Index nDelay = 20;     ///< steps with P > 0 before dt may grow (N_delay)
+  Real fInc = 1.1, fDec = 0.5, alphaStart = 0.25, fAlpha = 0.99;
+  bool initialDelay = true;  ///< no dt reduction during the first nDelay steps
+  Real dmax = 0.1;       ///< largest displacement of a node in one step, in units of D
+  Real tolerance = 1e-4; ///< stop when the residual <= tolerance
+  ResidualNorm residualNorm = ResidualNorm::Max;
+
+  void validate() const;
+  Real initialTimeStep(const FiberNetwork& net) const;
+  /// Minimise for at most maxSteps steps, starting from the network's velocities (normally
+  /// zero). The FIRE state (dt, alpha, counters) starts afresh on every call.
+  RelaxResult run(FiberNetwork& net, Index maxSteps) const;
+};
+
+}  // namespace yadefiber

@@ -1,0 +1,57 @@
+// yade-fiber: Verlet neighbour list with skin, built from a cell list (O(N)).
+#pragma once
+
+#include "PeriodicCell.hpp"
+
+namespace yadefiber {
+
+/// Full (both directions) Verlet list of node pairs closer than cutoff + skin, excluding
+/// consecutive nodes of the same fiber. Full lists let every thread write only the force of
+/// its own nodes, so forces are identical for any thread count.
+///
+/// Built by binning wrapped fractional coordinates into nb_k >= 3 bins along each cell
+/// vector, bin width >= cutoff + skin measured perpendicular to the faces, so the 27-bin
+/// stencil holds every partner even in a sheared cell. Cells too small for three bins fall
+/// back to the O(N^2) loop (same result). The list is stale once a node has moved more than
+/// skin/2 since the build, or the cell matrix changed.
+class NeighborList {
+ public:
+  /// links[i]: bit 0 set when node i has a predecessor on its fiber, bit 1 a successor.
+  void build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
+             const std::vector<std::uint8_t>& links, Real cutoff, Real skin);
+  bool needsRebuild(const std::vector<Vec3>& pos, const PeriodicCell& cell) const;
+
+  /// Neighbours of node i are neighbors()[offsets()[i] .. offsets()[i+1]-1].
+  const std::vector<std::uint64_t>& offsets() const { return offsets_; }
+  const std::vector<std::uint32_t>& neighbors() const { return neighbors_; }
+  Real listCutoff() const { return cutoff_ + skin_; }
+  Real skin() const { return skin_; }
+  Index numBuilds() const { return numBuilds_; }
+  bool usedCellList() const { return usedCells_; }
+  bool empty() const { return offsets_.empty(); }
+  /// Bytes held by the list (for memory accounting).
+  std::size_t bytes() const;
+
+ private:
+  void buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& cell,
+                  const std::vector<std::uint8_t>& links, Real rl2);
+  void buildCells(const std::vector<Vec3>& pos, const PeriodicCell& cell,
+                  const std::vector<std::uint8_t>& links, Real rl, const Eigen::Vector3i& nb);
+
+  std::vector<std::uint64_t> offsets_;
+  std::vector<std::uint32_t> neighbors_;
+  std::vector<std::uint32_t> binStart_, binNodes_, nodeBin_;
+  std::vector<Vec3> pos0_;
+  Mat3 h0_ = Mat3::Zero();
+  Real cutoff_ = 0, skin_ = 0;
+  Index numBuilds_ = 0;
+  bool usedCells_ = false;
+};
+
+/// True when nodes i and j (i != j) are consecutive on one fiber, i.e. excluded from the
+/// non-bonded interaction.
+inline bool consecutive(Index i, Index j, const std::vector<std::uint8_t>& links) {
+  return (j == i + 1 && (links[i] & 2)) || (j == i - 1 && (links[i] & 1));
+}
+
+}  // namespace yadefiber

@@ -1,0 +1,82 @@
+#include "QuenchedVerletIntegrator.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <limits>
+
+namespace yadefiber {
+
+void QuenchedVerletIntegrator::validate() const {
+  requirePositive("dtFactor", dtFactor);
+  requireNonNegative("dt", dt);
+  requireNonNegative("tolerance", tolerance);
+}
+
+Real QuenchedVerletIntegrator::timeStep(const FiberNetwork& net) const {
+  return dt > 0 ? dt : defaultTimeStep(net.params(), dtFactor);
+}
+
+RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) const {
+  validate();
+  if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
+  const auto t0 = std::chrono::steady_clock::now();
+  const Real h = timeStep(net);
+  const Real half = 0.5 * h / net.params().mass;
+  const Real jump2 = 0.25 * net.params().D * net.params().D;  // (D/2)^2
+  const Index n = net.numNodes();
+  Vec3* x = net.pos.data();
+  Vec3* v = net.vel.data();
+  Vec3* F = net.force.data();
+  RelaxResult res;
+
+  net.requireFiniteState();
+  net.computeForces();
+  // Scans forces for non-finite values and the coming drift for jumps > D/2; returns the
+  // offending node or -1. The drift of the next step is h (v + h/(2m) F).
+  auto check = [&]() -> Index {
+    Index bad = std::numeric_limits<Index>::max();
+#pragma omp parallel for schedule(static) reduction(min : bad)
+    for (Index i = 0; i < n; ++i) {
+      const Vec3 d = h * (v[i] + half * F[i]);
+      if (!(F[i].allFinite() && d.squaredNorm() <= jump2)) bad = std::min(bad, i);
+    }
+    return bad == std::numeric_limits<Index>::max() ? -1 : bad;
+  };
+  auto failIfBad = [&](Index step) {
+    const Index bad = check();
+    if (bad < 0) return;
+    if (!F[bad].allFinite()) throwInstability(net, step, bad, "has a non-finite force", h);
+    const Real jump = (h * (v[bad] + half * F[bad])).norm() / net.params().D;
+    throwInstability(net, step, bad, "would move " + formatReal(jump) + " D in one time step (limit 0.5 D)", h);
+  };
+  failIfBad(0);
+  res.residual = forceResidual(net, residualNorm);
+  if (tolerance > 0 && res.residual <= tolerance) res.converged = true;
+
+  while (!res.converged && res.steps < maxSteps) {
+    // half kick + drift
+#pragma omp parallel for schedule(static)
+    for (Index i = 0; i < n; ++i) {
+      v[i] += half * F[i];
+      x[i] += h * v[i];
+    }
+    net.computeForces();
+    // half kick + quench
+#pragma omp parallel for schedule(static)
+    for (Index i = 0; i < n; ++i) {
+      v[i] += half * F[i];
+      if (quench && F[i].dot(v[i]) < 0) v[i].setZero();
+    }
+    ++res.steps;
+    failIfBad(res.steps);
+    if (tolerance > 0) {
+      res.residual = forceResidual(net, residualNorm);
+      res.converged = res.residual <= tolerance;
+    }
+  }
+  if (tolerance <= 0) res.residual = forceResidual(net, residualNorm);
+  res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
+  return res;
+}
+
+}  // namespace yadefiber

@@ -1,0 +1,50 @@
+#include "Relaxation.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+namespace yadefiber {
+
+Real forceResidual(FiberNetwork& net, ResidualNorm norm) {
+  const Index n = net.numNodes();
+  const Real scale = net.params().D / net.params().forceScaleK();
+  if (norm == ResidualNorm::Max) {
+    Real m = 0;
+#pragma omp parallel for schedule(static) reduction(max : m)
+    for (Index i = 0; i < n; ++i) m = std::max(m, net.force[i].squaredNorm());
+    return std::sqrt(m) * scale;
+  }
+  const Index block = 1024;
+  std::vector<Real> scratch;
+  const Real s = deterministicSum((n + block - 1) / block, scratch, [&](Index b) {
+    Real e = 0;
+    for (Index i = b * block; i < std::min(n, (b + 1) * block); ++i) e += net.force[i].squaredNorm();
+    return e;
+  });
+  return std::sqrt(s / static_cast<Real>(n)) * scale;
+}
+
+Real defaultTimeStep(const FiberParams& p, Real dtFactor) {
+  requirePositive("dtFactor", dtFactor);
+  const Real k = std::max({p.KB, 0.25 * p.KS, 0.25 * p.KI});
+  return std::sqrt(dtFactor * p.mass * p.D * p.D / k);
+}
+
+Index firstNonFiniteForce(const FiberNetwork& net) {
+  for (Index i = 0; i < net.numNodes(); ++i)
+    if (!net.force[i].allFinite()) return i;
+  return -1;
+}
+
+void throwInstability(const FiberNetwork& net, Index step, Index node, const std::string& what, Real dt) {
+  const FiberParams& p = net.params();
+  std::ostringstream o;
+  o << "instability at step " << step << ": node " << node << " (fiber " << net.fiberOf(node) << ") " << what
+    << ". Likely cause: the time step dt = " << dt << " is too large for the stiffnesses (KS = " << p.KS
+    << ", KB = " << p.KB << ", KI = " << p.KI << ", mass = " << p.mass
+    << "), or nodes overlap deeply; reduce dt or dtFactor. The network keeps the last good state.";
+  throw InstabilityError(o.str(), step, node);
+}
+
+}  // namespace yadefiber

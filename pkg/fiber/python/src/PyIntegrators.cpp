@@ -1,0 +1,129 @@
+// yade-fiber Python bindings: relaxation engines.
+#include "../../core/FireIntegrator.hpp"
+#include "../../core/QuenchedVerletIntegrator.hpp"
+#include "Converters.hpp"
+
+namespace yadefiber {
+namespace py {
+
+namespace {
+
+std::string normName(ResidualNorm n) { return n == ResidualNorm::Max ? "max" : "rms"; }
+ResidualNorm normFrom(const std::string& s) {
+  if (s == "max") return ResidualNorm::Max;
+  if (s == "rms") return ResidualNorm::Rms;
+  throwBadParameter("residualNorm", "'" + s + "'", "must be 'max' or 'rms'");
+}
+
+// A checked attribute: the setter validates before storing, so a bad value never reaches run().
+#define CHECKED(CLASS, NAME, CHECK)                                           \
+  double get_##CLASS##_##NAME(const CLASS& o) { return o.NAME; }             \
+  void set_##CLASS##_##NAME(CLASS& o, double v) {                             \
+    CHECK(#NAME, v);                                                          \
+    o.NAME = v;                                                               \
+  }
+CHECKED(QuenchedVerletIntegrator, dtFactor, requirePositive)
+CHECKED(QuenchedVerletIntegrator, dt, requireNonNegative)
+CHECKED(QuenchedVerletIntegrator, tolerance, requireNonNegative)
+CHECKED(FireIntegrator, dtFactor, requirePositive)
+CHECKED(FireIntegrator, dt, requireNonNegative)
+CHECKED(FireIntegrator, dtMaxRatio, requirePositive)
+CHECKED(FireIntegrator, dtMinRatio, requirePositive)
+CHECKED(FireIntegrator, dmax, requirePositive)
+CHECKED(FireIntegrator, tolerance, requirePositive)
+#undef CHECKED
+
+template <class T>
+RelaxResult runChecked(const T& integ, FiberNetwork& net, bp::object maxSteps) {
+  bp::extract<Index> e(maxSteps);
+  if (PyBool_Check(maxSteps.ptr()) || !PyLong_Check(maxSteps.ptr()) || !e.check() || e() < 0)
+    throwBadParameter("maxSteps", bp::extract<std::string>(bp::str(maxSteps))(), "must be an integer >= 0");
+  RelaxResult r;
+  {
+    // release the GIL: other Python threads (YADE's GUI) keep running during a long relaxation
+    struct NoGil {
+      PyThreadState* s = PyEval_SaveThread();
+      ~NoGil() { PyEval_RestoreThread(s); }
+    } noGil;
+    r = integ.run(net, e());
+  }
+  return r;
+}
+
+}  // namespace
+
+void exportIntegrators() {
+  using namespace boost::python;
+  class_<RelaxResult>("RelaxResult", "Outcome of an integrator's run().", no_init)
+      .def_readonly("steps", &RelaxResult::steps, "Time steps taken in this call.")
+      .def_readonly("residual", &RelaxResult::residual, "Force residual at the end (max or rms |F| times D/K_B).")
+      .def_readonly("converged", &RelaxResult::converged, "True when residual <= tolerance was reached.")
+      .def_readonly("wallTime", &RelaxResult::wallTime, "Wall time of the call, seconds.")
+      .def("__repr__", +[](const RelaxResult& r) {
+        return "RelaxResult(steps=" + std::to_string(r.steps) + ", residual=" + formatReal(r.residual) +
+               ", converged=" + (r.converged ? "True" : "False") + ", wallTime=" + formatReal(r.wallTime) + ")";
+      });
+
+  class_<QuenchedVerletIntegrator>(
+      "QuenchedVerletIntegrator",
+      "The reference static relaxation (Rodney et al. 2005): velocity Verlet in which each node's\n"
+      "velocity is zeroed whenever F_i . v_i < 0.\n"
+      "  v += dt/(2m) F; x += dt v; F = F(x); v += dt/(2m) F; v_i = 0 if F_i.v_i < 0\n"
+      "Time step dt = sqrt(dtFactor m D^2 / K_eff), K_eff = max(KB, KS/4, KI/4), i.e. the reference\n"
+      "KB dt^2/(m D^2) = 0.16 when KS = KB = KI. quench=False gives plain velocity Verlet.\n"
+      "Usage: QuenchedVerletIntegrator(tolerance=1e-6).run(net, 2000000)\n"
+      "Stops when the residual (max |F_i| D/K_B) <= tolerance (if > 0) or after maxSteps.\n"
+      "Raises InstabilityError (network left at the last good step) on a non-finite force or a node\n"
+      "that would move more than D/2 in one step. Related: FireIntegrator.")
+      .add_property("dtFactor", &get_QuenchedVerletIntegrator_dtFactor, &set_QuenchedVerletIntegrator_dtFactor,
+                    "c in dt = sqrt(c m D^2/K_eff) (> 0; default 0.16, the reference value).")
+      .add_property("dt", &get_QuenchedVerletIntegrator_dt, &set_QuenchedVerletIntegrator_dt,
+                    "Explicit time step (time, >= 0); 0 (default) = derived from dtFactor.")
+      .def_readwrite("quench", &QuenchedVerletIntegrator::quench,
+                     "Zero a node's velocity when F.v < 0 (default True); False = plain velocity Verlet.")
+      .add_property("tolerance", &get_QuenchedVerletIntegrator_tolerance, &set_QuenchedVerletIntegrator_tolerance,
+                    "Stop when residual <= tolerance (dimensionless, >= 0); 0 (default) runs the whole budget\n"
+                    "as the reference's fixed 2e6 steps per increment.")
+      .add_property("residualNorm", +[](const QuenchedVerletIntegrator& o) { return normName(o.residualNorm); },
+                    +[](QuenchedVerletIntegrator& o, const std::string& s) { o.residualNorm = normFrom(s); },
+                    "'max' (default) or 'rms' norm of the nodal forces for the residual.")
+      .def("timeStep", &QuenchedVerletIntegrator::timeStep, (arg("net")), "timeStep(net) -> the dt used for this network.")
+      .def("run", &runChecked<QuenchedVerletIntegrator>, (arg("net"), arg("maxSteps")),
+           "run(net, maxSteps) -> RelaxResult. Velocities carry over between calls.");
+
+  class_<FireIntegrator>(
+      "FireIntegrator",
+      "FIRE minimiser (Bitzek et al., PRL 97, 170201 (2006)) with the FIRE 2.0 refinements of\n"
+      "Guenole et al., Comput. Mater. Sci. 175, 109584 (2020): semi-implicit Euler, mixing\n"
+      "v = (1-a) v + a |v| F/|F| after the velocity update, half-step back-off and v = 0 when\n"
+      "P = F.v <= 0, dt *= fDec and a = alphaStart then (not during the first nDelay steps),\n"
+      "dt = min(fInc dt, dtMax) and a *= fAlpha after nDelay steps with P > 0; steps capped at\n"
+      "dmax D. Usage: FireIntegrator(tolerance=1e-5).run(net, 100000). Related:\n"
+      "QuenchedVerletIntegrator.")
+      .add_property("dtFactor", &get_FireIntegrator_dtFactor, &set_FireIntegrator_dtFactor,
+                    "Initial dt0 = sqrt(dtFactor m D^2/K_eff) (> 0; default 0.16).")
+      .add_property("dt", &get_FireIntegrator_dt, &set_FireIntegrator_dt, "Explicit initial time step (>= 0); 0 = from dtFactor.")
+      .add_property("dtMaxRatio", &get_FireIntegrator_dtMaxRatio, &set_FireIntegrator_dtMaxRatio,
+                    "dt_max / dt0 (> 0; default 2.5).")
+      .add_property("dtMinRatio", &get_FireIntegrator_dtMinRatio, &set_FireIntegrator_dtMinRatio,
+                    "dt_min / dt0 (> 0; default 0.02).")
+      .def_readwrite("nDelay", &FireIntegrator::nDelay, "N_delay (default 20).")
+      .def_readwrite("fInc", &FireIntegrator::fInc, "dt growth factor (default 1.1).")
+      .def_readwrite("fDec", &FireIntegrator::fDec, "dt reduction factor (default 0.5).")
+      .def_readwrite("alphaStart", &FireIntegrator::alphaStart, "initial mixing alpha (default 0.25).")
+      .def_readwrite("fAlpha", &FireIntegrator::fAlpha, "alpha decay factor (default 0.99).")
+      .def_readwrite("initialDelay", &FireIntegrator::initialDelay, "No dt reduction in the first nDelay steps (default True).")
+      .add_property("dmax", &get_FireIntegrator_dmax, &set_FireIntegrator_dmax,
+                    "Largest node displacement per step, in units of D (> 0; default 0.1).")
+      .add_property("tolerance", &get_FireIntegrator_tolerance, &set_FireIntegrator_tolerance,
+                    "Stop when residual (max |F_i| D/K_B) <= tolerance (> 0; default 1e-4).")
+      .add_property("residualNorm", +[](const FireIntegrator& o) { return normName(o.residualNorm); },
+                    +[](FireIntegrator& o, const std::string& s) { o.residualNorm = normFrom(s); },
+                    "'max' (default) or 'rms'.")
+      .def("timeStep", &FireIntegrator::initialTimeStep, (arg("net")), "timeStep(net) -> initial dt0 for this network.")
+      .def("run", &runChecked<FireIntegrator>, (arg("net"), arg("maxSteps")),
+           "run(net, maxSteps) -> RelaxResult; the FIRE state restarts on every call.");
+}
+
+}  // namespace py
+}  // namespace yadefiber

@@ -1,0 +1,318 @@
+// yade-fiber Python bindings: FiberNetwork.
+#include "../../core/Contacts.hpp"
+#include "../../core/NetworkGenerator.hpp"
+#include "Converters.hpp"
+
+#include <cmath>
+
+namespace yadefiber {
+namespace py {
+
+namespace {
+
+using NetPtr = std::shared_ptr<FiberNetwork>;
+
+FiberParams makeParams(double D, double KS, double KB, double KI, double mass) {
+  FiberParams p;
+  p.D = D;
+  p.KS = KS;
+  p.KB = KB;
+  p.KI = KI;
+  p.mass = mass;
+  p.validate();
+  return p;
+}
+
+Mat3 cellFromArgs(bp::object hSize, bp::object cellSize) {
+  const bool hasH = !hSize.is_none(), hasS = !cellSize.is_none();
+  if (hasH == hasS)
+    throwBadParameter("hSize/cellSize", hasH ? "both given" : "neither given",
+                      "give exactly one: hSize (3x3 cell matrix, columns = cell vectors) or cellSize "
+                      "(3 edge lengths of an orthorhombic cell)");
+  if (hasH) {
+    bp::extract<Mat3> m(hSize);
+    if (!m.check()) throwBadParameter("hSize", "of Python type " + std::string(Py_TYPE(hSize.ptr())->tp_name), "must be a 3x3 matrix");
+    return m();
+  }
+  bp::extract<Vec3> v(cellSize);
+  if (!v.check()) throwBadParameter("cellSize", "of Python type " + std::string(Py_TYPE(cellSize.ptr())->tp_name), "must be 3 numbers");
+  const Vec3 s = v();
+  for (int k = 0; k < 3; ++k) requirePositive("cellSize[" + std::to_string(k) + "]", s[k]);
+  return s.asDiagonal();
+}
+
+std::vector<Index> offsetsFrom(bp::object o) {
+  std::vector<Index> off;
+  const Py_ssize_t n = bp::len(o);
+  for (Py_ssize_t k = 0; k < n; ++k) {
+    bp::object item = o[k];
+    bp::extract<Index> e(item);
+    if (!e.check()) throwBadParameter("fiberOffsets", "with a non-integer entry at " + std::to_string(k), "entries must be integers");
+    const double asReal = bp::extract<double>(item.attr("__float__")());
+    if (static_cast<double>(e()) != asReal)
+      throwBadParameter("fiberOffsets", "with a non-integer entry at " + std::to_string(k), "entries must be integers");
+    off.push_back(e());
+  }
+  return off;
+}
+
+NetPtr makeNetwork(bp::object pos, bp::object fiberOffsets, bp::object hSize, bp::object cellSize, double D,
+                   double KS, double KB, double KI, double mass) {
+  const FiberParams p = makeParams(D, KS, KB, KI, mass);
+  const Mat3 h = cellFromArgs(hSize, cellSize);
+  return std::make_shared<FiberNetwork>(PeriodicCell(h), toVec3List("pos", pos), offsetsFrom(fiberOffsets), p);
+}
+
+NetPtr makeRandom(bp::object nFibers, bp::object alpha, double density, bp::object seed, double D, double KS,
+                  double KB, double KI, double mass) {
+  auto integer = [](const char* name, bp::object o, Index minimum) -> Index {
+    bp::extract<Index> e(o);
+    if (PyBool_Check(o.ptr()) || !PyLong_Check(o.ptr()) || !e.check())
+      throwBadParameter(name, bp::extract<std::string>(bp::str(o))(), "must be an integer >= " + std::to_string(minimum));
+    if (e() < minimum) throwBadParameter(name, std::to_string(e()), "must be an integer >= " + std::to_string(minimum));
+    return e();
+  };
+  const Index nf = integer("nFibers", nFibers, 1), a = integer("alpha", alpha, 2), s = integer("seed", seed, 0);
+  return randomNetwork(nf, a, density, static_cast<std::uint64_t>(s), makeParams(D, KS, KB, KI, mass));
+}
+
+// --- attributes ------------------------------------------------------------------------
+np::ndarray getPos(bp::object self) {
+  FiberNetwork& n = bp::extract<FiberNetwork&>(self);
+  return viewN3(n.pos.data(), n.numNodes(), self);
+}
+void setPos(FiberNetwork& n, bp::object v) { assignN3("pos", v, n.pos); }
+np::ndarray getVel(bp::object self) {
+  FiberNetwork& n = bp::extract<FiberNetwork&>(self);
+  return viewN3(n.vel.data(), n.numNodes(), self);
+}
+void setVel(FiberNetwork& n, bp::object v) { assignN3("vel", v, n.vel); }
+
+np::ndarray getOffsets(const FiberNetwork& n) {
+  const auto& o = n.fiberOffsets();
+  np::ndarray a = np::empty(bp::make_tuple(o.size()), np::dtype::get_builtin<std::int64_t>());
+  std::copy(o.begin(), o.end(), reinterpret_cast<std::int64_t*>(a.get_data()));
+  return a;
+}
+
+bp::object getCellSize(const FiberNetwork& n) { return toPython(n.cell().size()); }
+void setCellSize(FiberNetwork& n, const Vec3& s) {
+  for (int k = 0; k < 3; ++k) requirePositive("cellSize[" + std::to_string(k) + "]", s[k]);
+  n.deformCell(s.asDiagonal(), AffineMode::None);
+}
+bp::object getHSize(const FiberNetwork& n) { return toPython(n.cell().hSize()); }
+void setHSize(FiberNetwork& n, const Mat3& h) { n.deformCell(h, AffineMode::None); }
+
+#define PARAM_ACCESSORS(NAME, CHECK)                          \
+  double get##NAME(const FiberNetwork& n) { return n.params().NAME; } \
+  void set##NAME(FiberNetwork& n, double v) {                   \
+    CHECK(#NAME, v);                                            \
+    FiberParams p = n.params();                                 \
+    p.NAME = v;                                                 \
+    n.setParams(p);                                             \
+  }
+PARAM_ACCESSORS(D, requirePositive)
+PARAM_ACCESSORS(KS, requireNonNegative)
+PARAM_ACCESSORS(KB, requireNonNegative)
+PARAM_ACCESSORS(KI, requireNonNegative)
+PARAM_ACCESSORS(mass, requirePositive)
+#undef PARAM_ACCESSORS
+
+AffineMode modeFrom(const std::string& m) {
+  if (m == "fibers") return AffineMode::FiberCentres;
+  if (m == "nodes") return AffineMode::Nodes;
+  if (m == "none") return AffineMode::None;
+  throwBadParameter("mode", "'" + m + "'", "must be 'fibers' (rigid fibers, centres affine), 'nodes' (every node affine) or 'none'");
+}
+
+// --- methods ---------------------------------------------------------------------------
+bp::dict energy(FiberNetwork& n) {
+  Energies e;
+  n.computeForces(&e);
+  bp::dict d;
+  d["stretch"] = e.stretch;
+  d["bend"] = e.bend;
+  d["contact"] = e.contact;
+  d["total"] = e.total();
+  return d;
+}
+
+np::ndarray fiberEnergies(FiberNetwork& n) {
+  std::vector<Energies> per;
+  Energies e;
+  n.computeForces(&e, nullptr, &per);
+  np::ndarray a = np::empty(bp::make_tuple(per.size(), 3), np::dtype::get_builtin<double>());
+  double* p = reinterpret_cast<double*>(a.get_data());
+  for (std::size_t f = 0; f < per.size(); ++f) {
+    p[3 * f] = per[f].stretch;
+    p[3 * f + 1] = per[f].bend;
+    p[3 * f + 2] = per[f].contact;
+  }
+  return a;
+}
+
+np::ndarray forces(FiberNetwork& n) {
+  n.computeForces();
+  return copyN3(n.force);
+}
+
+bp::object stress(FiberNetwork& n) { return toPython(n.stress()); }
+bp::object virial(FiberNetwork& n) {
+  Mat3 w;
+  n.computeForces(nullptr, &w);
+  return toPython(w);
+}
+
+void deformCell(FiberNetwork& n, const Mat3& h, const std::string& mode) { n.deformCell(h, modeFrom(mode)); }
+void scaleCell(FiberNetwork& n, double factor, const std::string& mode) {
+  requirePositive("factor", factor);
+  n.deformCell(factor * n.cell().hSize(), modeFrom(mode));
+}
+
+bp::dict contacts(FiberNetwork& n, bp::object effectiveDiameter) {
+  const double dEff = effectiveDiameter.is_none() ? 0.996 * n.params().D : bp::extract<double>(effectiveDiameter)();
+  const ContactStats s = countContacts(n, dEff);
+  bp::dict d;
+  d["numContacts"] = s.numContacts;
+  d["numClosePairs"] = s.numClosePairs;
+  d["perFiber"] = s.perFiber;
+  bp::list counts;
+  for (Index c : s.perFiberCounts) counts.append(c);
+  d["perFiberCounts"] = counts;
+  bp::list list;
+  for (const Contact& c : s.contacts) list.append(bp::make_tuple(c.i, c.j, c.fiberI, c.fiberJ, c.numPairs));
+  d["contacts"] = list;
+  return d;
+}
+
+np::ndarray neighborPairs(FiberNetwork& n) {
+  n.updateNeighbors();
+  const auto& off = n.neighbors().offsets();
+  const auto& nb = n.neighbors().neighbors();
+  std::vector<std::int64_t> flat;
+  for (Index i = 0; i < n.numNodes(); ++i)
+    for (std::uint64_t k = off[i]; k < off[i + 1]; ++k)
+      if (static_cast<Index>(nb[k]) > i) {
+        flat.push_back(i);
+        flat.push_back(nb[k]);
+      }
+  np::ndarray a = np::empty(bp::make_tuple(flat.size() / 2, 2), np::dtype::get_builtin<std::int64_t>());
+  std::copy(flat.begin(), flat.end(), reinterpret_cast<std::int64_t*>(a.get_data()));
+  return a;
+}
+
+bp::object fiberCentre(const FiberNetwork& n, Index f) {
+  if (f < 0 || f >= n.numFibers())
+    throwBadParameter("fiber", std::to_string(f), "must be in [0, " + std::to_string(n.numFibers()) + ")");
+  return toPython(n.fiberCentre(f));
+}
+
+NetPtr copyNetwork(const FiberNetwork& n) {
+  auto c = std::make_shared<FiberNetwork>(n.cell(), n.pos, n.fiberOffsets(), n.params());
+  c->vel = n.vel;
+  c->setSkin(n.skin());
+  return c;
+}
+
+std::size_t memoryBytes(const FiberNetwork& n) {
+  return 3 * n.pos.capacity() * sizeof(Vec3) + n.links().capacity() + n.fiberOffsets().capacity() * sizeof(Index) +
+         n.neighbors().bytes();
+}
+
+}  // namespace
+
+void exportNetwork() {
+  using namespace boost::python;
+  class_<FiberNetwork, NetPtr, boost::noncopyable>(
+      "FiberNetwork",
+      "A network of bead-chain fibers in a periodic cell (the scene object of yade-fiber).\n\n"
+      "Potential energy (Rodney, Fivel & Dendievel, PRL 95, 108004 (2005), Eq. 1):\n"
+      "  E = sum_(i,i+1) KS/2 (1 - r/D)^2 + sum_(i-1,i,i+1) KB/2 (theta - pi)^2\n"
+      "    + sum_(i,j) non-consecutive KI/2 H(D - r) (1 - r/D)^(5/2)\n"
+      "D: bead diameter = rest spacing (length); KS, KB, KI: stiffnesses (energy); forces in K/D.\n"
+      "Only consecutive pairs (i, i+1) of one fiber are excluded from the Hertz term.\n\n"
+      "Fiber f owns nodes fiberOffsets[f] .. fiberOffsets[f+1]-1; positions are unwrapped\n"
+      "(continuous along a fiber); non-bonded pairs use the minimum image.\n\n"
+      "Usage: net = yadefiber.FiberNetwork.random(nFibers=400, alpha=20, density=0.1, seed=1)\n"
+      "       net.energy()['total']; net.forces(); net.stress()\n"
+      "Related: QuenchedVerletIntegrator, FireIntegrator, FiberIsoCompressor, yadefiber.yadeview.",
+      no_init)
+      .def("__init__",
+           make_constructor(&makeNetwork, default_call_policies(),
+                            (arg("pos"), arg("fiberOffsets"), arg("hSize") = object(), arg("cellSize") = object(),
+                             arg("D") = 1.0, arg("KS") = 1.0, arg("KB") = 1.0, arg("KI") = 1.0, arg("mass") = 1.0)),
+           "FiberNetwork(pos, fiberOffsets, hSize=None, cellSize=None, D=1, KS=1, KB=1, KI=1, mass=1)\n"
+           "pos: (N, 3) node positions; fiberOffsets: [0, n_0, n_0+n_1, ..., N] (fibers may differ\n"
+           "in length); exactly one of hSize (3x3, columns = cell vectors, like O.cell.hSize) or\n"
+           "cellSize (3 edge lengths of an orthorhombic cell).")
+      .def("random", &makeRandom,
+           (arg("nFibers"), arg("alpha"), arg("density"), arg("seed") = 0, arg("D") = 1.0, arg("KS") = 1.0,
+            arg("KB") = 1.0, arg("KI") = 1.0, arg("mass") = 1.0),
+           "FiberNetwork.random(nFibers, alpha, density, seed=0, D=1, KS=1, KB=1, KI=1, mass=1)\n"
+           "nFibers straight fibers of alpha nodes (spacing D), uniform random centres and isotropic\n"
+           "directions, in a cube sized so that rho = pi D^3 (3 alpha - 1)/12 nFibers / V = density.\n"
+           "The same seed gives the same network on every machine.")
+      .staticmethod("random")
+      .add_property("pos", &getPos, &setPos,
+                    "Node positions, (N, 3) float64 numpy array viewing the network's memory (length).\n"
+                    "Writable: edit in place or assign an (N, 3) array. Unwrapped coordinates.")
+      .add_property("vel", &getVel, &setVel, "Node velocities, (N, 3) numpy view (length/time); writable.")
+      .add_property("fiberOffsets", &getOffsets,
+                    "Fiber f owns nodes fiberOffsets[f] .. fiberOffsets[f+1]-1 (int64 numpy copy, N_F + 1 entries).")
+      .add_property("numNodes", &FiberNetwork::numNodes, "Number of nodes N.")
+      .add_property("numFibers", &FiberNetwork::numFibers, "Number of fibers N_F.")
+      .add_property("cellSize", &getCellSize, &setCellSize,
+                    "Lengths of the three cell vectors (Vector3; the edges of an orthorhombic cell).\n"
+                    "Assigning sets an orthorhombic cell without moving nodes; use scaleCell/deformCell\n"
+                    "for affine changes.")
+      .add_property("hSize", &getHSize, &setHSize,
+                    "Cell matrix (Matrix3), columns are the cell vectors as in YADE's O.cell.hSize.\n"
+                    "Assigning does not move nodes.")
+      .add_property("volume", +[](const FiberNetwork& n) { return n.cell().volume(); }, "Cell volume V.")
+      .add_property("D", &getD, &setD, "Bead diameter = rest spacing of consecutive nodes (length, > 0; default 1).")
+      .add_property("KS", &getKS, &setKS, "Stretch stiffness K_S (energy, >= 0; default 1).")
+      .add_property("KB", &getKB, &setKB, "Bending stiffness K_B (energy, >= 0; default 1).")
+      .add_property("KI", &getKI, &setKI, "Hertz interaction stiffness K_I (energy, >= 0; default 1).")
+      .add_property("mass", &getmass, &setmass, "Mass of one node (> 0; default 1).")
+      .add_property("skin", &FiberNetwork::skin, &FiberNetwork::setSkin,
+                    "Verlet-list skin (length, >= 0; default 0.3 D). The list holds pairs closer than D + skin\n"
+                    "and is rebuilt when a node moved more than skin/2 or the cell changed.")
+      .add_property("numNeighborBuilds", +[](const FiberNetwork& n) { return n.neighbors().numBuilds(); },
+                    "How many times the neighbour list was built.")
+      .add_property("density", &FiberNetwork::density,
+                    "Relative density rho = sum_f pi D^3 (3 n_f - 1)/12 / V (capped cylinders).")
+      .def("energy", &energy, "energy() -> dict(stretch, bend, contact, total) at the current positions.")
+      .def("fiberEnergies", &fiberEnergies, "fiberEnergies() -> (N_F, 3) numpy: stretch, bend, contact energy of each fiber\n"
+           "(a pair's contact energy is assigned to the fiber of its lower node index).")
+      .def("forces", &forces, "forces() -> (N, 3) numpy copy of -dE/dx at the current positions.")
+      .def("stress", &stress,
+           "stress() -> Matrix3 virial stress sigma = -(1/V) sum r (x) F (configurational part only),\n"
+           "with YADE's sign convention: compression negative. pressure() = -trace(sigma)/3.")
+      .def("virial", &virial, "virial() -> Matrix3 W = sum r (x) F over bonds, triples and pairs (energy units).")
+      .def("pressure", &FiberNetwork::pressure,
+           "pressure() -> P = trace(W)/(3V) = -dE/dV for affine deformation; positive in compression.")
+      .def("kineticEnergy", &FiberNetwork::kineticEnergy, "kineticEnergy() -> 1/2 m sum |v|^2.")
+      .def("scaleCell", &scaleCell, (arg("factor"), arg("mode") = "fibers"),
+           "scaleCell(factor, mode='fibers'): multiply the cell matrix by factor. mode 'fibers' translates\n"
+           "each fiber rigidly so that its centre of mass follows the affine map (the reference\n"
+           "protocol), 'nodes' maps every node, 'none' moves nothing.")
+      .def("deformCell", &deformCell, (arg("hSize"), arg("mode") = "fibers"),
+           "deformCell(hSize, mode='fibers'): set a new cell matrix; nodes follow per mode (see scaleCell).")
+      .def("contacts", &contacts, (arg("effectiveDiameter") = object()),
+           "contacts(effectiveDiameter=0.996*D) -> dict with numContacts, numClosePairs, perFiber (z = 2C/N_F),\n"
+           "perFiberCounts and contacts [(i, j, fiberI, fiberJ, numPairs)].\n"
+           "Rule: non-consecutive node pairs closer than effectiveDiameter; two such pairs (i,j), (k,l)\n"
+           "of the same two fibers with |i-k| <= 1 and |j-l| <= 1 are one contact (transitively).\n"
+           "A fiber touching itself makes one contact counted twice for that fiber.")
+      .def("maxStretchStrain", &maxStretchStrain, "maxStretchStrain() -> max |r/D - 1| over consecutive pairs.")
+      .def("neighborPairs", &neighborPairs, "neighborPairs() -> (M, 2) int64 numpy of listed pairs i < j (within D + skin).")
+      .def("updateNeighbors", &FiberNetwork::updateNeighbors, (arg("force") = false),
+           "updateNeighbors(force=False): rebuild the Verlet list if stale (or always).")
+      .def("fiberCentre", &fiberCentre, (arg("fiber")), "fiberCentre(fiber) -> Vector3 centre of mass (unwrapped).")
+      .def("fiberOf", &FiberNetwork::fiberOf, (arg("node")), "fiberOf(node) -> index of the fiber owning node.")
+      .def("copy", &copyNetwork, "copy() -> an independent FiberNetwork with the same nodes, velocities, cell and parameters.")
+      .def("memoryBytes", &memoryBytes, "memoryBytes() -> bytes held by node arrays, topology and neighbour list.");
+}
+
+}  // namespace py
+}  // namespace yadefiber

@@ -1,0 +1,24 @@
+# Test tiers (see README "Tests"): C++ unit tests (GoogleTest, < 1 s each), Python tests in
+# /usr/bin/python3 and inside `yade -n -x` (seconds each). Validation runs live in validation/.
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+file(GLOB FIBER_CPP_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/*.cpp)
+if(FIBER_CPP_TESTS)
+  add_executable(fiber_tests ${FIBER_CPP_TESTS})
+  target_link_libraries(fiber_tests PRIVATE fibercore GTest::gtest GTest::gtest_main)
+  gtest_discover_tests(fiber_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "unit")
+endif()
+
+if(NOT FIBER_SANITIZE)
+  find_program(YADE_EXECUTABLE yade REQUIRED)
+  set(FIBER_TEST_ENV "PYTHONPATH=${FIBER_STAGE};FIBER_SOURCE_DIR=${CMAKE_SOURCE_DIR};FIBER_BUILD_DIR=${CMAKE_BINARY_DIR}")
+  add_test(NAME python3_tests
+    COMMAND ${Python3_EXECUTABLE} -m pytest -q -p no:cacheprovider ${CMAKE_CURRENT_SOURCE_DIR}/python
+    WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+  add_test(NAME yade_tests
+    COMMAND ${YADE_EXECUTABLE} -n -x ${CMAKE_CURRENT_SOURCE_DIR}/python/run_in_yade.py -q -p no:cacheprovider
+            ${CMAKE_CURRENT_SOURCE_DIR}/python
+    WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
+  set_tests_properties(python3_tests yade_tests PROPERTIES ENVIRONMENT "${FIBER_TEST_ENV}" LABELS "python" TIMEOUT 900)
+endif()
