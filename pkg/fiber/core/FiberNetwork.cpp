@@ -131,6 +131,31 @@ void FiberNetwork::requireFiniteState() const {
   }
 }
 
+void FiberNetwork::setFixedNodes(std::vector<Index> nodes) {
+  for (Index i : nodes)
+    if (i < 0 || i >= numNodes())
+      throwBadParameter("fixedNodes", "with node " + std::to_string(i), "node indices must be in [0, " + std::to_string(numNodes()) + ")");
+  fixed_ = std::move(nodes);
+  for (Index i : fixed_) vel[i].setZero();
+}
+
+void FiberNetwork::setExternalForces(std::vector<std::pair<Index, Vec3>> forces) {
+  for (const auto& [i, f] : forces) {
+    if (i < 0 || i >= numNodes())
+      throwBadParameter("externalForces", "with node " + std::to_string(i), "node indices must be in [0, " + std::to_string(numNodes()) + ")");
+    requireFinite("externalForces[" + std::to_string(i) + "]", f);
+  }
+  external_ = std::move(forces);
+}
+
+void FiberNetwork::applyConstraints() {
+  for (const auto& [i, f] : external_) force[i] += f;
+  for (Index i : fixed_) {
+    force[i].setZero();
+    vel[i].setZero();
+  }
+}
+
 Mat3 FiberNetwork::stress() {
   Mat3 w;
   computeForces(nullptr, &w);

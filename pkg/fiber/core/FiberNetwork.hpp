@@ -79,6 +79,15 @@ class FiberNetwork {
   /// Pressure P = tr(W) / (3V) = -dE/dV under affine deformation (positive in compression).
   Real pressure();
 
+  /// Nodes held in place (clamps): their force is set to zero after every evaluation, so
+  /// the integrators never move them (their velocity is zeroed too).
+  void setFixedNodes(std::vector<Index> nodes);
+  const std::vector<Index>& fixedNodes() const { return fixed_; }
+  /// Constant external forces on single nodes (e.g. a cantilever load), added to the
+  /// model forces; they do not enter energy() or the virial.
+  void setExternalForces(std::vector<std::pair<Index, Vec3>> forces);
+  const std::vector<std::pair<Index, Vec3>>& externalForces() const { return external_; }
+
   /// Reject non-finite positions/velocities with a clear error naming the node.
   void requireFiniteState() const;
 
@@ -96,6 +105,9 @@ class FiberNetwork {
   NeighborList nlist_;
   Real skin_;
   std::vector<Real> scratch_;
+  std::vector<Index> fixed_;
+  std::vector<std::pair<Index, Vec3>> external_;
+  void applyConstraints();
 };
 
 /// Sum f(b) for blocks b = 0..nBlocks-1 computed in parallel and added in block order, so

@@ -118,6 +118,7 @@ void FiberNetwork::computeForces(Energies* energies, Mat3* virial, std::vector<E
     if (ortho) evaluate<false, true>(*this, scratch_);
     else evaluate<false, false>(*this, scratch_);
   }
+  applyConstraints();
   if (!acc) return;
   Energies e;
   Mat3 W = Mat3::Zero();

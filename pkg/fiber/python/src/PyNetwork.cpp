@@ -214,6 +214,32 @@ NetPtr copyNetwork(const FiberNetwork& n) {
   return c;
 }
 
+bp::list getFixed(const FiberNetwork& n) {
+  bp::list l;
+  for (Index i : n.fixedNodes()) l.append(i);
+  return l;
+}
+void setFixed(FiberNetwork& n, bp::object nodes) { n.setFixedNodes(offsetsFrom(nodes)); }
+bp::list getExternal(const FiberNetwork& n) {
+  bp::list l;
+  for (const auto& [i, f] : n.externalForces()) l.append(bp::make_tuple(i, toPython(f)));
+  return l;
+}
+void setExternal(FiberNetwork& n, bp::object items) {
+  std::vector<std::pair<Index, Vec3>> v;
+  const Py_ssize_t m = bp::len(items);
+  for (Py_ssize_t k = 0; k < m; ++k) {
+    bp::object it = items[k];
+    if (bp::len(it) != 2) throwBadParameter("externalForces", "with entry " + std::to_string(k), "entries must be (node, force vector)");
+    bp::extract<Index> node(it[0]);
+    bp::extract<Vec3> f(it[1]);
+    if (!node.check() || !f.check())
+      throwBadParameter("externalForces", "with entry " + std::to_string(k), "entries must be (node index, 3 numbers)");
+    v.emplace_back(node(), f());
+  }
+  n.setExternalForces(std::move(v));
+}
+
 std::size_t memoryBytes(const FiberNetwork& n) {
   return 3 * n.pos.capacity() * sizeof(Vec3) + n.links().capacity() + n.fiberOffsets().capacity() * sizeof(Index) +
          n.neighbors().bytes();
@@ -281,6 +307,12 @@ void exportNetwork() {
                     "How many times the neighbour list was built.")
       .add_property("density", &FiberNetwork::density,
                     "Relative density rho = sum_f pi D^3 (3 n_f - 1)/12 / V (capped cylinders).")
+      .add_property("fixedNodes", &getFixed, &setFixed,
+                    "Indices of nodes held in place (clamps): zero force and velocity after every force\n"
+                    "evaluation. Default [].")
+      .add_property("externalForces", &getExternal, &setExternal,
+                    "[(node, Vector3 force)]: constant loads added to the model forces (not to energy()\n"
+                    "or the virial). Default [].")
       .def("energy", &energy, "energy() -> dict(stretch, bend, contact, total) at the current positions.")
       .def("fiberEnergies", &fiberEnergies, "fiberEnergies() -> (N_F, 3) numpy: stretch, bend, contact energy of each fiber\n"
            "(a pair's contact energy is assigned to the fiber of its lower node index).")
