@@ -1,0 +1,186 @@
+// Unit tests of the Verlet list (NeighborList via FiberNetwork::neighbors()) against a
+// brute-force O(N^2) search whose minimum image is found independently (explicit search
+// over the 64 nearest periodic images, not PeriodicCell::minImage), and of the Hertz forces
+// computed through the list against the same brute force. Tier: unit (< 1 s each).
+#include "FiberNetwork.hpp"
+#include "NetworkGenerator.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+#include <set>
+
+using namespace yadefiber;
+
+namespace {
+
+/// Shortest periodic image of d: d is first brought near the cell (unwrapped fibers can be
+/// several cells long), then every shift h m with m in {-2..1}^3 is tried (fractional part in [0, 1)).
+Vec3 bruteMinImage(const Mat3& h, const Vec3& d0) {
+  Vec3 s = h.inverse() * d0;
+  for (int k = 0; k < 3; ++k) s[k] = std::floor(s[k]);
+  const Vec3 d = d0 - h * s;
+  Vec3 best = d;
+  for (int a = -2; a <= 1; ++a)
+    for (int b = -2; b <= 1; ++b)
+      for (int c = -2; c <= 1; ++c) {
+        const Vec3 t = d + h * Vec3(a, b, c);
+        if (t.squaredNorm() < best.squaredNorm()) best = t;
+      }
+  return best;
+}
+
+/// Consecutive on one fiber, from the fiber offsets (independent of FiberNetwork::links()).
+bool bonded(const FiberNetwork& net, Index i, Index j) {
+  return std::abs(i - j) == 1 && net.fiberOf(i) == net.fiberOf(j);
+}
+
+/// All ordered non-consecutive pairs (i, j), i != j, closer than rc.
+std::set<std::pair<Index, Index>> brutePairs(const FiberNetwork& net, Real rc) {
+  std::set<std::pair<Index, Index>> s;
+  const Mat3& h = net.cell().hSize();
+  for (Index i = 0; i < net.numNodes(); ++i)
+    for (Index j = 0; j < net.numNodes(); ++j) {
+      if (i == j || bonded(net, i, j)) continue;
+      if (bruteMinImage(h, net.pos[j] - net.pos[i]).norm() < rc) s.emplace(i, j);
+    }
+  return s;
+}
+
+std::set<std::pair<Index, Index>> listedPairs(const FiberNetwork& net) {
+  std::set<std::pair<Index, Index>> s;
+  const auto& off = net.neighbors().offsets();
+  const auto& nb = net.neighbors().neighbors();
+  for (Index i = 0; i < net.numNodes(); ++i)
+    for (std::uint64_t k = off[i]; k < off[i + 1]; ++k) s.emplace(i, static_cast<Index>(nb[k]));
+  return s;
+}
+
+}  // namespace
+
+struct ListRow {
+  const char* name;
+  std::uint64_t seed;
+  Index nF, alpha;
+  Real rho;
+  Real shrink;    // cell matrix multiplied by this factor (deformCell, fiber centres follow)
+  Real shear;     // then h(0, 1) += shear * h(1, 1) (sheared, non-orthorhombic cell)
+  bool cellList;  // expected algorithm: cell list (true) or brute-force fallback (false)
+};
+
+TEST(NeighborList, EqualsBruteForceOnRandomPeriodicConfigurations) {
+  const ListRow rows[] = {
+      {"dilute", 1, 30, 10, 0.02, 1.0, 0.0, true},
+      {"moderate", 2, 40, 8, 0.1, 1.0, 0.0, true},
+      {"dense", 3, 40, 6, 0.4, 1.0, 0.0, true},
+      {"long fibers", 4, 8, 40, 0.15, 1.0, 0.0, true},
+      {"two-node fibers", 5, 150, 2, 0.1, 1.0, 0.0, true},
+      {"after shrink to 0.8", 6, 40, 8, 0.1, 0.8, 0.0, true},
+      {"after shrink to 0.6", 7, 40, 8, 0.05, 0.6, 0.0, true},
+      {"sheared 0.3", 8, 40, 8, 0.1, 1.0, 0.3, true},
+      {"shrunk and sheared -0.45", 9, 40, 8, 0.08, 0.85, -0.45, true},
+      {"small cell, brute-force fallback", 10, 2, 5, 0.2, 1.0, 0.0, false},
+      {"small sheared cell, fallback", 11, 3, 4, 0.2, 1.0, 0.2, false},
+      {"dense two-node fibers", 12, 300, 2, 0.3, 1.0, 0.0, true},
+  };
+  for (const auto& row : rows) {
+    SCOPED_TRACE(row.name);
+    FiberParams p;
+    auto net = randomNetwork(row.nF, row.alpha, row.rho, row.seed, p);
+    net->updateNeighbors(true);  // a list for the original cell, to be invalidated below
+    Mat3 h = row.shrink * net->cell().hSize();
+    h(0, 1) += row.shear * h(1, 1);
+    if (row.shrink != 1.0 || row.shear != 0.0) net->deformCell(h, AffineMode::FiberCentres);
+    net->updateNeighbors();  // must notice the changed cell
+    EXPECT_EQ(net->neighbors().usedCellList(), row.cellList);
+    const Real rl = net->neighbors().listCutoff();
+    EXPECT_GE(rl, p.D);
+    const auto expected = brutePairs(*net, rl);
+    const auto listed = listedPairs(*net);
+    EXPECT_FALSE(expected.empty());
+    EXPECT_EQ(listed.size(), net->neighbors().neighbors().size()) << "duplicate entries";
+    EXPECT_TRUE(listed == expected) << "listed " << listed.size() << " pairs, brute force " << expected.size();
+  }
+}
+
+TEST(NeighborList, StaysCompleteWhileNodesMoveLessThanHalfTheSkin) {
+  FiberParams p;
+  auto net = randomNetwork(40, 8, 0.2, 21, p);
+  net->updateNeighbors(true);
+  const Index builds = net->neighbors().numBuilds();
+  const Real skin = net->neighbors().skin();
+  ASSERT_GT(skin, 0);
+  const std::vector<Vec3> x0 = net->pos;
+  std::mt19937_64 rng(5);
+  std::normal_distribution<Real> g(0, 1);
+  for (auto& x : net->pos) {
+    const Vec3 dir = Vec3(g(rng), g(rng), g(rng)).normalized();
+    x += 0.49 * skin * dir;  // everybody moves almost skin/2, in random directions
+  }
+  net->updateNeighbors();
+  EXPECT_EQ(net->neighbors().numBuilds(), builds) << "no rebuild is needed yet";
+  const auto within = brutePairs(*net, p.D);
+  const auto listed = listedPairs(*net);
+  for (const auto& pr : within) EXPECT_TRUE(listed.count(pr)) << "missing pair " << pr.first << ", " << pr.second;
+  // one node beyond skin/2 triggers a rebuild
+  net->pos[3] = x0[3] + 0.51 * skin * Vec3::UnitX();
+  net->updateNeighbors();
+  EXPECT_EQ(net->neighbors().numBuilds(), builds + 1);
+}
+
+// Hertz forces and energy through the list equal a brute-force O(N^2) evaluation of
+// F_j = (5/4) K_I / D (1 - r/D)^(3/2) d^ over all non-consecutive minimum-image pairs.
+struct HertzRow {
+  const char* name;
+  std::uint64_t seed;
+  Index nF, alpha;
+  Real rho, shear;
+};
+
+TEST(NeighborList, HertzForcesThroughTheListEqualBruteForce) {
+  const HertzRow rows[] = {
+      {"dense cubic", 31, 40, 6, 0.35, 0.0},
+      {"dense sheared", 32, 40, 6, 0.3, 0.4},
+      {"small cell fallback", 33, 3, 5, 0.3, 0.0},
+  };
+  for (const auto& row : rows) {
+    SCOPED_TRACE(row.name);
+    FiberParams p;
+    p.D = 1.1;
+    p.KS = 0;
+    p.KB = 0;
+    p.KI = 2.5;
+    auto net = randomNetwork(row.nF, row.alpha, row.rho, row.seed, p);
+    if (row.shear != 0) {
+      Mat3 h = net->cell().hSize();
+      h(0, 2) += row.shear * h(2, 2);
+      net->deformCell(h, AffineMode::FiberCentres);
+    }
+    Energies e;
+    net->computeForces(&e);
+    std::vector<Vec3> F(net->numNodes(), Vec3::Zero());
+    Real E = 0;
+    const Real D = p.D;
+    for (Index i = 0; i < net->numNodes(); ++i)
+      for (Index j = i + 1; j < net->numNodes(); ++j) {
+        if (bonded(*net, i, j)) continue;
+        const Vec3 d = bruteMinImage(net->cell().hSize(), net->pos[j] - net->pos[i]);
+        const Real r = d.norm();
+        if (r >= D) continue;
+        const Vec3 fj = 1.25 * p.KI / D * std::pow(1 - r / D, 1.5) * d / r;
+        F[j] += fj;
+        F[i] -= fj;
+        E += 0.5 * p.KI * std::pow(1 - r / D, 2.5);
+      }
+    ASSERT_GT(E, 0);
+    EXPECT_NEAR(e.contact, E, 1e-12 * E);
+    EXPECT_EQ(e.stretch, 0.0);
+    EXPECT_EQ(e.bend, 0.0);
+    Real fmax = 0;
+    for (const auto& f : F) fmax = std::max(fmax, f.norm());
+    for (Index i = 0; i < net->numNodes(); ++i)
+      EXPECT_LT((net->force[i] - F[i]).norm(), 1e-12 * fmax) << "node " << i;
+  }
+}
