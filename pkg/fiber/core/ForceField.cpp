@@ -83,6 +83,9 @@ void evaluate(FiberNetwork& net, std::vector<Real>& acc) {
         if (r2 >= D2) continue;
         Vec3 fj;
         const Real e = law::hertz(d, r2, D, KI, fj);
+        // coincident nodes: the law's fixed +x direction must flip with the pair's order,
+        // or both nodes (each visiting the pair in the full list) get the same push
+        if (r2 == 0 && j < i) fj = -fj;
         fi -= fj;
         if constexpr (Accumulate) {
           if (i < j) {
