@@ -43,13 +43,14 @@ import builtins
 import colorsys
 import itertools
 import sys
+import weakref
 
 __all__ = ["mirror", "bodyIds", "attach", "detach", "driver", "advance", "addPlotData", "FiberDriver"]
 
 MATERIAL_LABEL = "yadefiber"
 """Label of the :yref:`FrictMat` shared by all mirrored bodies (the marker that tells them from others)."""
 
-_mirrors = {}  # id(net) -> (net, [body ids]); the net is kept so that its id() cannot be reused
+_mirrors = {}  # id(net) -> (weakref to net, [body ids]); the weakref tells a reused id() from the same net
 _drivers = {}  # integer key -> FiberDriver, looked up by the PyRunner command
 _keys = itertools.count(1)
 
@@ -125,8 +126,7 @@ def mirror(net, color="fiber"):
     from yade.minieigenHP import Vector3
     pos = net.pos
     radius = 0.5 * net.D
-    entry = _mirrors.get(id(net))
-    ids = entry[1] if entry is not None and entry[0] is net else None
+    ids = _storedIds(net)
     if ids is not None and len(ids) == net.numNodes and _validIds(O, ids):
         zero = Vector3(0, 0, 0)
         for i, bid in enumerate(ids):
@@ -148,17 +148,24 @@ def mirror(net, color="fiber"):
             b.bounded = False
             bodies.append(b)
         ids = list(O.bodies.append(bodies))
-        _mirrors[id(net)] = (net, ids)
+        for k in [k for k, (ref, _) in _mirrors.items() if ref() is None]:
+            del _mirrors[k]  # networks that no longer exist
+        _mirrors[id(net)] = (weakref.ref(net), ids)
     O.periodic = True
     O.cell.hSize = net.hSize
     return list(ids)
 
 
+def _storedIds(net):
+    """Body ids remembered for this very network object, or None."""
+    entry = _mirrors.get(id(net))
+    return entry[1] if entry is not None and entry[0]() is net else None
+
+
 def bodyIds(net):
     """Body ids of the spheres mirroring ``net`` (``ids[i]`` is node ``i``), [] if never mirrored."""
     _yade("bodyIds")
-    entry = _mirrors.get(id(net))
-    return list(entry[1]) if entry is not None and entry[0] is net else []
+    return list(_storedIds(net) or [])
 
 
 class FiberDriver(object):
