@@ -12,10 +12,17 @@ namespace yadefiber {
 Real cubeEdgeForDensity(Index nFibers, Index alpha, Real density, Real D);
 
 /// N_F straight fibers of alpha nodes spaced D, centres uniform in a cubic periodic cell
-/// sized for the relative density, directions uniform on the unit sphere. Overlaps are
-/// allowed (the first relaxation removes them). Reproducible: the same seed gives the same
-/// network on every machine (64-bit Mersenne twister, doubles from its top 53 bits).
+/// sized for the relative density, directions uniform on the unit sphere. Reproducible: the
+/// same seed gives the same network on every machine (64-bit Mersenne twister, doubles from
+/// its top 53 bits).
+///
+/// overlap = true: fibers are placed independently (they may interpenetrate; the first
+/// relaxation pushes them apart). overlap = false: random sequential addition, a trial fiber
+/// is redrawn while any of its nodes is closer than D to a node of an already placed fiber
+/// (minimum image), so the network starts in the free-fiber state (no contact, E = 0); at
+/// most maxAttempts draws per fiber, then std::invalid_argument (density too high).
 std::shared_ptr<FiberNetwork> randomNetwork(Index nFibers, Index alpha, Real density,
-                                            std::uint64_t seed, const FiberParams& params);
+                                            std::uint64_t seed, const FiberParams& params,
+                                            bool overlap = true, Index maxAttempts = 100000);
 
 }  // namespace yadefiber

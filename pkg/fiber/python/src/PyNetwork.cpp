@@ -12,6 +12,37 @@ namespace {
 
 using NetPtr = std::shared_ptr<FiberNetwork>;
 
+std::string pyTypeName(bp::object o) { return Py_TYPE(o.ptr())->tp_name; }
+
+/// Raise TypeError naming the parameter, the type received and what is allowed.
+[[noreturn]] void throwBadType(const std::string& name, bp::object o, const std::string& allowed) {
+  PyErr_SetString(PyExc_TypeError, ("invalid " + name + " of Python type " + pyTypeName(o) + ": " + allowed).c_str());
+  throw bp::error_already_set();
+}
+
+/// A real number from Python (int, float, numpy scalar; not str or bool), else TypeError.
+double realFrom(const std::string& name, bp::object o) {
+  if (PyBool_Check(o.ptr()) || PyUnicode_Check(o.ptr()) || !PyNumber_Check(o.ptr())) throwBadType(name, o, "must be a number");
+  bp::extract<double> e(o);
+  if (!e.check()) throwBadType(name, o, "must be a number");
+  return e();
+}
+
+/// An integer from Python (int or numpy integer, through operator.index; not bool or float).
+Index indexFrom(const std::string& name, bp::object o, const std::string& allowed) {
+  if (PyBool_Check(o.ptr()) || !PyIndex_Check(o.ptr())) {
+    const std::string v = bp::extract<std::string>(bp::str(o))();
+    throwBadParameter(name, v + " (of Python type " + pyTypeName(o) + ")", allowed);
+  }
+  bp::object i(bp::handle<>(PyNumber_Index(o.ptr())));
+  int overflow = 0;
+  const long long x = PyLong_AsLongLongAndOverflow(i.ptr(), &overflow);
+  if (overflow) throwBadParameter(name, bp::extract<std::string>(bp::str(o))(), allowed + " (and fit in 64 bits)");
+  return static_cast<Index>(x);
+}
+
+bool isSequence(bp::object o) { return PySequence_Check(o.ptr()) && !PyUnicode_Check(o.ptr()); }
+
 FiberParams makeParams(double D, double KS, double KB, double KI, double mass) {
   FiberParams p;
   p.D = D;
@@ -23,34 +54,41 @@ FiberParams makeParams(double D, double KS, double KB, double KI, double mass) {
   return p;
 }
 
+Mat3 hSizeFrom(bp::object hSize) {
+  bp::extract<Mat3> m(hSize);
+  if (!m.check()) throwBadParameter("hSize", "of Python type " + pyTypeName(hSize), "must be a 3x3 matrix of numbers");
+  return m();
+}
+
+Mat3 cellSizeFrom(bp::object cellSize) {
+  bp::extract<Vec3> v(cellSize);
+  if (!v.check()) throwBadParameter("cellSize", "of Python type " + pyTypeName(cellSize), "must be 3 numbers");
+  const Vec3 s = v();
+  for (int k = 0; k < 3; ++k) requirePositive("cellSize[" + std::to_string(k) + "]", s[k]);
+  return s.asDiagonal();
+}
+
 Mat3 cellFromArgs(bp::object hSize, bp::object cellSize) {
   const bool hasH = !hSize.is_none(), hasS = !cellSize.is_none();
   if (hasH == hasS)
     throwBadParameter("hSize/cellSize", hasH ? "both given" : "neither given",
                       "give exactly one: hSize (3x3 cell matrix, columns = cell vectors) or cellSize "
                       "(3 edge lengths of an orthorhombic cell)");
-  if (hasH) {
-    bp::extract<Mat3> m(hSize);
-    if (!m.check()) throwBadParameter("hSize", "of Python type " + std::string(Py_TYPE(hSize.ptr())->tp_name), "must be a 3x3 matrix");
-    return m();
-  }
-  bp::extract<Vec3> v(cellSize);
-  if (!v.check()) throwBadParameter("cellSize", "of Python type " + std::string(Py_TYPE(cellSize.ptr())->tp_name), "must be 3 numbers");
-  const Vec3 s = v();
-  for (int k = 0; k < 3; ++k) requirePositive("cellSize[" + std::to_string(k) + "]", s[k]);
-  return s.asDiagonal();
+  return hasH ? hSizeFrom(hSize) : cellSizeFrom(cellSize);
 }
 
-std::vector<Index> offsetsFrom(bp::object o) {
+std::vector<Index> offsetsFrom(bp::object o, const std::string& name = "fiberOffsets") {
+  if (!isSequence(o)) throwBadType(name, o, "must be a sequence of integers");
   std::vector<Index> off;
   const Py_ssize_t n = bp::len(o);
   for (Py_ssize_t k = 0; k < n; ++k) {
     bp::object item = o[k];
     bp::extract<Index> e(item);
-    if (!e.check()) throwBadParameter("fiberOffsets", "with a non-integer entry at " + std::to_string(k), "entries must be integers");
+    if (!e.check() || PyUnicode_Check(item.ptr()))
+      throwBadParameter(name, "with a non-integer entry at " + std::to_string(k), "entries must be integers");
     const double asReal = bp::extract<double>(item.attr("__float__")());
     if (static_cast<double>(e()) != asReal)
-      throwBadParameter("fiberOffsets", "with a non-integer entry at " + std::to_string(k), "entries must be integers");
+      throwBadParameter(name, "with a non-integer entry at " + std::to_string(k), "entries must be integers");
     off.push_back(e());
   }
   return off;
@@ -63,17 +101,17 @@ NetPtr makeNetwork(bp::object pos, bp::object fiberOffsets, bp::object hSize, bp
   return std::make_shared<FiberNetwork>(PeriodicCell(h), toVec3List("pos", pos), offsetsFrom(fiberOffsets), p);
 }
 
-NetPtr makeRandom(bp::object nFibers, bp::object alpha, double density, bp::object seed, double D, double KS,
-                  double KB, double KI, double mass) {
+NetPtr makeRandom(bp::object nFibers, bp::object alpha, bp::object density, bp::object seed, double D, double KS,
+                  double KB, double KI, double mass, bool overlap) {
   auto integer = [](const char* name, bp::object o, Index minimum) -> Index {
-    bp::extract<Index> e(o);
-    if (PyBool_Check(o.ptr()) || !PyLong_Check(o.ptr()) || !e.check())
-      throwBadParameter(name, bp::extract<std::string>(bp::str(o))(), "must be an integer >= " + std::to_string(minimum));
-    if (e() < minimum) throwBadParameter(name, std::to_string(e()), "must be an integer >= " + std::to_string(minimum));
-    return e();
+    const std::string allowed = "must be an integer >= " + std::to_string(minimum);
+    const Index v = indexFrom(name, o, allowed);
+    if (v < minimum) throwBadParameter(name, std::to_string(v), allowed);
+    return v;
   };
   const Index nf = integer("nFibers", nFibers, 1), a = integer("alpha", alpha, 2), s = integer("seed", seed, 0);
-  return randomNetwork(nf, a, density, static_cast<std::uint64_t>(s), makeParams(D, KS, KB, KI, mass));
+  return randomNetwork(nf, a, realFrom("density", density), static_cast<std::uint64_t>(s),
+                       makeParams(D, KS, KB, KI, mass), overlap);
 }
 
 // --- attributes ------------------------------------------------------------------------
@@ -96,16 +134,14 @@ np::ndarray getOffsets(const FiberNetwork& n) {
 }
 
 bp::object getCellSize(const FiberNetwork& n) { return toPython(n.cell().size()); }
-void setCellSize(FiberNetwork& n, const Vec3& s) {
-  for (int k = 0; k < 3; ++k) requirePositive("cellSize[" + std::to_string(k) + "]", s[k]);
-  n.deformCell(s.asDiagonal(), AffineMode::None);
-}
+void setCellSize(FiberNetwork& n, bp::object s) { n.deformCell(cellSizeFrom(s), AffineMode::None); }
 bp::object getHSize(const FiberNetwork& n) { return toPython(n.cell().hSize()); }
-void setHSize(FiberNetwork& n, const Mat3& h) { n.deformCell(h, AffineMode::None); }
+void setHSize(FiberNetwork& n, bp::object h) { n.deformCell(hSizeFrom(h), AffineMode::None); }
 
 #define PARAM_ACCESSORS(NAME, CHECK)                          \
   double get##NAME(const FiberNetwork& n) { return n.params().NAME; } \
-  void set##NAME(FiberNetwork& n, double v) {                   \
+  void set##NAME(FiberNetwork& n, bp::object o) {              \
+    const double v = realFrom(#NAME, o);                        \
     CHECK(#NAME, v);                                            \
     FiberParams p = n.params();                                 \
     p.NAME = v;                                                 \
@@ -170,7 +206,8 @@ void scaleCell(FiberNetwork& n, double factor, const std::string& mode) {
 }
 
 bp::dict contacts(FiberNetwork& n, bp::object effectiveDiameter) {
-  const double dEff = effectiveDiameter.is_none() ? 0.996 * n.params().D : bp::extract<double>(effectiveDiameter)();
+  const double dEff =
+      effectiveDiameter.is_none() ? 0.996 * n.params().D : realFrom("effectiveDiameter", effectiveDiameter);
   const ContactStats s = countContacts(n, dEff);
   bp::dict d;
   d["numContacts"] = s.numContacts;
@@ -207,6 +244,13 @@ bp::object fiberCentre(const FiberNetwork& n, Index f) {
   return toPython(n.fiberCentre(f));
 }
 
+Index fiberOf(const FiberNetwork& n, bp::object node) {
+  const std::string allowed = "must be an integer in [0, " + std::to_string(n.numNodes()) + ")";
+  const Index i = indexFrom("node", node, allowed);
+  if (i < 0 || i >= n.numNodes()) throwBadParameter("node", std::to_string(i), allowed);
+  return n.fiberOf(i);
+}
+
 NetPtr copyNetwork(const FiberNetwork& n) {
   auto c = std::make_shared<FiberNetwork>(n.cell(), n.pos, n.fiberOffsets(), n.params());
   c->vel = n.vel;
@@ -219,18 +263,19 @@ bp::list getFixed(const FiberNetwork& n) {
   for (Index i : n.fixedNodes()) l.append(i);
   return l;
 }
-void setFixed(FiberNetwork& n, bp::object nodes) { n.setFixedNodes(offsetsFrom(nodes)); }
+void setFixed(FiberNetwork& n, bp::object nodes) { n.setFixedNodes(offsetsFrom(nodes, "fixedNodes")); }
 bp::list getExternal(const FiberNetwork& n) {
   bp::list l;
   for (const auto& [i, f] : n.externalForces()) l.append(bp::make_tuple(i, toPython(f)));
   return l;
 }
 void setExternal(FiberNetwork& n, bp::object items) {
+  if (!isSequence(items)) throwBadType("externalForces", items, "must be a list of (node index, 3 numbers)");
   std::vector<std::pair<Index, Vec3>> v;
   const Py_ssize_t m = bp::len(items);
   for (Py_ssize_t k = 0; k < m; ++k) {
     bp::object it = items[k];
-    if (bp::len(it) != 2) throwBadParameter("externalForces", "with entry " + std::to_string(k), "entries must be (node, force vector)");
+    if (!isSequence(it) || bp::len(it) != 2) throwBadParameter("externalForces", "with entry " + std::to_string(k), "entries must be (node, force vector)");
     bp::extract<Index> node(it[0]);
     bp::extract<Vec3> f(it[1]);
     if (!node.check() || !f.check())
@@ -273,10 +318,12 @@ void exportNetwork() {
            "cellSize (3 edge lengths of an orthorhombic cell).")
       .def("random", &makeRandom,
            (arg("nFibers"), arg("alpha"), arg("density"), arg("seed") = 0, arg("D") = 1.0, arg("KS") = 1.0,
-            arg("KB") = 1.0, arg("KI") = 1.0, arg("mass") = 1.0),
-           "FiberNetwork.random(nFibers, alpha, density, seed=0, D=1, KS=1, KB=1, KI=1, mass=1)\n"
+            arg("KB") = 1.0, arg("KI") = 1.0, arg("mass") = 1.0, arg("overlap") = true),
+           "FiberNetwork.random(nFibers, alpha, density, seed=0, D=1, KS=1, KB=1, KI=1, mass=1, overlap=True)\n"
            "nFibers straight fibers of alpha nodes (spacing D), uniform random centres and isotropic\n"
            "directions, in a cube sized so that rho = pi D^3 (3 alpha - 1)/12 nFibers / V = density.\n"
+           "overlap=False: random sequential addition, a fiber is redrawn while any node is closer\n"
+           "than D to a placed node (free-fiber start, E = 0; ValueError if no place is found).\n"
            "The same seed gives the same network on every machine.")
       .staticmethod("random")
       .add_property("pos", &getPos, &setPos,
@@ -341,7 +388,7 @@ void exportNetwork() {
       .def("updateNeighbors", &FiberNetwork::updateNeighbors, (arg("force") = false),
            "updateNeighbors(force=False): rebuild the Verlet list if stale (or always).")
       .def("fiberCentre", &fiberCentre, (arg("fiber")), "fiberCentre(fiber) -> Vector3 centre of mass (unwrapped).")
-      .def("fiberOf", &FiberNetwork::fiberOf, (arg("node")), "fiberOf(node) -> index of the fiber owning node.")
+      .def("fiberOf", &fiberOf, (arg("node")), "fiberOf(node) -> index of the fiber owning node.")
       .def("copy", &copyNetwork, "copy() -> an independent FiberNetwork with the same nodes, velocities, cell and parameters.")
       .def("memoryBytes", &memoryBytes, "memoryBytes() -> bytes held by node arrays, topology and neighbour list.");
 }
