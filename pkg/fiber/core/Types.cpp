@@ -6,10 +6,14 @@
 namespace yadefiber {
 
 std::string formatReal(Real v) {
-  std::ostringstream o;
-  o.precision(17);
-  o << v;
-  return o.str();
+  // shortest of 15 or 17 significant digits that reads back as v (1.9, not 1.8999999999999999)
+  for (int digits : {15, 17}) {
+    std::ostringstream o;
+    o.precision(digits);
+    o << v;
+    if (digits == 17 || std::stod(o.str()) == v || !std::isfinite(v)) return o.str();
+  }
+  return {};
 }
 
 void throwBadParameter(const std::string& name, const std::string& value,

@@ -3,6 +3,8 @@
 #include "../../core/QuenchedVerletIntegrator.hpp"
 #include "Converters.hpp"
 
+#include <cmath>
+
 namespace yadefiber {
 namespace py {
 
@@ -15,10 +17,51 @@ ResidualNorm normFrom(const std::string& s) {
   throwBadParameter("residualNorm", "'" + s + "'", "must be 'max' or 'rms'");
 }
 
+/// A real number from Python (int, float, numpy scalar; not str or bool), else TypeError
+/// naming the parameter.
+double realFrom(const std::string& name, bp::object o) {
+  bp::extract<double> e(o);
+  if (PyBool_Check(o.ptr()) || PyUnicode_Check(o.ptr()) || !PyNumber_Check(o.ptr()) || !e.check()) {
+    PyErr_SetString(PyExc_TypeError,
+                    ("invalid " + name + " of Python type " + Py_TYPE(o.ptr())->tp_name + ": must be a number").c_str());
+    throw bp::error_already_set();
+  }
+  return e();
+}
+
+/// An integer >= 0 from Python (int or numpy integer; not bool or float), else ValueError.
+Index countFrom(const std::string& name, bp::object o) {
+  Index v = -1;
+  if (!PyBool_Check(o.ptr()) && PyIndex_Check(o.ptr())) {
+    bp::object i(bp::handle<>(PyNumber_Index(o.ptr())));
+    int overflow = 0;
+    const long long x = PyLong_AsLongLongAndOverflow(i.ptr(), &overflow);
+    if (!overflow) v = static_cast<Index>(x);
+  }
+  if (v < 0)
+    throwBadParameter(name, bp::extract<std::string>(bp::str(o))() + " (of Python type " + Py_TYPE(o.ptr())->tp_name + ")",
+                      "must be an integer >= 0");
+  return v;
+}
+
+void requireFInc(const std::string& name, Real v) {
+  if (!(std::isfinite(v) && v >= 1)) throwBadParameter(name, formatReal(v), "must be finite and >= 1");
+}
+void requireOpenUnit(const std::string& name, Real v) {
+  if (!(v > 0 && v < 1)) throwBadParameter(name, formatReal(v), "must be in (0, 1)");
+}
+void requireUnit(const std::string& name, Real v) {
+  if (!(v >= 0 && v <= 1)) throwBadParameter(name, formatReal(v), "must be in [0, 1]");
+}
+void requireHalfOpenUnit(const std::string& name, Real v) {
+  if (!(v > 0 && v <= 1)) throwBadParameter(name, formatReal(v), "must be in (0, 1]");
+}
+
 // A checked attribute: the setter validates before storing, so a bad value never reaches run().
 #define CHECKED(CLASS, NAME, CHECK)                                           \
   double get_##CLASS##_##NAME(const CLASS& o) { return o.NAME; }             \
-  void set_##CLASS##_##NAME(CLASS& o, double v) {                             \
+  void set_##CLASS##_##NAME(CLASS& o, bp::object obj) {                       \
+    const double v = realFrom(#NAME, obj);                                    \
     CHECK(#NAME, v);                                                          \
     o.NAME = v;                                                               \
   }
@@ -31,13 +74,17 @@ CHECKED(FireIntegrator, dtMaxRatio, requirePositive)
 CHECKED(FireIntegrator, dtMinRatio, requirePositive)
 CHECKED(FireIntegrator, dmax, requirePositive)
 CHECKED(FireIntegrator, tolerance, requirePositive)
+CHECKED(FireIntegrator, fInc, requireFInc)
+CHECKED(FireIntegrator, fDec, requireOpenUnit)
+CHECKED(FireIntegrator, alphaStart, requireUnit)
+CHECKED(FireIntegrator, fAlpha, requireHalfOpenUnit)
 #undef CHECKED
+Index getNDelay(const FireIntegrator& o) { return o.nDelay; }
+void setNDelay(FireIntegrator& o, bp::object v) { o.nDelay = countFrom("nDelay", v); }
 
 template <class T>
 RelaxResult runChecked(const T& integ, FiberNetwork& net, bp::object maxSteps) {
-  bp::extract<Index> e(maxSteps);
-  if (PyBool_Check(maxSteps.ptr()) || !PyLong_Check(maxSteps.ptr()) || !e.check() || e() < 0)
-    throwBadParameter("maxSteps", bp::extract<std::string>(bp::str(maxSteps))(), "must be an integer >= 0");
+  const Index steps = countFrom("maxSteps", maxSteps);
   RelaxResult r;
   {
     // release the GIL: other Python threads (YADE's GUI) keep running during a long relaxation
@@ -45,7 +92,7 @@ RelaxResult runChecked(const T& integ, FiberNetwork& net, bp::object maxSteps) {
       PyThreadState* s = PyEval_SaveThread();
       ~NoGil() { PyEval_RestoreThread(s); }
     } noGil;
-    r = integ.run(net, e());
+    r = integ.run(net, steps);
   }
   return r;
 }
@@ -107,11 +154,12 @@ void exportIntegrators() {
                     "dt_max / dt0 (> 0; default 2.5).")
       .add_property("dtMinRatio", &get_FireIntegrator_dtMinRatio, &set_FireIntegrator_dtMinRatio,
                     "dt_min / dt0 (> 0; default 0.02).")
-      .def_readwrite("nDelay", &FireIntegrator::nDelay, "N_delay (default 20).")
-      .def_readwrite("fInc", &FireIntegrator::fInc, "dt growth factor (default 1.1).")
-      .def_readwrite("fDec", &FireIntegrator::fDec, "dt reduction factor (default 0.5).")
-      .def_readwrite("alphaStart", &FireIntegrator::alphaStart, "initial mixing alpha (default 0.25).")
-      .def_readwrite("fAlpha", &FireIntegrator::fAlpha, "alpha decay factor (default 0.99).")
+      .add_property("nDelay", &getNDelay, &setNDelay, "N_delay (default 20).")
+      .add_property("fInc", &get_FireIntegrator_fInc, &set_FireIntegrator_fInc, "dt growth factor (default 1.1).")
+      .add_property("fDec", &get_FireIntegrator_fDec, &set_FireIntegrator_fDec, "dt reduction factor (default 0.5).")
+      .add_property("alphaStart", &get_FireIntegrator_alphaStart, &set_FireIntegrator_alphaStart,
+                    "initial mixing alpha (default 0.25).")
+      .add_property("fAlpha", &get_FireIntegrator_fAlpha, &set_FireIntegrator_fAlpha, "alpha decay factor (default 0.99).")
       .def_readwrite("initialDelay", &FireIntegrator::initialDelay, "No dt reduction in the first nDelay steps (default True).")
       .add_property("dmax", &get_FireIntegrator_dmax, &set_FireIntegrator_dmax,
                     "Largest node displacement per step, in units of D (> 0; default 0.1).")
