@@ -33,7 +33,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
   const auto t0 = std::chrono::steady_clock::now();
   const Real dt0 = initialTimeStep(net), dtMax = dtMaxRatio * dt0, dtMin = dtMinRatio * dt0;
   const Real invM = 1.0 / net.params().mass;
-  const Real D = net.params().D, stepCap = dmax * D;
+  const Real D = net.params().D, stepCap = dmax * D, jump2 = 0.25 * D * D;  // jump limit (D/2)^2
   const Index n = net.numNodes();
   Vec3* x = net.pos.data();
   Vec3* v = net.vel.data();
@@ -50,6 +50,10 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
 
   Real h = dt0, alpha = alphaStart;
   Index nPos = 0;
+  // velocities before this step's uphill back-off (allocated on the first one), so that a
+  // failing step can restore the positions it started from
+  std::vector<Vec3> vBack;
+  Real hBack = 0;
   // block sums of (F.v, |F|^2) then (|v|^2, max|v|^2), added in block order (deterministic)
   auto reduce2 = [&](auto&& term, Real& s0, Real& s1, bool secondIsMax) {
 #pragma omp parallel for schedule(static)
@@ -73,6 +77,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
 
   while (!res.converged && res.steps < maxSteps) {
     const Index step = res.steps;
+    bool backedOff = false;
     Real P, F2;
     reduce2([&](Index i, Real& a, Real& b) { a = F[i].dot(v[i]); b = F[i].squaredNorm(); }, P, F2, false);
     if (P > 0) {
@@ -89,8 +94,12 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
         if (h * fDec >= dtMin) h *= fDec;
         alpha = alphaStart;
       }
+      if (vBack.empty()) vBack.resize(n);
+      backedOff = true;
+      hBack = h;
 #pragma omp parallel for schedule(static)
       for (Index i = 0; i < n; ++i) {
+        vBack[i] = v[i];
         x[i] -= 0.5 * h * v[i];
         v[i].setZero();
       }
@@ -109,21 +118,33 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
     const Real vmax = std::sqrt(vmax2) * (1 - alpha) + alpha * vn;  // bound on |v_i| after mixing
     Real hx = h;
     if (vmax * hx > stepCap) hx = stepCap / vmax;
+    // a drift must be finite and shorter than D/2 (only reachable with dmax > 0.5)
+    const auto driftOk = [jump2](const Vec3& d) { return d.squaredNorm() <= jump2; };  // false for NaN
     Index bad = std::numeric_limits<Index>::max();
 #pragma omp parallel for schedule(static) reduction(min : bad)
     for (Index i = 0; i < n; ++i) {
       v[i] = (1 - alpha) * v[i] + mixF * F[i];
       const Vec3 d = hx * v[i];
-      if (!d.allFinite()) bad = std::min(bad, i);
+      if (!driftOk(d)) bad = std::min(bad, i);
       else x[i] += d;
     }
     if (bad != std::numeric_limits<Index>::max()) {
       // undo the partial drift so the last good positions remain (to round-off)
+      const Vec3 dBad = hx * v[bad];
 #pragma omp parallel for schedule(static)
       for (Index i = 0; i < n; ++i) {
         const Vec3 d = hx * v[i];
-        if (d.allFinite()) x[i] -= d;
+        if (driftOk(d)) x[i] -= d;
+        if (backedOff) x[i] += 0.5 * hBack * vBack[i];
         v[i].setZero();
+      }
+      if (dBad.allFinite())
+        throwInstability(net, step, bad, "would move " + formatReal(dBad.norm() / D) + " D in one time step (limit 0.5 D)", h);
+      // overflowing global norms poison every velocity: name the node with the largest force
+      if (!(std::isfinite(F2) && std::isfinite(v2))) {
+        Real fmax = -1;
+        for (Index i = 0; i < n; ++i)
+          if (F[i].lpNorm<Eigen::Infinity>() > fmax) fmax = F[(bad = i)].lpNorm<Eigen::Infinity>();
       }
       throwInstability(net, step, bad, "has a non-finite velocity", h);
     }

@@ -43,7 +43,11 @@ void throwInstability(const FiberNetwork& net, Index step, Index node, const std
   o << "instability at step " << step << ": node " << node << " (fiber " << net.fiberOf(node) << ") " << what
     << ". Likely cause: the time step dt = " << dt << " is too large for the stiffnesses (KS = " << p.KS
     << ", KB = " << p.KB << ", KI = " << p.KI << ", mass = " << p.mass
-    << "), or nodes overlap deeply; reduce dt or dtFactor. The network keeps the last good state.";
+    << "), or nodes overlap deeply; reduce dt or dtFactor.";
+  Real fext = 0;
+  for (const auto& ext : net.externalForces()) fext = std::max(fext, ext.second.stableNorm());
+  if (fext > 0) o << " Or the external forces are too large (largest |F| = " << fext << ").";
+  o << " The network keeps the last good state.";
   throw InstabilityError(o.str(), step, node);
 }
 

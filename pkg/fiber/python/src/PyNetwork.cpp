@@ -255,6 +255,8 @@ NetPtr copyNetwork(const FiberNetwork& n) {
   auto c = std::make_shared<FiberNetwork>(n.cell(), n.pos, n.fiberOffsets(), n.params());
   c->vel = n.vel;
   c->setSkin(n.skin());
+  c->setFixedNodes(n.fixedNodes());
+  c->setExternalForces(n.externalForces());
   return c;
 }
 
