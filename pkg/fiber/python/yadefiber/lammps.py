@@ -25,11 +25,13 @@ Restrictions and traps (details and measured errors in docs/LAMMPS.md):
   the bending force is too small by the factor sin(pi - theta)/1e-3 (at straight both are zero).
   Relaxed fibers are nearly straight, so this matters. ``angleStyle='table'`` writes a table whose
   force column is pre-multiplied by 1e-3/sin(theta) inside that range, which undoes the clamp up to
-  the table's interpolation error.
+  the table's interpolation error (measured: exact harmonic export off by 2.8 % of the largest
+  force on a FIRE-relaxed dense network; angle table with 180001 points: 1.7e-12).
 - ``pairStyle='python'`` needs LAMMPS built with the PYTHON package; it is exact but each pair
   goes through the Python interpreter (use it for checks). ``pairStyle='table'`` (default) is a
   ``linear`` table uniform in r^2 from ``tableInner`` to D; a pair closer than ``tableInner``
-  stops LAMMPS with "Pair distance < table inner cutoff".
+  stops LAMMPS with "Pair distance < table inner cutoff". Measured force error (max |dF| / max
+  |F| over r in 0.05..0.999 D): 1.3e-4 at 10001 points, 2.3e-7 at 200001 (default).
 - Two coincident nodes (r = 0) have a finite repulsion along +x in our model; in LAMMPS the force
   is undefined there.
 - The cell must be orthorhombic or upper triangular (LAMMPS's restricted triclinic: a along x,

@@ -1,0 +1,208 @@
+"""Speed and memory of yade-fiber's QuenchedVerletIntegrator against LAMMPS (and native YADE).
+
+    PYTHONPATH=build-h3/python /usr/bin/python3 bench/benchmark.py [--quick] [--alphas 20,50] [--json OUT]
+
+For each alpha and rho in (0.5, 1, 2) rho_c (rho_c = 4.6/alpha), N_F = 400 fibers from
+FiberNetwork.random(seed=1), relaxed briefly with FIRE (realistic overlaps), it prints:
+
+- ours: ns per node-step of QuenchedVerletIntegrator.run(net, steps) (forces, integration and
+  neighbour-list upkeep amortised; wall time of the run call) with 1 and 2 threads;
+  memory per node: net.memoryBytes()/N and the growth of the process RSS across building,
+  relaxing and running the network, divided by N (includes Python/numpy temporaries);
+- LAMMPS on the exported network (yadefiber.lammps.export: pair_style table linear 200001,
+  bond/angle harmonic, fix nve = plain velocity Verlet with our dt): ns per atom-step from its
+  "Loop time" (excludes its setup), serial `lmp` and `mpirun -np 2 lmp`, and its reported
+  per-rank memory (summed over ranks) per atom;
+- ratios LAMMPS/ours (> 1: ours faster) at equal core counts;
+- YADE: validation/yade_native.py (another engineer's native-YADE model), if present, called as
+  `yade -jN -n -x validation/yade_native.py --input net.npz --time-steps K` for N = 1, 2, which
+  prints {"ns_per_body_step": ...}; else "YADE: not available".
+
+Then a linear-scaling row: ns per node-step at ~1e4 and ~1e6 nodes (1e6 only without --quick).
+This is a script that prints numbers, not a test. The machine is shared: the load average is
+printed with the results, read the numbers with it.
+"""
+import argparse
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path.insert(0, HERE)
+
+import yadefiber  # noqa: E402
+import yadefiber.lammps as ylmp  # noqa: E402
+from netio import writeNetworkNpz  # noqa: E402
+
+SOURCE = os.path.dirname(HERE)
+YADE_NATIVE = os.path.join(SOURCE, "validation", "yade_native.py")
+
+
+def rssBytes():
+    """Current resident set size of this process (bytes), from /proc/self/status."""
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) * 1024
+    return 0
+
+
+def timeOurs(net, steps, threads):
+    """ns per node-step of QuenchedVerletIntegrator on a copy of net with `threads` threads."""
+    yadefiber.setNumThreads(threads)
+    work = net.copy()
+    integ = yadefiber.QuenchedVerletIntegrator(tolerance=0.0)
+    integ.run(work, 10)                       # warm-up: neighbour list, caches, thread pool
+    t0 = time.perf_counter()
+    integ.run(work, steps)
+    wall = time.perf_counter() - t0
+    return 1e9 * wall / (steps * len(work.pos))
+
+
+def runLammps(net, workdir, steps, nprocs, tablePoints):
+    """(ns per atom-step from LAMMPS's loop time, memory bytes per atom summed over ranks)."""
+    ylmp.export(net, workdir, pairStyle="table", angleStyle="harmonic", tablePoints=tablePoints, steps=steps,
+                thermoEvery=steps, dumpForces=False)
+    cmd = ["lmp", "-in", "in.fiber", "-log", "log.lammps", "-screen", "none"]
+    if nprocs > 1:
+        cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", str(nprocs)] + cmd
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    r = subprocess.run(cmd, cwd=workdir, env=env, capture_output=True, text=True)
+    with open(os.path.join(workdir, "log.lammps")) as f:
+        log = f.read()
+    if r.returncode != 0:
+        raise RuntimeError("LAMMPS failed (%s):\n%s\n%s" % (" ".join(cmd), log[-2000:], r.stderr[-2000:]))
+    loop, procs, nsteps, atoms = ylmp.readLoopTime(log)
+    if atoms != len(net.pos):
+        raise RuntimeError("LAMMPS lost atoms: %d of %d" % (atoms, len(net.pos)))
+    mem = re.findall(r"Per MPI rank memory allocation \(min/avg/max\) = \S+ \| (\S+) \| \S+ Mbytes", log)
+    memPerAtom = float(mem[-1]) * 2 ** 20 * procs / atoms if mem else float("nan")
+    return 1e9 * loop / (nsteps * atoms), memPerAtom
+
+
+def runYade(net, workdir, steps, threads):
+    """ns per body-step from validation/yade_native.py, or None (with the reason) if it fails."""
+    npz = writeNetworkNpz(net, os.path.join(workdir, "net.npz"))
+    cmd = ["yade", "-j%d" % threads, "-n", "-x", YADE_NATIVE, "--input", npz, "--time-steps", str(steps)]
+    try:
+        r = subprocess.run(cmd, cwd=workdir, capture_output=True, text=True, timeout=600)
+    except subprocess.TimeoutExpired:
+        return None, "timeout"
+    for line in reversed(r.stdout.splitlines()):
+        if line.startswith("{"):
+            try:
+                return float(json.loads(line)["ns_per_body_step"]), ""
+            except (ValueError, KeyError):
+                break
+    return None, "no JSON line (rc %d): %s" % (r.returncode, (r.stderr or r.stdout)[-300:].strip())
+
+
+def buildNetwork(nFibers, alpha, rho, fireSteps, seed=1):
+    net = yadefiber.FiberNetwork.random(nFibers, alpha, rho, seed=seed)
+    res = yadefiber.FireIntegrator().run(net, fireSteps)
+    net.vel[:] = 0.0                          # timed runs start from rest
+    return net, res.residual
+
+
+def fmt(x, spec="%.0f"):
+    return "-" if x is None or x != x else spec % x
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true", help="small networks and few steps (seconds)")
+    ap.add_argument("--alphas", default="20,50", help="comma-separated aspect ratios (default 20,50)")
+    ap.add_argument("--json", metavar="OUT", help="also write all figures to this JSON file")
+    ap.add_argument("--steps", type=int, help="timed steps (default 2000, quick 200)")
+    ap.add_argument("--yade-steps", type=int, help="timed YADE steps (default 100, quick 20)")
+    ap.add_argument("--no-lammps", action="store_true", help="skip LAMMPS")
+    ap.add_argument("--no-yade", action="store_true", help="skip native YADE")
+    ap.add_argument("--table-points", type=int, default=200001, help="LAMMPS Hertz table size")
+    args = ap.parse_args(argv)
+    alphas = [int(a) for a in args.alphas.split(",")]
+    nFibers = 40 if args.quick else 400
+    steps = args.steps or (200 if args.quick else 2000)
+    yadeSteps = args.yade_steps or (20 if args.quick else 100)
+    fireSteps = 200
+    haveLammps = shutil.which("lmp") is not None and not args.no_lammps
+    haveMpi = shutil.which("mpirun") is not None
+    haveYade = os.path.exists(YADE_NATIVE) and shutil.which("yade") is not None and not args.no_yade
+    tmp = tempfile.mkdtemp(prefix="fiberbench")
+    out = {"quick": args.quick, "steps": steps, "nFibers": nFibers, "loadavg_start": os.getloadavg(),
+           "version": yadefiber.__version__, "rows": [], "scaling": []}
+    print("yade-fiber %s benchmark: N_F=%d, %d timed steps, FIRE %d steps first; load average %.2f %.2f %.2f"
+          % ((yadefiber.__version__, nFibers, steps, fireSteps) + os.getloadavg()))
+    if not haveYade:
+        print("YADE: not available (%s)" % ("--no-yade" if args.no_yade else "no " + YADE_NATIVE))
+    head = ("alpha rho/rc     N | ours ns/node-step 1t   2t | B/node net  RSS | LAMMPS ns/atom-step 1p   2p "
+            "| B/atom | LAMMPS/ours 1   2 | YADE ns/body-step j1   j2")
+    print(head)
+    for alpha in alphas:
+        for factor in (0.5, 1.0, 2.0):
+            rho = factor * 4.6 / alpha
+            rss0 = rssBytes()
+            net, residual = buildNetwork(nFibers, alpha, rho, fireSteps)
+            n = len(net.pos)
+            row = {"alpha": alpha, "rho_over_rhoc": factor, "rho": rho, "N": n, "fireResidual": residual,
+                   "contactsPerNode": None}
+            row["ours_ns"] = {t: timeOurs(net, steps, t) for t in (1, 2)}
+            row["memoryBytes_per_node"] = net.memoryBytes() / n
+            row["rssGrowth_per_node"] = (rssBytes() - rss0) / n
+            row["lammps_ns"], row["lammps_mem_per_atom"] = {}, {}
+            if haveLammps:
+                for p in ((1, 2) if haveMpi else (1,)):
+                    d = os.path.join(tmp, "lmp_a%d_r%g_p%d" % (alpha, factor, p))
+                    row["lammps_ns"][p], row["lammps_mem_per_atom"][p] = runLammps(net, d, steps, p, args.table_points)
+            row["yade_ns"] = {}
+            if haveYade:
+                for j in (1, 2):
+                    ns, why = runYade(net, tmp, yadeSteps, j)
+                    row["yade_ns"][j] = ns
+                    if ns is None:
+                        row.setdefault("yade_error", {})[j] = why
+            ratio = {k: row["lammps_ns"][k] / row["ours_ns"][k] for k in row["lammps_ns"]}
+            row["ratio_lammps_over_ours"] = ratio
+            out["rows"].append(row)
+            print("%5d %6.2f %6d | %20s %4s | %10s %4s | %22s %4s | %6s | %13s %3s | %20s %4s"
+                  % (alpha, factor, n, fmt(row["ours_ns"][1]), fmt(row["ours_ns"][2]),
+                     fmt(row["memoryBytes_per_node"]), fmt(row["rssGrowth_per_node"]),
+                     fmt(row["lammps_ns"].get(1)), fmt(row["lammps_ns"].get(2)),
+                     fmt(row["lammps_mem_per_atom"].get(1)),
+                     fmt(ratio.get(1), "%.2f"), fmt(ratio.get(2), "%.2f"),
+                     fmt(row["yade_ns"].get(1)), fmt(row["yade_ns"].get(2))), flush=True)
+            for j, why in row.get("yade_error", {}).items():
+                print("   YADE -j%d failed: %s" % (j, why))
+            del net
+
+    # linear scaling: same alpha (20), rho = rho_c/2, ~1e4 and ~1e6 nodes (few FIRE steps: FIRE on
+    # 1e6 nodes is the expensive part of this row)
+    sizes = [(500, 200)] + ([] if args.quick else [(50000, 20)])
+    print("linear scaling (alpha=20, rho=rho_c/2, FIRE 40 steps first):")
+    print("      N | ours ns/node-step 1t   2t | steps | B/node")
+    for nf, nsteps in sizes:
+        net, _ = buildNetwork(nf, 20, 0.5 * 4.6 / 20, 40)
+        nsteps = nsteps if not args.quick else 50
+        rec = {"N": len(net.pos), "steps": nsteps, "ours_ns": {t: timeOurs(net, nsteps, t) for t in (1, 2)},
+               "memoryBytes_per_node": net.memoryBytes() / len(net.pos)}
+        out["scaling"].append(rec)
+        print("%7d | %20s %4s | %5d | %6.0f" % (rec["N"], fmt(rec["ours_ns"][1]), fmt(rec["ours_ns"][2]), nsteps,
+                                               rec["memoryBytes_per_node"]), flush=True)
+        del net
+    out["loadavg_end"] = os.getloadavg()
+    print("load average at the end: %.2f %.2f %.2f" % os.getloadavg())
+    shutil.rmtree(tmp, ignore_errors=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump(out, f, indent=1, default=str)
+    return out
+
+
+if __name__ == "__main__":
+    main()
