@@ -12,7 +12,7 @@ class FireIntegrator {
  public:
   Real dtFactor = 0.16;  ///< initial dt0 = defaultTimeStep(params, dtFactor) unless dt > 0
   Real dt = 0;           ///< explicit initial time step; 0 = from dtFactor
-  Real dtMaxRatio = 2.5;  ///< dt_max = dtMaxRatio dt0
+  Real dtMaxRatio = 1.1;  ///< dt_max = dtMaxRatio dt0; dt0 is 80 % of the Verlet limit of the bending stencil, so dt_max must stay close to it
   Real dtMinRatio = 0.02; ///< dt_min = dtMinRatio dt0
   Index nDelay = 20;     ///< steps with P > 0 before dt may grow (N_delay)
   Real fInc = 1.1, fDec = 0.5, alphaStart = 0.25, fAlpha = 0.99;

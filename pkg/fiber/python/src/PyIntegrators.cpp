@@ -151,7 +151,8 @@ void exportIntegrators() {
                     "Initial dt0 = sqrt(dtFactor m D^2/K_eff) (> 0; default 0.16).")
       .add_property("dt", &get_FireIntegrator_dt, &set_FireIntegrator_dt, "Explicit initial time step (>= 0); 0 = from dtFactor.")
       .add_property("dtMaxRatio", &get_FireIntegrator_dtMaxRatio, &set_FireIntegrator_dtMaxRatio,
-                    "dt_max / dt0 (> 0; default 2.5).")
+                    "dt_max / dt0 (> 0; default 1.1: dt0 is already 80 % of the stability limit of the bending\n"
+                    "stencil, larger values make FIRE oscillate and back off).")
       .add_property("dtMinRatio", &get_FireIntegrator_dtMinRatio, &set_FireIntegrator_dtMinRatio,
                     "dt_min / dt0 (> 0; default 0.02).")
       .add_property("nDelay", &getNDelay, &setNDelay, "N_delay (default 20).")
