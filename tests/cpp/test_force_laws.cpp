@@ -330,3 +330,47 @@ TEST(ForceEngine, SumOfForcesIsZero) {
     EXPECT_LT(sum.norm(), 1e-13 * sumAbs) << "sum " << sum.transpose();
   }
 }
+
+// The bending cases of the law test, evaluated through the force engine (3-node fibers).
+struct TripleRow {
+  const char* name;
+  Real theta;
+  Real KI;  // 0 where the end nodes nearly coincide (the Hertz term has a cusp at r = 0)
+};
+
+TEST(ForceEngine, TripleForcesAreMinusGradientAtHardAngles) {
+  const TripleRow rows[] = {{"theta = pi exactly", M_PI, 1.0},
+                            {"theta = pi - 1e-6", M_PI - 1e-6, 1.0},
+                            {"theta = 0.5 (ends overlap)", 0.5, 1.0},
+                            {"theta = 1e-3 (folded)", 1e-3, 0.0}};
+  for (const auto& row : rows) {
+    SCOPED_TRACE(row.name);
+    FiberParams p;
+    p.KS = 2;
+    p.KB = 1.5;
+    p.KI = row.KI;
+    // straight row along x so that it is exactly straight; the others in generic orientation
+    const bool exact = row.theta == M_PI;
+    const Vec3 e1 = exact ? Vec3(Vec3::UnitX()) : genericDir();
+    const Vec3 e2 = e1.cross(Vec3(0.1, 0.2, 0.9)).normalized();
+    const Vec3 c(2, 3, 4);
+    const Vec3 x2 = exact ? Vec3(c - e1) : Vec3(c + 1.05 * (std::cos(row.theta) * e1 + std::sin(row.theta) * e2));
+    FiberNetwork net = makeNetwork(6.0, {{c + 0.95 * e1, c, x2}}, p);
+    if (exact) {
+      net.pos[0] = c + e1;
+      net.pos[2] = c - e1;
+      net.computeForces();
+      for (const auto& f : net.force) EXPECT_LT(f.norm(), 1e-14);
+      // FD of the total energy is ~0 too
+      for (Index i = 0; i < 3; ++i) {
+        const Vec3 x0 = net.pos[i];
+        auto E = [&](const Vec3& x) { net.pos[i] = x; Energies e; net.computeForces(&e); return e.total(); };
+        EXPECT_LT(gradient(E, x0, 1e-3).norm(), 1e-9);
+        net.pos[i] = x0;
+      }
+      continue;
+    }
+    const Real h = std::min<Real>(1e-4, 1e-2 * row.theta);
+    EXPECT_LT(networkForceError(net, h), 1e-6);
+  }
+}
