@@ -19,9 +19,8 @@ import os
 import sys
 import time
 
-sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "build", "python"))  # dev tree
-import yadefiber  # noqa: E402
-from yadefiber import compress as C  # noqa: E402
+import yadefiber
+from yadefiber import compress as C
 
 DEFAULTS = dict(alpha=20, fibers=400, seed=1, rho0=0.12, rho1=0.4, increment=0.06, relax="fire", tol=1e-5,
                 steps=60000, KS=1.0, KB=1.0, KI=1.0, effectiveDiameter=0.996, out="out/compress")

@@ -235,11 +235,16 @@ class FiberIsoCompressor:
                     lo = pt
                 else:
                     hi = pt
+                if lo and hi and abs(hi[0] - lo[0]) < 1e-4:
+                    lo = hi = None  # bracket collapsed on unrelaxed states: bracket again
                 if lo and hi and lo[1] > math.log(1e-290):
                     # secant in log-log between the bracketing states
                     s = (hi[1] - lo[1]) / (hi[0] - lo[0]) if hi[0] != lo[0] else 0
                     ln = lo[0] + (math.log(target) - lo[1]) / s if s > 0 else 0.5 * (lo[0] + hi[0])
-                    ln = min(max(ln, min(lo[0], hi[0])), max(lo[0], hi[0]))
+                    # stay inside the bracket, away from its ends (a secant landing on an end
+                    # would not move, relaxation history makes P(rho) slightly path dependent)
+                    a, b = min(lo[0], hi[0]), max(lo[0], hi[0])
+                    ln = min(max(ln, a + 0.1 * (b - a)), b - 0.1 * (b - a))
                     nxt = math.exp(ln)
                 else:
                     nxt = rho * (1 + increment) if P < target else rho / (1 + increment)

@@ -1,0 +1,16 @@
+#!/bin/bash
+# The whole test suite: dependencies, build, install, C++ unit tests (also under ASan+UBSan),
+# Python tests in /usr/bin/python3 and inside `yade -n -x`, and the installed-module check.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bash tools/deps.sh
+cmake -S . -B build -DCMAKE_BUILD_TYPE=Release
+cmake --build build -j"$(nproc)"
+cmake --install build
+cmake -S . -B build-asan -DFIBER_SANITIZE=ON -DCMAKE_BUILD_TYPE=Debug
+cmake --build build-asan -j"$(nproc)" --target fiber_tests
+echo "== C++ unit tests under AddressSanitizer + UndefinedBehaviorSanitizer"
+ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
+  ctest --test-dir build-asan --output-on-failure -L unit -j"$(nproc)"
+echo "== full suite"
+ctest --test-dir build --output-on-failure
