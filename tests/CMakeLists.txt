@@ -22,3 +22,12 @@ if(NOT FIBER_SANITIZE)
     WORKING_DIRECTORY ${CMAKE_BINARY_DIR})
   set_tests_properties(python3_tests yade_tests PROPERTIES ENVIRONMENT "${FIBER_TEST_ENV}" LABELS "python" TIMEOUT 900)
 endif()
+
+# after `cmake --install` (tools/test.sh): the installed module, found with no PYTHONPATH
+if(NOT FIBER_SANITIZE)
+  add_test(NAME installed_module_yade
+    COMMAND env -u PYTHONPATH ${YADE_EXECUTABLE} -n -x ${CMAKE_CURRENT_SOURCE_DIR}/install/check_installed.py)
+  add_test(NAME installed_module_python3
+    COMMAND env -u PYTHONPATH ${Python3_EXECUTABLE} ${CMAKE_CURRENT_SOURCE_DIR}/install/check_installed.py)
+  set_tests_properties(installed_module_yade installed_module_python3 PROPERTIES LABELS "install" TIMEOUT 120)
+endif()
