@@ -17,12 +17,12 @@ const char* engineName(Engine e) { return e == Engine::Fire ? "FIRE" : "Quenched
 
 RelaxResult relax(FiberNetwork& net, Engine engine, Real tolerance, Index maxSteps) {
   if (engine == Engine::Fire) {
-    // Not the defaults: dt0 (dtFactor 0.16) is 0.8 of the Verlet limit 0.5 sqrt(m D^2/K_B)
-    // of the bending stencil, so the default dt_max = 2.5 dt0 oscillates between unstable
-    // steps and restarts, and the default alphaStart = 0.25 over-damps; on the alpha = 50
-    // cantilever FIRE then reaches 13 % of the deflection in 1e5 steps. With dt_max = 1.2 dt0
-    // (below the limit) and alphaStart = 0.02 it converges in about 600 / 1300 / 6100 steps
-    // for alpha = 10 / 20 / 50 (measured).
+    // dt0 (dtFactor 0.16) is 0.8 of the Verlet limit 0.5 sqrt(m D^2/K_B) of the bending
+    // stencil, so dt_max must stay below 1.25 dt0 (we use 1.2; with the former default 2.5
+    // FIRE oscillated between unstable steps and restarts). alphaStart = 0.02 instead of 0.25:
+    // with 0.25 the mixing over-damps the slow bending mode and FIRE reached only 13 % of the
+    // alpha = 50 deflection in 1e5 steps (measured with dt_max = 1.2 dt0 as well). With these
+    // settings it converges in about 600 / 1300 / 6100 steps for alpha = 10 / 20 / 50.
     FireIntegrator fire;
     fire.dtMaxRatio = 1.2;
     fire.alphaStart = 0.02;
