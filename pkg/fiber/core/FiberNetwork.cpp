@@ -80,10 +80,10 @@ void FiberNetwork::deformCell(const Mat3& hNew, AffineMode mode) {
   const Mat3 F = hNew * cell_.invHSize();  // affine map x -> F x
   const Index nf = numFibers();
   if (mode == AffineMode::Nodes) {
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (numNodes() >= kParallelMinNodes)
     for (Index i = 0; i < numNodes(); ++i) pos[i] = F * pos[i];
   } else if (mode == AffineMode::FiberCentres) {
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (numNodes() >= kParallelMinNodes)
     for (Index f = 0; f < nf; ++f) {
       const Vec3 c = fiberCentre(f);
       const Vec3 shift = F * c - c;

@@ -115,7 +115,7 @@ class FiberNetwork {
 template <class F>
 Real deterministicSum(Index nBlocks, std::vector<Real>& scratch, F&& f) {
   if (static_cast<Index>(scratch.size()) < nBlocks) scratch.resize(nBlocks);
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (nBlocks > 1)
   for (Index b = 0; b < nBlocks; ++b) scratch[b] = f(b);
   Real s = 0;
   for (Index b = 0; b < nBlocks; ++b) s += scratch[b];

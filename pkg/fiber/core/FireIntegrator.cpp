@@ -27,7 +27,9 @@ Real FireIntegrator::initialTimeStep(const FiberNetwork& net) const {
   return dt > 0 ? dt : defaultTimeStep(net.params(), dtFactor);
 }
 
-RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
+void FireIntegrator::restart() { state_ = State{}; }
+
+RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
   const auto t0 = std::chrono::steady_clock::now();
@@ -42,21 +44,60 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
   std::vector<Real> scratch(3 * nBlocks);
   RelaxResult res;
 
+  // After every force evaluation, one pass gives what the next step needs: P = F.v and
+  // |F|^2 (block sums in block order: deterministic), max |F|^2 (the residual) and the first
+  // node with a non-finite force.
+  std::vector<Real> post(4 * nBlocks);
+  Real P = 0, F2 = 0, maxF2 = 0;
+  const Real scale = D / net.params().forceScaleK();
+  auto afterForces = [&](Index step, Real dtNow) {
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
+    for (Index b = 0; b < nBlocks; ++b) {
+      Real p = 0, f2 = 0, m2 = 0, badI = -1;
+      for (Index i = b * block; i < std::min(n, (b + 1) * block); ++i) {
+        const Real fi2 = F[i].squaredNorm();
+        if (badI < 0 && !F[i].allFinite()) badI = static_cast<Real>(i);
+        p += F[i].dot(v[i]);
+        f2 += fi2;
+        m2 = std::max(m2, fi2);
+      }
+      post[4 * b] = p;
+      post[4 * b + 1] = f2;
+      post[4 * b + 2] = m2;
+      post[4 * b + 3] = badI;
+    }
+    P = F2 = maxF2 = 0;
+    for (Index b = 0; b < nBlocks; ++b) {
+      if (post[4 * b + 3] >= 0)
+        throwInstability(net, step, static_cast<Index>(post[4 * b + 3]), "has a non-finite force", dtNow);
+      P += post[4 * b];
+      F2 += post[4 * b + 1];
+      maxF2 = std::max(maxF2, post[4 * b + 2]);
+    }
+    res.residual = residualNorm == ResidualNorm::Max ? std::sqrt(maxF2) * scale : std::sqrt(F2 / n) * scale;
+    res.converged = res.residual <= tolerance;
+  };
+
   net.requireFiniteState();
   net.computeForces();
-  if (Index bad = firstNonFiniteForce(net); bad >= 0) throwInstability(net, 0, bad, "has a non-finite force", dt0);
-  res.residual = forceResidual(net, residualNorm);
-  res.converged = res.residual <= tolerance;
+  afterForces(0, dt0);
 
-  Real h = dt0, alpha = alphaStart;
-  Index nPos = 0;
+  // FIRE state: carried over from the previous call on the same network (so that repeated
+  // short calls, e.g. from YADE's loop, behave as one long minimisation), fresh otherwise
+  if (state_.net != &net || state_.numNodes != n) restart();
+  if (state_.net == nullptr) {
+    state_ = State{&net, n, dt0, alphaStart, 0, 0};
+  }
+  Real& h = state_.dt;
+  Real& alpha = state_.alpha;
+  Index& nPos = state_.nPos;
   // velocities before this step's uphill back-off (allocated on the first one), so that a
   // failing step can restore the positions it started from
   std::vector<Vec3> vBack;
   Real hBack = 0;
   // block sums of (F.v, |F|^2) then (|v|^2, max|v|^2), added in block order (deterministic)
   auto reduce2 = [&](auto&& term, Real& s0, Real& s1, bool secondIsMax) {
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
     for (Index b = 0; b < nBlocks; ++b) {
       Real a0 = 0, a1 = 0;
       for (Index i = b * block; i < std::min(n, (b + 1) * block); ++i) {
@@ -78,8 +119,6 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
   while (!res.converged && res.steps < maxSteps) {
     const Index step = res.steps;
     bool backedOff = false;
-    Real P, F2;
-    reduce2([&](Index i, Real& a, Real& b) { a = F[i].dot(v[i]); b = F[i].squaredNorm(); }, P, F2, false);
     if (P > 0) {
       // downhill: after nDelay steps, accelerate and mix less
       if (++nPos > nDelay) {
@@ -90,14 +129,14 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
       // uphill: shrink dt (not during the initial delay), restart mixing, step back half a
       // step and stop (FIRE 2.0 correction)
       nPos = 0;
-      if (!(initialDelay && step < nDelay)) {
+      if (!(initialDelay && state_.steps < nDelay)) {
         if (h * fDec >= dtMin) h *= fDec;
         alpha = alphaStart;
       }
       if (vBack.empty()) vBack.resize(n);
       backedOff = true;
       hBack = h;
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
       for (Index i = 0; i < n; ++i) {
         vBack[i] = v[i];
         x[i] -= 0.5 * h * v[i];
@@ -121,7 +160,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
     // a drift must be finite and shorter than D/2 (only reachable with dmax > 0.5)
     const auto driftOk = [jump2](const Vec3& d) { return d.squaredNorm() <= jump2; };  // false for NaN
     Index bad = std::numeric_limits<Index>::max();
-#pragma omp parallel for schedule(static) reduction(min : bad)
+#pragma omp parallel for schedule(static) reduction(min : bad) if (n >= kParallelMinNodes)
     for (Index i = 0; i < n; ++i) {
       v[i] = (1 - alpha) * v[i] + mixF * F[i];
       const Vec3 d = hx * v[i];
@@ -131,7 +170,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
     if (bad != std::numeric_limits<Index>::max()) {
       // undo the partial drift so the last good positions remain (to round-off)
       const Vec3 dBad = hx * v[bad];
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
       for (Index i = 0; i < n; ++i) {
         const Vec3 d = hx * v[i];
         if (driftOk(d)) x[i] -= d;
@@ -150,10 +189,8 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) const {
     }
     net.computeForces();
     ++res.steps;
-    if (Index nb = firstNonFiniteForce(net); nb >= 0)
-      throwInstability(net, res.steps, nb, "has a non-finite force", h);
-    res.residual = forceResidual(net, residualNorm);
-    res.converged = res.residual <= tolerance;
+    ++state_.steps;
+    afterForces(res.steps, h);
   }
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;

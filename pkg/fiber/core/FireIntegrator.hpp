@@ -23,9 +23,22 @@ class FireIntegrator {
 
   void validate() const;
   Real initialTimeStep(const FiberNetwork& net) const;
-  /// Minimise for at most maxSteps steps, starting from the network's velocities (normally
-  /// zero). The FIRE state (dt, alpha, counters) starts afresh on every call.
-  RelaxResult run(FiberNetwork& net, Index maxSteps) const;
+  /// Minimise for at most maxSteps steps, starting from the network's velocities. The FIRE
+  /// state (dt, alpha, the P > 0 counter, steps since the start) carries over from the
+  /// previous call when it was on the same network, so repeated short calls continue one
+  /// minimisation; restart() (or another network) starts afresh.
+  RelaxResult run(FiberNetwork& net, Index maxSteps);
+  /// Forget the FIRE state: the next run() starts with dt0, alphaStart and the initial delay.
+  void restart();
+
+ private:
+  struct State {
+    const FiberNetwork* net = nullptr;
+    Index numNodes = 0;
+    Real dt = 0, alpha = 0;
+    Index nPos = 0, steps = 0;
+  };
+  State state_;
 };
 
 }  // namespace yadefiber

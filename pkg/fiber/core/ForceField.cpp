@@ -41,7 +41,7 @@ void evaluate(FiberNetwork& net, std::vector<Real>& acc) {
     }
   };
 
-#pragma omp parallel for schedule(dynamic, 4)
+#pragma omp parallel for schedule(dynamic, 4) if (net.numNodes() >= kParallelMinNodes)
   for (Index f = 0; f < nf; ++f) {
     const Index a = off[f], b = off[f + 1];
     Real eS = 0, eB = 0, eC = 0;

@@ -43,10 +43,31 @@ inline Real stretch(const Vec3& d, Real D, Real KS, Vec3& fj) {
 /// These stay finite for a folded triple (|fa| = K_B phi/|a|). An exactly straight triple
 /// (a x b = 0) has zero force; an exactly folded one (theta = 0) is a cusp of E, given zero
 /// force too.
+/// phi = atan2(y, x) for y >= 0. Nearly straight triples (0 <= y <= x/8, the common case in
+/// a relaxed network) take the Taylor series of atan(t), t = y/x, to t^19: its truncation error
+/// t^21/21 < 2^-63 t is below double round-off, and it costs a division and ten fused
+/// multiply-adds instead of a libm call (a third of the force evaluation otherwise).
+inline Real deflectionAngle(Real y, Real x) {
+  if (x > 0 && y <= 0.125 * x) {
+    const Real t = y / x, t2 = t * t;
+    Real p = -1.0 / 19;
+    p = p * t2 + 1.0 / 17;
+    p = p * t2 - 1.0 / 15;
+    p = p * t2 + 1.0 / 13;
+    p = p * t2 - 1.0 / 11;
+    p = p * t2 + 1.0 / 9;
+    p = p * t2 - 1.0 / 7;
+    p = p * t2 + 1.0 / 5;
+    p = p * t2 - 1.0 / 3;
+    return t + t * t2 * p;
+  }
+  return std::atan2(y, x);
+}
+
 inline Real bend(const Vec3& a, const Vec3& b, Real KB, Vec3& fa, Vec3& fb) {
   const Vec3 c = a.cross(b);
   const Real s = c.norm();
-  const Real phi = std::atan2(s, -a.dot(b));
+  const Real phi = deflectionAngle(s, -a.dot(b));
   if (!(s > 0)) {
     fa.setZero();
     fb.setZero();

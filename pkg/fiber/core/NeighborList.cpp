@@ -17,7 +17,7 @@ bool NeighborList::needsRebuild(const std::vector<Vec3>& pos, const PeriodicCell
   const Real lim2 = 0.25 * skin_ * skin_;
   const Index n = static_cast<Index>(pos.size());
   int stale = 0;
-#pragma omp parallel for schedule(static) reduction(| : stale)
+#pragma omp parallel for schedule(static) reduction(| : stale) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i) {
     // also catches NaN positions: !(x < lim) is true for NaN
     if (!((pos[i] - pos0_[i]).squaredNorm() <= lim2)) stale = 1;
@@ -56,7 +56,7 @@ void NeighborList::buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& 
   const Index n = static_cast<Index>(pos.size());
   offsets_.assign(n + 1, 0);
   std::vector<std::uint32_t> count(n, 0);
-#pragma omp parallel for schedule(dynamic, 64)
+#pragma omp parallel for schedule(dynamic, 64) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i) {
     std::uint32_t c = 0;
     for (Index j = 0; j < n; ++j) {
@@ -67,7 +67,7 @@ void NeighborList::buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& 
   }
   for (Index i = 0; i < n; ++i) offsets_[i + 1] = offsets_[i] + count[i];
   neighbors_.resize(offsets_[n]);
-#pragma omp parallel for schedule(dynamic, 64)
+#pragma omp parallel for schedule(dynamic, 64) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i) {
     std::uint64_t k = offsets_[i];
     for (Index j = 0; j < n; ++j) {
@@ -85,7 +85,7 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   const Real rl2 = rl * rl;
   nodeBin_.resize(n);
   // 1. bin every node by its wrapped fractional coordinates
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i) {
     Vec3 s = cell.fractional(pos[i]);
     int b[3];
@@ -127,7 +127,7 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   };
   offsets_.assign(n + 1, 0);
   std::vector<std::uint32_t> count(n, 0);
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i) {
     std::uint32_t c = 0;
     scan(i, [&](Index) { ++c; });
@@ -135,7 +135,7 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   }
   for (Index i = 0; i < n; ++i) offsets_[i + 1] = offsets_[i] + count[i];
   neighbors_.resize(offsets_[n]);
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i) {
     std::uint64_t k = offsets_[i];
     scan(i, [&](Index j) { neighbors_[k++] = static_cast<std::uint32_t>(j); });

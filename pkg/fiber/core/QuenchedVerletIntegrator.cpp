@@ -35,7 +35,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // offending node or -1. The drift of the next step is h (v + h/(2m) F).
   auto check = [&]() -> Index {
     Index bad = std::numeric_limits<Index>::max();
-#pragma omp parallel for schedule(static) reduction(min : bad)
+#pragma omp parallel for schedule(static) reduction(min : bad) if (n >= kParallelMinNodes)
     for (Index i = 0; i < n; ++i) {
       const Vec3 d = h * (v[i] + half * F[i]);
       if (!(F[i].allFinite() && d.squaredNorm() <= jump2)) bad = std::min(bad, i);
@@ -53,24 +53,31 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   res.residual = forceResidual(net, residualNorm);
   if (tolerance > 0 && res.residual <= tolerance) res.converged = true;
 
+  const Real scale = net.params().D / net.params().forceScaleK();
   while (!res.converged && res.steps < maxSteps) {
     // half kick + drift
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
     for (Index i = 0; i < n; ++i) {
       v[i] += half * F[i];
       x[i] += h * v[i];
     }
     net.computeForces();
-    // half kick + quench
-#pragma omp parallel for schedule(static)
+    // half kick + quench, fused with the instability check of the coming drift and the
+    // max-norm residual (max is exact in any order: deterministic)
+    Index bad = std::numeric_limits<Index>::max();
+    Real maxF2 = 0;
+#pragma omp parallel for schedule(static) reduction(min : bad) reduction(max : maxF2) if (n >= kParallelMinNodes)
     for (Index i = 0; i < n; ++i) {
       v[i] += half * F[i];
       if (quench && F[i].dot(v[i]) < 0) v[i].setZero();
+      const Vec3 d = h * (v[i] + half * F[i]);
+      if (!(F[i].allFinite() && d.squaredNorm() <= jump2)) bad = std::min(bad, i);
+      maxF2 = std::max(maxF2, F[i].squaredNorm());
     }
     ++res.steps;
-    failIfBad(res.steps);
+    if (bad != std::numeric_limits<Index>::max()) failIfBad(res.steps);
     if (tolerance > 0) {
-      res.residual = forceResidual(net, residualNorm);
+      res.residual = residualNorm == ResidualNorm::Max ? std::sqrt(maxF2) * scale : forceResidual(net, residualNorm);
       res.converged = res.residual <= tolerance;
     }
   }

@@ -11,7 +11,7 @@ Real forceResidual(FiberNetwork& net, ResidualNorm norm) {
   const Real scale = net.params().D / net.params().forceScaleK();
   if (norm == ResidualNorm::Max) {
     Real m = 0;
-#pragma omp parallel for schedule(static) reduction(max : m)
+#pragma omp parallel for schedule(static) reduction(max : m) if (n >= kParallelMinNodes)
     for (Index i = 0; i < n; ++i) m = std::max(m, net.force[i].squaredNorm());
     return std::sqrt(m) * scale;
   }

@@ -15,6 +15,11 @@ using Vec3 = Eigen::Vector3d;
 using Mat3 = Eigen::Matrix3d;
 using Index = std::int64_t;
 
+/// Loops over fewer nodes than this run on one thread: below it the fork/join of a parallel
+/// region costs more than it saves (and oversubscribed machines suffer most). Results do not
+/// depend on it (see ForceField.cpp).
+constexpr Index kParallelMinNodes = 2048;
+
 /// Thrown when a relaxation or dynamics run becomes numerically unstable
 /// (non-finite force or position, or a node jumping more than D/2 in one step).
 /// Translated to yadefiber.InstabilityError in Python.

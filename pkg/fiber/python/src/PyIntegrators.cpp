@@ -83,7 +83,7 @@ Index getNDelay(const FireIntegrator& o) { return o.nDelay; }
 void setNDelay(FireIntegrator& o, bp::object v) { o.nDelay = countFrom("nDelay", v); }
 
 template <class T>
-RelaxResult runChecked(const T& integ, FiberNetwork& net, bp::object maxSteps) {
+RelaxResult runChecked(T& integ, FiberNetwork& net, bp::object maxSteps) {
   const Index steps = countFrom("maxSteps", maxSteps);
   RelaxResult r;
   {
@@ -171,7 +171,10 @@ void exportIntegrators() {
                     "'max' (default) or 'rms'.")
       .def("timeStep", &FireIntegrator::initialTimeStep, (arg("net")), "timeStep(net) -> initial dt0 for this network.")
       .def("run", &runChecked<FireIntegrator>, (arg("net"), arg("maxSteps")),
-           "run(net, maxSteps) -> RelaxResult; the FIRE state restarts on every call.");
+           "run(net, maxSteps) -> RelaxResult. The FIRE state (dt, alpha, counters) carries over from the\n"
+           "previous call on the same network, so repeated short calls continue one minimisation.")
+      .def("restart", &FireIntegrator::restart,
+           "restart(): forget the FIRE state; the next run() starts with dt0, alphaStart and the initial delay.");
 }
 
 }  // namespace py

@@ -141,6 +141,8 @@ class FiberIsoCompressor:
 
     def __init__(self, net, relax="fire", tolerance=1e-5, maxSteps=100000, effectiveDiameter=None,
                  stabilityTolerance=0.01, checkpoint=None, onIncrement=None, relaxer=None):
+        """See the class doc; relaxer (optional) replaces the integrator made from relax and
+        tolerance. Raises ValueError naming a bad parameter."""
         if not isinstance(net, FiberNetwork):
             raise TypeError("net must be a yadefiber.FiberNetwork, not %s" % type(net).__name__)
         if isinstance(maxSteps, bool) or not isinstance(maxSteps, (int, np.integer)) or maxSteps < 1:
@@ -169,6 +171,8 @@ class FiberIsoCompressor:
         (steps, residual, converged, contacts_mid)."""
         net = self.net
         net.vel[:] = 0.0
+        if hasattr(self.relaxer, "restart"):
+            self.relaxer.restart()  # a fresh minimisation per increment; the two halves continue it
         half = self.maxSteps // 2
         r1 = self.relaxer.run(net, half)
         zMid = net.contacts(self.effectiveDiameter)["perFiber"]
