@@ -272,3 +272,22 @@ def test_bad_command_line_is_refused_clearly(tmp_path, args, name):
     assert p.returncode == 2, (p.returncode, p.stdout[-500:], p.stderr[-500:])
     assert name.lstrip("-") in p.stderr, p.stderr
     assert "Traceback" not in p.stderr
+
+
+def test_fire_back_off_does_not_throw_nodes_away():
+    """Regression: with the dmax cap active, FIRE's half-step back-off on P <= 0 used the full
+    dt instead of the drift actually made, throwing nodes several D away (bonds stretched
+    14x) on the 4th increment of this compression."""
+    net = yadefiber.FiberNetwork.random(nFibers=200, alpha=20, density=0.12, seed=1, overlap=False)
+    comp = C.FiberIsoCompressor(net, tolerance=1e-5, maxSteps=40000)
+    for rho in C.densitySchedule(0.12, 0.4, 0.06)[:3]:
+        comp.step(rho)
+    net.scaleCell((net.density / 0.1515) ** (1.0 / 3.0))
+    net.vel[:] = 0
+    comp.relaxer.restart()
+    worst = 0.0
+    for _ in range(10):
+        comp.relaxer.run(net, 10)
+        worst = max(worst, net.maxStretchStrain())
+    assert worst < 0.05, worst
+    assert net.energy()["total"] < 0.1

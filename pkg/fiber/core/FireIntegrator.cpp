@@ -135,11 +135,13 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       }
       if (vBack.empty()) vBack.resize(n);
       backedOff = true;
-      hBack = h;
+      // undo half of the last drift, which moved x by lastDrift * v (lastDrift < h when the
+      // dmax cap was active: backing off by 0.5 h v would then throw nodes far away)
+      hBack = state_.lastDrift;
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
       for (Index i = 0; i < n; ++i) {
         vBack[i] = v[i];
-        x[i] -= 0.5 * h * v[i];
+        x[i] -= 0.5 * hBack * v[i];
         v[i].setZero();
       }
     }
@@ -157,6 +159,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
     const Real vmax = std::sqrt(vmax2) * (1 - alpha) + alpha * vn;  // bound on |v_i| after mixing
     Real hx = h;
     if (vmax * hx > stepCap) hx = stepCap / vmax;
+    state_.lastDrift = hx;
     // a drift must be finite and shorter than D/2 (only reachable with dmax > 0.5)
     const auto driftOk = [jump2](const Vec3& d) { return d.squaredNorm() <= jump2; };  // false for NaN
     Index bad = std::numeric_limits<Index>::max();

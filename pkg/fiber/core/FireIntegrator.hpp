@@ -37,6 +37,7 @@ class FireIntegrator {
     Index numNodes = 0;
     Real dt = 0, alpha = 0;
     Index nPos = 0, steps = 0;
+    Real lastDrift = 0;  ///< time step of the last drift x += lastDrift v (capped by dmax)
   };
   State state_;
 };
