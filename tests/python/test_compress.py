@@ -260,7 +260,7 @@ BAD_CLI = [
     (["--KS", "0", "--KB", "0", "--KI", "0"], "--KB"), (["--effective-diameter", "0"], "--effective-diameter"),
     (["--effective-diameter", "1.2"], "--effective-diameter"), (["--threads", "0"], "--threads"),
     (["--stresses", "abc"], "--stresses"), (["--stresses", "-1e-3"], "--stresses"),
-    (["--resume", "/nonexistent/dir"], "--resume"),
+    (["--resume", "/nonexistent/dir"], "--resume"), (["--stability-tol", "-0.1"], "--stability-tol"),
     (["--alpha", "2.5"], "--alpha"), (["--relax", "newton"], "--relax"), (["--steps", "x"], "--steps"),
     (["--fibers", "2", "--rho0", "0.9", "--rho1", "0.95", "--alpha", "20"], "density"),
 ]
