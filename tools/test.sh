@@ -1,5 +1,4 @@
 #!/bin/bash
-SECONDS=0
 # The whole test suite: dependencies, build, install, C++ unit tests (also under ASan+UBSan),
 # Python tests in /usr/bin/python3 and inside `yade -n -x`, and the installed-module check.
 set -euo pipefail
@@ -12,4 +11,3 @@ ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:ha
   ctest --test-dir build-asan --output-on-failure -L unit -j"$(nproc)"
 echo "== full suite"
 ctest --test-dir build --output-on-failure
-echo "tools/test.sh: all tests passed in ${SECONDS} s"
