@@ -31,12 +31,6 @@ Real defaultTimeStep(const FiberParams& p, Real dtFactor) {
   return std::sqrt(dtFactor * p.mass * p.D * p.D / k);
 }
 
-Index firstNonFiniteForce(const FiberNetwork& net) {
-  for (Index i = 0; i < net.numNodes(); ++i)
-    if (!net.force[i].allFinite()) return i;
-  return -1;
-}
-
 void throwInstability(const FiberNetwork& net, Index step, Index node, const std::string& what, Real dt) {
   const FiberParams& p = net.params();
   std::ostringstream o;

@@ -30,7 +30,4 @@ Real defaultTimeStep(const FiberParams& p, Real dtFactor);
 [[noreturn]] void throwInstability(const FiberNetwork& net, Index step, Index node, const std::string& what,
                                    Real dt);
 
-/// Returns the first node whose force is non-finite, or -1.
-Index firstNonFiniteForce(const FiberNetwork& net);
-
 }  // namespace yadefiber

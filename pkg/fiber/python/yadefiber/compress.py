@@ -226,7 +226,6 @@ class FiberIsoCompressor:
         for P in stresses:
             if not (isinstance(P, (int, float)) and math.isfinite(P) and P > 0):
                 raise ValueError("invalid stresses entry %r: target pressures must be finite and > 0" % (P,))
-        done = 0
         for target in stresses:
             lo = hi = None  # (ln rho, ln P) on each side of the target
             for _ in range(maxIncrements):
@@ -252,7 +251,6 @@ class FiberIsoCompressor:
                     nxt = math.exp(ln)
                 else:
                     nxt = rho * (1 + increment) if P < target else rho / (1 + increment)
-                done += 1
                 yield self.step(min(nxt, 0.99), "stress")
             else:
                 raise RuntimeError("stress target %g not reached in %d increments" % (target, maxIncrements))
