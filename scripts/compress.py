@@ -22,12 +22,10 @@ import time
 import yadefiber
 from yadefiber import compress as C
 
-# The default scene: alpha = 20 through the whole entanglement transition (rho alpha 2.4 -> 8) in
-# about two minutes on two cores. N_F = 200 keeps the cell 1.5 fiber lengths wide at rho0 (the
-# reference's finite-size criterion is met from rho0 up to rho = 0.12); N_F = 400 as in the
-# reference takes twice as long: --fibers 400.
-DEFAULTS = dict(alpha=20, fibers=200, seed=1, rho0=0.12, rho1=0.4, increment=0.06, relax="fire", tol=1e-5,
-                steps=40000, KS=1.0, KB=1.0, KI=1.0, effectiveDiameter=0.996, stabilityTol=0.02,
+# The default scene: the reference's alpha = 20, N_F = 400 network through the whole
+# entanglement transition (rho alpha 2.4 -> 8) in 3 % density steps, about a minute on two cores.
+DEFAULTS = dict(alpha=20, fibers=400, seed=1, rho0=0.12, rho1=0.4, increment=0.03, relax="fire", tol=1e-5,
+                steps=100000, KS=1.0, KB=1.0, KI=1.0, effectiveDiameter=0.996, stabilityTol=0.02,
                 out="out/compress")
 
 

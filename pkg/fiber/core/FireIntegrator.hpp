@@ -12,10 +12,14 @@ class FireIntegrator {
  public:
   Real dtFactor = 0.16;  ///< initial dt0 = defaultTimeStep(params, dtFactor) unless dt > 0
   Real dt = 0;           ///< explicit initial time step; 0 = from dtFactor
-  Real dtMaxRatio = 1.1;  ///< dt_max = dtMaxRatio dt0; dt0 is 80 % of the Verlet limit of the bending stencil, so dt_max must stay close to it
+  // Defaults tuned on compressed alpha = 20 networks (4000 nodes, rho = 0.30 and 0.41, tol
+  // 1e-5): alphaStart 0.1, nDelay 5, dtMaxRatio 1.0 converge in 5000-7300 steps where the
+  // FIRE 2.0 paper's 0.25 / 20 / 1.1 did not converge in 60000; dtMaxRatio 1.2 never converged
+  // (dt0 is already 80 % of the Verlet limit of the bending stencil, less for compressed bonds).
+  Real dtMaxRatio = 1.0;  ///< dt_max = dtMaxRatio dt0
   Real dtMinRatio = 0.02; ///< dt_min = dtMinRatio dt0
-  Index nDelay = 20;     ///< steps with P > 0 before dt may grow (N_delay)
-  Real fInc = 1.1, fDec = 0.5, alphaStart = 0.25, fAlpha = 0.99;
+  Index nDelay = 5;      ///< steps with P > 0 before dt may grow (N_delay)
+  Real fInc = 1.1, fDec = 0.5, alphaStart = 0.1, fAlpha = 0.99;
   bool initialDelay = true;  ///< no dt reduction during the first nDelay steps
   Real dmax = 0.1;       ///< largest displacement of a node in one step, in units of D
   Real tolerance = 1e-4; ///< stop when the residual <= tolerance

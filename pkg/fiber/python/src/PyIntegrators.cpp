@@ -151,15 +151,15 @@ void exportIntegrators() {
                     "Initial dt0 = sqrt(dtFactor m D^2/K_eff) (> 0; default 0.16).")
       .add_property("dt", &get_FireIntegrator_dt, &set_FireIntegrator_dt, "Explicit initial time step (>= 0); 0 = from dtFactor.")
       .add_property("dtMaxRatio", &get_FireIntegrator_dtMaxRatio, &set_FireIntegrator_dtMaxRatio,
-                    "dt_max / dt0 (> 0; default 1.1: dt0 is already 80 % of the stability limit of the bending\n"
+                    "dt_max / dt0 (> 0; default 1.0: dt0 is already 80 % of the stability limit of the bending\n"
                     "stencil, larger values make FIRE oscillate and back off).")
       .add_property("dtMinRatio", &get_FireIntegrator_dtMinRatio, &set_FireIntegrator_dtMinRatio,
                     "dt_min / dt0 (> 0; default 0.02).")
-      .add_property("nDelay", &getNDelay, &setNDelay, "N_delay (default 20).")
+      .add_property("nDelay", &getNDelay, &setNDelay, "N_delay (default 5; tuned, see FireIntegrator.hpp).")
       .add_property("fInc", &get_FireIntegrator_fInc, &set_FireIntegrator_fInc, "dt growth factor (default 1.1).")
       .add_property("fDec", &get_FireIntegrator_fDec, &set_FireIntegrator_fDec, "dt reduction factor (default 0.5).")
       .add_property("alphaStart", &get_FireIntegrator_alphaStart, &set_FireIntegrator_alphaStart,
-                    "initial mixing alpha (default 0.25).")
+                    "initial mixing alpha (default 0.1; tuned, see FireIntegrator.hpp).")
       .add_property("fAlpha", &get_FireIntegrator_fAlpha, &set_FireIntegrator_fAlpha, "alpha decay factor (default 0.99).")
       .def_readwrite("initialDelay", &FireIntegrator::initialDelay, "No dt reduction in the first nDelay steps (default True).")
       .add_property("dmax", &get_FireIntegrator_dmax, &set_FireIntegrator_dmax,
