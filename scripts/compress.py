@@ -63,9 +63,11 @@ def parseArgs(argv):
     p.add_argument("--stability-tol", dest="stabilityTol", type=float, default=d["stabilityTol"],
                    help="an unconverged increment is 'stable' (transition criterion) when its contacts per "
                         "fiber changed by at most this fraction between the middle and the end of its budget")
-    p.add_argument("--overlap", action="store_true",
-                   help="place fibers independently (overlaps allowed) instead of the non-overlapping "
-                        "random sequential addition")
+    p.add_argument("--no-overlap", dest="overlap", action="store_false",
+                   help="start from a non-overlapping random sequential addition instead of the "
+                        "reference's independent random placement (overlaps allowed, removed by the first "
+                        "relaxation); the non-overlapping start jams later (alpha rho_c about 5.8 instead "
+                        "of 4.9 for the default scene)")
     p.add_argument("--threads", type=int, default=None, help="OpenMP threads (default: yade -jN or all cores)")
     p.add_argument("--out", default=d["out"], help="output directory")
     p.add_argument("--resume", metavar="DIR", default=None,

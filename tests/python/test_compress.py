@@ -262,7 +262,7 @@ BAD_CLI = [
     (["--stresses", "abc"], "--stresses"), (["--stresses", "-1e-3"], "--stresses"),
     (["--resume", "/nonexistent/dir"], "--resume"), (["--stability-tol", "-0.1"], "--stability-tol"),
     (["--alpha", "2.5"], "--alpha"), (["--relax", "newton"], "--relax"), (["--steps", "x"], "--steps"),
-    (["--fibers", "2", "--rho0", "0.9", "--rho1", "0.95", "--alpha", "20"], "density"),
+    (["--fibers", "2", "--rho0", "0.9", "--rho1", "0.95", "--alpha", "20", "--no-overlap"], "density"),
 ]
 
 
