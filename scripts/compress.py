@@ -178,7 +178,9 @@ def writeSummary(path, a, comp, finished):
         "parameters": settingsOf(a),
         "criteria": {"reference": "first stable increment (converged, or contacts within %g %% between the "
                                   "middle and the end of the budget) with >= 1 contact per fiber" % (100 * a.stabilityTol),
-                     "pressure": "first converged increment with pressure > 1e-6 K_B/D^3"},
+                     "pressure": "first converged increment with pressure > 1e-6 K_B/D^3",
+                     "energy": "zero of a line through sqrt(E/N_F) vs rho over the first 6 converged "
+                               "increments with >= 1 contact per fiber (E ~ (rho - rho_c)^2)"},
         "increments": len(comp.rows), "finished": finished,
         "wall_s_total": comp.wallTotal,
         "threads": yadefiber.numThreads(),
@@ -315,7 +317,7 @@ def main(argv):
             plot(os.path.join(a.out, "compress.png"), comp.rows, summary)
         if not a.quiet:
             tr = summary["transition"]
-            for k in ("reference", "pressure"):
+            for k in ("reference", "pressure", "energy"):
                 v = tr[k]
                 print("transition (%s criterion): %s" % (k, "rho_c = %.5f, alpha rho_c = %.3f, caging number %.3f"
                                                          % (v["packing_density"], v["packing_density"] * a.alpha,

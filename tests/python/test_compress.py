@@ -102,6 +102,22 @@ def test_detect_transition_criteria():
     assert C.detectTransition(rows[:2])["reference"] is None
 
 
+def test_energy_scaling_transition_recovers_rho_c():
+    """Synthetic record E/N_F = 3 (rho - 0.25)^2 above 0.25, z = 40 (rho - 0.25) + 1: the fit
+    returns rho_c = 0.25 and the caging number z(0.25) interpolated from the rows."""
+    rows = []
+    for k, rho in enumerate(np.linspace(0.2, 0.4, 11)):
+        above = rho > 0.25 + 1e-12
+        rows.append(dict(increment=k + 1, density=float(rho), converged=True, stable=True,
+                         contacts_per_fiber=40 * (rho - 0.25) + 1 if above else 0.0,
+                         energy_per_fiber=3 * (rho - 0.25) ** 2 if above else 0.0, pressure=0.0))
+    tr = C.detectTransition(rows)["energy"]
+    assert tr["packing_density"] == pytest.approx(0.25, abs=1e-12)
+    # z interpolated between the rows at 0.24 (z = 0) and 0.26 (z = 1.4)
+    assert tr["caging_number"] == pytest.approx(0.5 * 1.4, rel=1e-9)
+    assert C.detectTransition(rows[:5])["energy"] is None  # fewer than 3 entangled increments
+
+
 def test_stress_control_reaches_target_pressure():
     # entangled state (alpha rho = 5.2 > 4.6), where relaxations converge
     net = yadefiber.FiberNetwork.random(nFibers=30, alpha=8, density=0.5, seed=6)
@@ -167,7 +183,7 @@ def checkOutputs(out, args):
         s = json.load(f)
     for k in ("packing_density", "caging_number", "alpha", "n_fibers", "seed", "parameters", "software"):
         assert k in s, k
-    assert set(s["packing_density"]) == {"reference", "pressure"}
+    assert set(s["packing_density"]) == {"reference", "pressure", "energy"}
     assert s["alpha"] == 6 and s["n_fibers"] == 30 and s["finished"] is True
     assert s["software"]["yadefiber"] == yadefiber.__version__
     assert os.path.getsize(os.path.join(out, "compress.png")) > 1000

@@ -108,6 +108,7 @@ def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6):
         stabilizes within the increment" (Rodney et al. 2005).
     pressure: the first converged increment whose pressure exceeds pressureThreshold (in
         K_B / D^3), a criterion that does not depend on the contact count.
+    energy: the zero of the E/N_F ~ (rho - rho_c)^2 fit (see energyScalingTransition).
     Returns a dict {criterion: {"packing_density", "caging_number", "increment"} or None}."""
     def pick(pred):
         for r in rows:
@@ -115,12 +116,32 @@ def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6):
                 return {"packing_density": r["density"], "caging_number": r["contacts_per_fiber"],
                         "increment": r["increment"]}
         return None
-    loading = [r for r in rows if r.get("phase", "load") == "load"]
-    rows = loading
+    rows = [r for r in rows if r.get("phase", "load") == "load"]
     return {
         "reference": pick(lambda r: r["stable"] and r["contacts_per_fiber"] >= zMin),
         "pressure": pick(lambda r: r["converged"] and r["pressure"] > pressureThreshold),
+        "energy": energyScalingTransition(rows, zMin),
     }
+
+
+def energyScalingTransition(rows, zMin=1.0, points=6):
+    """rho_c from the reference's scaling E/N_F ~ (rho - rho_c)^2: a least-squares line through
+    sqrt(E/N_F) against rho over the first ``points`` converged increments with at least zMin
+    contacts per fiber, extrapolated to zero; the caging number is z interpolated linearly at
+    that rho_c (increments in density order). None when fewer than 3 such increments exist."""
+    ent = [r for r in rows if r["converged"] and r["contacts_per_fiber"] >= zMin and r.get("energy_per_fiber", 0) > 0]
+    ent = ent[:points]
+    if len(ent) < 3:
+        return None
+    x = np.array([r["density"] for r in ent])
+    y = np.sqrt(np.array([r["energy_per_fiber"] for r in ent]))
+    a, b = np.polyfit(x, y, 1)
+    if not a > 0:
+        return None
+    rhoc = -b / a
+    ordered = sorted(rows, key=lambda r: r["density"])
+    z = float(np.interp(rhoc, [r["density"] for r in ordered], [r["contacts_per_fiber"] for r in ordered]))
+    return {"packing_density": float(rhoc), "caging_number": z, "increment": None, "points": len(ent)}
 
 
 class FiberIsoCompressor:
