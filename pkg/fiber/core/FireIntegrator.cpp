@@ -41,7 +41,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   Vec3* v = net.vel.data();
   Vec3* F = net.force.data();
   const Index block = 1024, nBlocks = (n + block - 1) / block;
-  std::vector<Real> scratch(3 * nBlocks);
+  std::vector<Real> scratch(2 * nBlocks);
   RelaxResult res;
 
   // After every force evaluation, one pass gives what the next step needs: P = F.v and
@@ -95,27 +95,6 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   // failing step can restore the positions it started from
   std::vector<Vec3> vBack;
   Real hBack = 0;
-  // block sums of (F.v, |F|^2) then (|v|^2, max|v|^2), added in block order (deterministic)
-  auto reduce2 = [&](auto&& term, Real& s0, Real& s1, bool secondIsMax) {
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-    for (Index b = 0; b < nBlocks; ++b) {
-      Real a0 = 0, a1 = 0;
-      for (Index i = b * block; i < std::min(n, (b + 1) * block); ++i) {
-        Real t0_, t1_;
-        term(i, t0_, t1_);
-        a0 += t0_;
-        a1 = secondIsMax ? std::max(a1, t1_) : a1 + t1_;
-      }
-      scratch[2 * b] = a0;
-      scratch[2 * b + 1] = a1;
-    }
-    s0 = s1 = 0;
-    for (Index b = 0; b < nBlocks; ++b) {
-      s0 += scratch[2 * b];
-      s1 = secondIsMax ? std::max(s1, scratch[2 * b + 1]) : s1 + scratch[2 * b + 1];
-    }
-  };
-
   while (!res.converged && res.steps < maxSteps) {
     const Index step = res.steps;
     bool backedOff = false;
@@ -146,12 +125,24 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       }
     }
     // semi-implicit Euler: velocity update first ...
-    Real v2, vmax2;
-    reduce2([&](Index i, Real& a, Real& b) {
-      v[i] += h * invM * F[i];
-      a = v[i].squaredNorm();
-      b = a;
-    }, v2, vmax2, true);
+    // with block sums of |v|^2 (added in block order: deterministic) and the block maxima
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
+    for (Index b = 0; b < nBlocks; ++b) {
+      Real sum = 0, mx = 0;
+      for (Index i = b * block; i < std::min(n, (b + 1) * block); ++i) {
+        v[i] += h * invM * F[i];
+        const Real vi2 = v[i].squaredNorm();
+        sum += vi2;
+        mx = std::max(mx, vi2);
+      }
+      scratch[2 * b] = sum;
+      scratch[2 * b + 1] = mx;
+    }
+    Real v2 = 0, vmax2 = 0;
+    for (Index b = 0; b < nBlocks; ++b) {
+      v2 += scratch[2 * b];
+      vmax2 = std::max(vmax2, scratch[2 * b + 1]);
+    }
     // ... then mixing v = (1 - alpha) v + alpha |v| F^, with the global norms ...
     const Real Fn = std::sqrt(F2), vn = std::sqrt(v2);
     const Real mixF = (Fn > 0) ? alpha * vn / Fn : 0;
