@@ -25,7 +25,7 @@ from yadefiber import compress as C
 # The default scene: the reference's alpha = 20, N_F = 400 network through the whole
 # entanglement transition (rho alpha 2.4 -> 8) in 3 % density steps, about a minute on two cores.
 DEFAULTS = dict(alpha=20, fibers=400, seed=1, rho0=0.12, rho1=0.4, increment=0.03, relax="fire", tol=1e-5,
-                steps=100000, KS=1.0, KB=1.0, KI=1.0, effectiveDiameter=0.996, stabilityTol=0.02,
+                steps=100000, KS=1.0, KB=1.0, KI=1.0, effectiveDiameter=0.996, stabilityTol=0.02, retain=0.9,
                 out="out/compress")
 
 
@@ -63,17 +63,21 @@ def parseArgs(argv):
     p.add_argument("--stability-tol", dest="stabilityTol", type=float, default=d["stabilityTol"],
                    help="an unconverged increment is 'stable' (transition criterion) when its contacts per "
                         "fiber changed by at most this fraction between the middle and the end of its budget")
+    p.add_argument("--stability-retain", dest="retain", type=float, default=d["retain"],
+                   help="an increment is 'stable' (the reference's end of the transition) only when its "
+                        "relaxation keeps at least this fraction of the contacts present right after the affine "
+                        "map, in [0, 1]")
     p.add_argument("--no-overlap", dest="overlap", action="store_false",
                    help="start from a non-overlapping random sequential addition instead of the "
                         "reference's independent random placement (overlaps allowed, removed by the first "
                         "relaxation); the non-overlapping start jams later (alpha rho_c about 5.8 instead "
-                        "of 4.9 for the default scene)")
+                        "of 4.9 for the default scene) [overlap start unless given]")
     p.add_argument("--threads", type=int, default=None, help="OpenMP threads (default: yade -jN or all cores)")
     p.add_argument("--out", default=d["out"], help="output directory")
     p.add_argument("--resume", metavar="DIR", default=None,
                    help="continue the interrupted run in DIR from its checkpoint (other options are "
                         "taken from DIR/summary.json)")
-    p.add_argument("--no-plot", dest="plot", action="store_false", help="do not write compress.png")
+    p.add_argument("--no-plot", dest="plot", action="store_false", help="do not write compress.png [plot unless given]")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
     return p.parse_args(argv)
 
@@ -101,6 +105,7 @@ def validate(a):
          "must be in (0, 1] (units of D)")
     need(a.threads is None or a.threads >= 1, "threads", a.threads, "must be an integer >= 1")
     need(fin(a.stabilityTol) and 0 <= a.stabilityTol < 1, "stability-tol", a.stabilityTol, "must be in [0, 1)")
+    need(fin(a.retain) and 0 <= a.retain <= 1, "stability-retain", a.retain, "must be in [0, 1]")
     stresses = []
     if a.stresses:
         try:
@@ -113,7 +118,7 @@ def validate(a):
 
 def settingsOf(a):
     keys = ("alpha", "fibers", "seed", "rho0", "rho1", "increment", "unload", "stresses", "relax", "tol", "steps",
-            "KS", "KB", "KI", "effectiveDiameter", "stabilityTol", "overlap")
+            "KS", "KB", "KI", "effectiveDiameter", "stabilityTol", "retain", "overlap")
     return {k: getattr(a, k) for k in keys}
 
 
@@ -176,8 +181,11 @@ def writeSummary(path, a, comp, finished):
         "transition": tr,
         "alpha": a.alpha, "n_fibers": a.fibers, "seed": a.seed,
         "parameters": settingsOf(a),
-        "criteria": {"reference": "first stable increment (converged, or contacts within %g %% between the "
-                                  "middle and the end of the budget) with >= 1 contact per fiber" % (100 * a.stabilityTol),
+        "criteria": {"reference": "first stable increment with >= 1 contact per fiber: its relaxation kept >= %g %% "
+                                  "of the contacts present after the affine map, and it converged or its contacts "
+                                  "changed by <= %g %% between the middle and the end of the budget"
+                                  % (100 * a.retain, 100 * a.stabilityTol),
+                     "primary": "the reference criterion (headline packing density and caging number)",
                      "pressure": "first converged increment with pressure > 1e-6 K_B/D^3",
                      "energy": "zero of a line through sqrt(E/N_F) vs rho over the first 6 converged "
                                "increments with >= 1 contact per fiber (E ~ (rho - rho_c)^2)"},
@@ -273,7 +281,7 @@ def main(argv):
         rows = []
     comp = C.FiberIsoCompressor(net, relax=a.relax, tolerance=a.tol, maxSteps=a.steps,
                                 effectiveDiameter=a.effectiveDiameter * net.D, checkpoint=ckpt,
-                                stabilityTolerance=a.stabilityTol)
+                                stabilityTolerance=a.stabilityTol, retainFraction=a.retain)
     comp.rows = rows
     comp.wallTotal = state["wallTotal"] if a.resume else 0.0
     if not a.resume:

@@ -102,6 +102,45 @@ def test_detect_transition_criteria():
     assert C.detectTransition(rows[:2])["reference"] is None
 
 
+def crossingPair(gap):
+    """Two 5-node fibers crossing at right angles in a 12 D cell, centre distance `gap` D."""
+    a = np.array([[-2.0 + k, 0.0, 0.0] for k in range(5)])
+    b = np.array([[0.0, -2.0 + k, gap] for k in range(5)])
+    return yadefiber.FiberNetwork(np.vstack([a, b]), [0, 5, 10], cellSize=(12.0, 12.0, 12.0))
+
+
+class FrozenRelaxer:
+    """A relaxer that moves nothing and reports convergence (the state after the affine map is kept)."""
+    class Result:
+        steps, residual, converged = 0, 0.0, True
+
+    def run(self, net, steps):
+        return self.Result()
+
+
+@pytest.mark.parametrize("relaxer, retain, zEnd, stable", [
+    (None, 0.9, 0.0, False),           # FIRE separates the pair: the contact made by the step is lost
+    (FrozenRelaxer(), 0.9, 1.0, True),  # nothing moves: every contact kept
+    (None, 0.0, 0.0, True),            # retainFraction 0 switches the start/end test off
+])
+def test_stable_means_the_relaxation_kept_the_contacts_of_the_affine_step(relaxer, retain, zEnd, stable):
+    # the crossing fibers' centres are 1 D apart (no contact); a 2 % linear shrink brings the
+    # pair to 0.98 D (< 0.996 D: one contact, z = 2 * 1 / 2 = 1 per fiber), then the relaxation
+    # runs
+    net = crossingPair(1.0)
+    kw = {"relaxer": relaxer} if relaxer else {}
+    comp = C.FiberIsoCompressor(net, tolerance=1e-9, maxSteps=20000, retainFraction=retain, **kw)
+    row = comp.step(net.density / 0.98 ** 3)
+    assert row["contacts_start"] == pytest.approx(1.0)
+    assert row["contacts_per_fiber"] == pytest.approx(zEnd)
+    assert row["stable"] is stable
+
+
+def test_retain_fraction_is_validated():
+    with pytest.raises(ValueError, match="retainFraction"):
+        C.FiberIsoCompressor(crossingPair(1.0), retainFraction=1.5)
+
+
 def test_energy_scaling_transition_recovers_rho_c():
     """Synthetic record E/N_F = 3 (rho - 0.25)^2 above 0.25, z = 40 (rho - 0.25) + 1: the fit
     returns rho_c = 0.25 and the caging number z(0.25) interpolated from the rows."""
@@ -183,7 +222,8 @@ def checkOutputs(out, args):
         s = json.load(f)
     for k in ("packing_density", "caging_number", "alpha", "n_fibers", "seed", "parameters", "software"):
         assert k in s, k
-    assert set(s["packing_density"]) == {"reference", "pressure", "energy"}
+    assert set(s["packing_density"]) == {"primary", "reference", "pressure", "energy"}
+    assert s["packing_density"]["primary"] == s["packing_density"]["reference"]
     assert s["alpha"] == 6 and s["n_fibers"] == 30 and s["finished"] is True
     assert s["software"]["yadefiber"] == yadefiber.__version__
     assert os.path.getsize(os.path.join(out, "compress.png")) > 1000

@@ -28,9 +28,15 @@ Definitions (also in the CSV written by ``scripts/compress.py``):
 - bulk modulus B = V d^2E/dV^2 = -V dP/dV = dP/d(ln rho), taken from the relaxed P(rho) curve as
   the backward difference (P_k - P_{k-1}) / ln(rho_k / rho_{k-1}), i.e. B at the geometric mean
   density of increments k-1 and k (empty for the first increment);
-- stable: the increment converged (residual <= tolerance), or the contact number changed by at
-  most ``stabilityTolerance`` (relative) between the middle and the end of the increment's step
-  budget — the reference's test of whether the contact number "stabilizes within the increment".
+- contacts_start: z right after the affine map of the increment, before its relaxation;
+- stable: the contact number "stabilizes within the increment" (the reference's end of the
+  transition), read on the relaxation itself: the relaxation keeps at least ``retainFraction``
+  (default 0.9) of the contacts present at the start of the increment, z >= retainFraction *
+  contacts_start, and the increment converged or its z changed by at most
+  ``stabilityTolerance`` (relative) between the middle and the end of its step budget. In the
+  free-fiber state the relaxation removes the contacts the affine step made (z_end / z_start ~ 0);
+  in the entangled state it keeps them (ratio ~ 1); in the transition region it removes part.
+  Converged relaxations make the middle/end test void, which is why the start/end one exists.
 """
 import json
 import math
@@ -42,7 +48,7 @@ import numpy as np
 from ._yadefiber import FireIntegrator, QuenchedVerletIntegrator, FiberNetwork
 from ._version import __version__
 
-CSV_COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_mid", "energy_per_fiber", "e_stretch",
+CSV_COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_start", "contacts_mid", "energy_per_fiber", "e_stretch",
                "e_bend", "e_contact", "pressure", "bulk_modulus", "max_stretch_strain", "residual", "steps",
                "converged", "stable", "wall_s"]
 
@@ -105,7 +111,8 @@ def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6):
 
     reference: the first increment that is ``stable`` (see module doc) with at least zMin
         contacts per fiber: the end of the transition region, where "the number of contacts
-        stabilizes within the increment" (Rodney et al. 2005).
+        stabilizes within the increment" (Rodney et al. 2005). Also returned as ``primary``,
+        the criterion of the headline packing density and caging number.
     pressure: the first converged increment whose pressure exceeds pressureThreshold (in
         K_B / D^3), a criterion that does not depend on the contact count.
     energy: the zero of the E/N_F ~ (rho - rho_c)^2 fit (see energyScalingTransition).
@@ -117,8 +124,10 @@ def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6):
                         "increment": r["increment"]}
         return None
     rows = [r for r in rows if r.get("phase", "load") == "load"]
+    ref = pick(lambda r: r["stable"] and r["contacts_per_fiber"] >= zMin)
     return {
-        "reference": pick(lambda r: r["stable"] and r["contacts_per_fiber"] >= zMin),
+        "primary": ref,
+        "reference": ref,
         "pressure": pick(lambda r: r["converged"] and r["pressure"] > pressureThreshold),
         "energy": energyScalingTransition(rows, zMin),
     }
@@ -156,12 +165,14 @@ class FiberIsoCompressor:
     effectiveDiameter: contact distance (default 0.996 D).
     stabilityTolerance: relative change of the contact number between the two halves below
         which an unconverged increment still counts as stable (default 0.01).
+    retainFraction: fraction of the contacts present after the affine map that the relaxation
+        must keep for the increment to count as stable (default 0.9; see the module doc).
     checkpoint: path of a checkpoint file written atomically after every increment, or None.
     onIncrement: callable(row) after every increment (progress, YADE view refresh, plots).
     """
 
     def __init__(self, net, relax="fire", tolerance=1e-5, maxSteps=100000, effectiveDiameter=None,
-                 stabilityTolerance=0.01, checkpoint=None, onIncrement=None, relaxer=None):
+                 stabilityTolerance=0.01, checkpoint=None, onIncrement=None, relaxer=None, retainFraction=0.9):
         """See the class doc; relaxer (optional) replaces the integrator made from relax and
         tolerance. Raises ValueError naming a bad parameter."""
         if not isinstance(net, FiberNetwork):
@@ -174,6 +185,8 @@ class FiberIsoCompressor:
             raise ValueError("invalid effectiveDiameter = %r: must be in (0, D] with D = %r" % (effectiveDiameter, net.D))
         if not (0 <= stabilityTolerance < 1):
             raise ValueError("invalid stabilityTolerance = %r: must be in [0, 1)" % (stabilityTolerance,))
+        if isinstance(retainFraction, bool) or not (isinstance(retainFraction, (int, float)) and 0 <= retainFraction <= 1):
+            raise ValueError("invalid retainFraction = %r: must be in [0, 1]" % (retainFraction,))
         self.net = net
         self.relax = relax
         self.tolerance = float(tolerance)
@@ -181,6 +194,7 @@ class FiberIsoCompressor:
         self.maxSteps = int(maxSteps)
         self.effectiveDiameter = effectiveDiameter
         self.stabilityTolerance = stabilityTolerance
+        self.retainFraction = float(retainFraction)
         self.checkpoint = checkpoint
         self.onIncrement = onIncrement
         self.rows = []
@@ -211,12 +225,15 @@ class FiberIsoCompressor:
         t0 = time.perf_counter()
         net = self.net
         net.scaleCell((net.density / targetDensity) ** (1.0 / 3.0), "fibers")
+        zStart = net.contacts(self.effectiveDiameter)["perFiber"]
         steps, res, conv, zMid = self.relaxHere()
         row = {"increment": len(self.rows) + 1, "phase": phase}
         row.update(observe(net, self.effectiveDiameter))
         row["contacts_mid"] = zMid
+        row["contacts_start"] = zStart
         z = row["contacts_per_fiber"]
-        row["stable"] = bool(conv or abs(z - zMid) <= self.stabilityTolerance * max(z, zMid, 2.0 / net.numFibers))
+        settled = conv or abs(z - zMid) <= self.stabilityTolerance * max(z, zMid, 2.0 / net.numFibers)
+        row["stable"] = bool(settled and z >= self.retainFraction * zStart)
         row["bulk_modulus"] = None
         if self.rows:
             prev = self.rows[-1]

@@ -1,0 +1,143 @@
+"""The validation runs of the reference study: one place that names them, runs what is missing,
+resumes what was interrupted, and skips what is finished.
+
+Every run is one `scripts/compress.py` job in its own directory under validation/runs/<name>
+(compress.csv, summary.json, checkpoint.npz written after every increment). A run whose
+summary.json says finished is skipped; one with a checkpoint is continued with --resume, so a
+killed campaign loses at most the increment in progress.
+
+    /usr/bin/python3 validation/runs.py --list            # the campaign and the state of each run
+    /usr/bin/python3 validation/runs.py [--jobs 2]        # run (or resume) everything missing
+    /usr/bin/python3 validation/runs.py --quick           # the alpha = 20 row only (2 configurations)
+    /usr/bin/python3 validation/runs.py --only a20-s1,a50-s1
+
+Protocol of every run (the reference's, Rodney et al. 2005): N_F straight fibers placed and
+oriented independently at random (overlaps allowed; the first relaxation removes them) at
+rho0 = 0.5 x 4.6/alpha, compressed in 4 % density increments up to 2.2 x 4.6/alpha (at most
+0.7), each fiber translated rigidly with its centre on the affine map, then relaxed with FIRE
+to max|F| D/K_B < 1e-5 (budget 1e5 steps). Configurations 1 and 2 differ by the seed.
+The budget study repeats alpha = 20, configuration 1, at tolerances 1e-4 and 1e-6 and with the
+reference's quenched Verlet at a fixed budget.
+"""
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+ROOT = os.path.dirname(HERE)
+RUNS_DIR = os.path.join(HERE, "runs")
+RHO_C_REF = 4.6  # alpha * rho_c of the reference
+
+
+def _run(name, alpha, seed, nf=400, K=1.0, inc=0.04, tol=1e-5, relax="fire", steps=100000, group="reference",
+         rho1Factor=2.2):
+    rc = RHO_C_REF / alpha
+    return dict(name=name, group=group, alpha=alpha, seed=seed, fibers=nf, KS=K, KI=K, KB=1.0,
+                rho0=round(0.5 * rc, 6), rho1=round(min(rho1Factor * rc, 0.7), 6), increment=inc, tol=tol,
+                relax=relax, steps=steps)
+
+
+def campaign():
+    """The list of runs (dicts), cheapest group first."""
+    runs = []
+    for alpha in (10, 20, 30, 50, 100):
+        nf = 750 if alpha == 100 else 400
+        for seed in (1, 2):
+            runs.append(_run("a%d-s%d" % (alpha, seed), alpha, seed, nf=nf))
+    for alpha in (20, 50):
+        for K in (10.0, 100.0):
+            runs.append(_run("a%d-K%g-s1" % (alpha, K), alpha, 1, K=K, group="flexibility"))
+    runs.append(_run("a20-s1-tol1e-4", 20, 1, tol=1e-4, group="budget"))
+    runs.append(_run("a20-s1-tol1e-6", 20, 1, tol=1e-6, steps=300000, group="budget"))
+    runs.append(_run("a20-s1-qv2e5", 20, 1, tol=0.0, relax="quench", steps=200000, group="budget", rho1Factor=1.6))
+    def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
+        extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv2e5": 20.0}.get(r["name"], 1.0)
+        return r["alpha"] ** 2 * r["fibers"] * max(r["KS"], 1.0) ** 0.5 * extra
+    return sorted(runs, key=cost)
+
+QUICK = ("a20-s1", "a20-s2")
+
+
+def state(run):
+    """'finished', 'partial' (checkpoint present) or 'missing'."""
+    d = os.path.join(RUNS_DIR, run["name"])
+    try:
+        with open(os.path.join(d, "summary.json")) as f:
+            if json.load(f).get("finished"):
+                return "finished"
+    except (OSError, ValueError):
+        pass
+    return "partial" if os.path.exists(os.path.join(d, "checkpoint.npz")) else "missing"
+
+
+def command(run, threads=1):
+    """The yade command line of a run (continues it when it has a checkpoint)."""
+    d = os.path.join(RUNS_DIR, run["name"])
+    base = ["yade", "-n", "-x", os.path.join(ROOT, "scripts", "compress.py")]
+    if state(run) == "partial":
+        return base + ["--resume", d, "--threads", str(threads), "--quiet", "--no-plot"]
+    args = ["--alpha", run["alpha"], "--fibers", run["fibers"], "--seed", run["seed"], "--rho0", run["rho0"],
+            "--rho1", run["rho1"], "--increment", run["increment"], "--relax", run["relax"], "--tol", run["tol"],
+            "--steps", run["steps"], "--KS", run["KS"], "--KB", run["KB"], "--KI", run["KI"],
+            "--threads", threads, "--out", d, "--quiet", "--no-plot"]
+    return base + [str(a) for a in args]
+
+
+def main(argv):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--list", action="store_true", help="print the campaign and each run's state, run nothing")
+    p.add_argument("--quick", action="store_true", help="only the alpha = 20 runs (%s)" % ", ".join(QUICK))
+    p.add_argument("--only", default=None, help="comma-separated run names")
+    p.add_argument("--jobs", type=int, default=1, help="runs at the same time, one thread each (default 1)")
+    a = p.parse_args(argv)
+    runs = campaign()
+    names = [r["name"] for r in runs]
+    if a.only:
+        want = a.only.split(",")
+        bad = [w for w in want if w not in names]
+        if bad:
+            p.error("invalid --only: unknown run(s) %s; known: %s" % (", ".join(bad), ", ".join(names)))
+        runs = [r for r in runs if r["name"] in want]
+    elif a.quick:
+        runs = [r for r in runs if r["name"] in QUICK]
+    if a.jobs < 1:
+        p.error("invalid --jobs = %d: must be >= 1" % a.jobs)
+    if a.list:
+        for r in runs:
+            print("%-18s %-11s %-8s alpha=%-3d NF=%-3d K=%-5g rho %.4g->%.4g tol=%g %s" % (
+                r["name"], r["group"], state(r), r["alpha"], r["fibers"], r["KS"], r["rho0"], r["rho1"], r["tol"],
+                r["relax"]))
+        return 0
+    os.makedirs(RUNS_DIR, exist_ok=True)
+    todo = [r for r in runs if state(r) != "finished"]
+    running, failed, t0 = [], [], time.time()
+    while todo or running:
+        while todo and len(running) < a.jobs:
+            r = todo.pop(0)
+            os.makedirs(os.path.join(RUNS_DIR, r["name"]), exist_ok=True)
+            log = open(os.path.join(RUNS_DIR, r["name"], "run.log"), "a")
+            print("[%6.0f s] start %s (%s)" % (time.time() - t0, r["name"], state(r)), flush=True)
+            running.append((r, subprocess.Popen(command(r), stdout=log, stderr=subprocess.STDOUT, cwd=ROOT), log))
+        time.sleep(1.0)
+        for item in list(running):
+            r, proc, log = item
+            if proc.poll() is None:
+                continue
+            running.remove(item)
+            log.close()
+            ok = proc.returncode == 0 and state(r) == "finished"
+            print("[%6.0f s] %s %s (exit %d)" % (time.time() - t0, "done " if ok else "FAILED", r["name"],
+                                                 proc.returncode), flush=True)
+            if not ok:
+                failed.append(r["name"])
+    if failed:
+        print("failed runs (see validation/runs/<name>/run.log): " + ", ".join(failed), file=sys.stderr)
+        return 1
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
