@@ -1,0 +1,177 @@
+"""validation/report.py: its fits recover known exponents, and it turns a runs directory into
+REPORT.md and figures (synthetic runs, no simulation; seconds)."""
+import importlib.util
+import json
+import math
+import os
+import re
+
+import numpy as np
+import pytest
+
+from conftest import SOURCE_DIR
+
+REPORT = os.path.join(SOURCE_DIR, "validation", "report.py")
+
+
+@pytest.fixture(scope="module")
+def report():
+    spec = importlib.util.spec_from_file_location("validation_report", REPORT)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+# ---- fits ------------------------------------------------------------------------------------
+RHOC = 0.2
+RHO = np.linspace(0.16, 0.5, 30)  # points at and below rho_c carry junk the fits must ignore
+BEYOND = RHO > RHOC
+
+
+def junkBelow(y):
+    return np.where(BEYOND, y, 1e3)
+
+
+def test_energy_exponent_of_a_square_law(report):
+    f = report.energyExponent(RHO, junkBelow(3.0 * np.clip(RHO - RHOC, 0, None) ** 2), RHOC)
+    assert abs(f["exponent"] - 2.0) < 1e-6
+    assert f["n"] == BEYOND.sum()
+    assert abs(f["prefactor"] - 3.0) < 1e-6
+
+
+def test_pressure_form_gives_a(report):
+    a = 2.5
+    p = junkBelow(0.7 * RHO ** 2 * np.clip(RHO - RHOC, 1e-12, None) ** (a - 1))
+    f = report.pressureFormExponent(RHO, p, RHOC)
+    assert abs(f["exponent"] - a) < 1e-6
+
+
+@pytest.mark.parametrize("a", [2.0, 2.5, 3.2])
+def test_bulk_form_gives_a(report, a):
+    d = np.clip(RHO - RHOC, 1e-12, None)
+    b = junkBelow(4.0 * RHO ** 2 * d ** (a - 2) * ((a + 1) * RHO - 2 * RHOC))
+    f = report.bulkFormExponent(RHO, b, RHOC)
+    assert abs(f["exponent"] - a) < 1e-6
+    assert f["err"] < 1e-6
+    assert abs(f["prefactor"] - 4.0) < 1e-4
+
+
+def test_power_law_rho_cubed(report):
+    f = report.powerLawExponent(RHO, junkBelow(5.0 * RHO ** 3), RHOC)
+    assert abs(f["exponent"] - 3.0) < 1e-9
+    assert f["n"] == BEYOND.sum()
+
+
+def test_power_fit_error_covers_the_truth_with_noise(report):
+    rng = np.random.default_rng(4)
+    x = np.linspace(0.01, 0.3, 40)
+    f = report.powerFit(x, 2 * x ** 2 * np.exp(0.05 * rng.standard_normal(len(x))))
+    assert 0 < f["err"] < 0.1
+    assert abs(f["exponent"] - 2) < 4 * f["err"]
+
+
+def test_inverse_fit_recovers_c(report):
+    alpha = np.array([10, 20, 30, 50, 100, 10, 20])
+    f = report.inverseFit(alpha, 4.37 / alpha)
+    assert abs(f["c"] - 4.37) < 1e-12 and f["err"] < 1e-12 and f["n"] == 7
+    noisy = report.inverseFit(alpha, 4.37 / alpha * (1 + 0.05 * np.cos(alpha)))
+    assert noisy["err"] > 0 and abs(noisy["c"] - 4.37) < 0.3
+
+
+def test_contact_slope_and_exponent(report):
+    z = np.where(BEYOND, 3.0 + 80.0 * (RHO - RHOC), 0.0)
+    lin = report.contactSlope(RHO, z, RHOC)
+    assert abs(lin["slope"] - 80.0) < 1e-9 and abs(lin["r2"] - 1) < 1e-12
+    assert abs(report.contactExponent(RHO, z, RHOC, 3.0)["exponent"] - 1.0) < 1e-9
+
+
+def test_fits_take_one_rho_c_per_point(report):
+    """Two configurations fitted together, each beyond its own rho_c."""
+    rc = np.r_[np.full(30, 0.2), np.full(30, 0.23)]
+    rho = np.r_[RHO, RHO]
+    e = np.where(rho > rc, np.clip(rho - rc, 0, None) ** 2, 0.0)
+    f = report.energyExponent(rho, e, rc)
+    assert abs(f["exponent"] - 2) < 1e-9 and f["n"] == (rho > rc).sum()
+
+
+def test_transition_width_and_degenerate_input(report):
+    assert report.transitionWidth([0.1, 0.2, 0.3], [0.0, 0.6, 4.0], 0.25) == pytest.approx(0.2)
+    assert report.transitionWidth([0.1, 0.2], [0.0, 0.1], 0.25) is None
+    assert report.energyExponent([0.1], [1.0], 0.05) is None
+    assert report.bulkFormExponent(RHO[:2], RHO[:2], 0.0) is None
+
+
+# ---- end to end ------------------------------------------------------------------------------
+COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_mid", "energy_per_fiber", "e_stretch", "e_bend",
+           "e_contact", "pressure", "bulk_modulus", "max_stretch_strain", "residual", "steps", "converged", "stable",
+           "wall_s", "phase"]
+
+
+def writeRun(runs, name, alpha, kc, zc, finished=True, last=None, boolStyle=("True", "False")):
+    """A run through the reference schedule whose true rho_c sits just below grid density kc."""
+    rho0 = 0.5 * 4.6 / alpha
+    dens = [rho0 * 1.04 ** k for k in range(1, 60) if rho0 * 1.04 ** k <= min(2.2 * 4.6 / alpha, 0.7)]
+    dens = dens[:last]
+    rhoc = rho0 * 1.04 ** kc * (1 - 1e-4)
+    d = os.path.join(runs, name)
+    os.makedirs(d)
+    rows, prevP = [], None
+    for i, rho in enumerate(dens, 1):
+        x = max(rho - rhoc, 0.0)
+        z = zc + 60.0 * x if x > 0 else (0.6 if rho > 0.9 * rhoc else 0.0)
+        e = 2.0 * x ** 2 if x > 0 else 1e-11
+        p = 10.0 * rho ** 2 * x if x > 0 else 1e-10
+        b = "" if prevP is None else repr((p - prevP) / math.log(rho / dens[i - 2]))
+        prevP = p
+        vals = [i, rho, z, z, e, 0.08 * e, 0.8 * e, 0.12 * e, p, b, 2e-4, 1e-6, 1000 + i,
+                boolStyle[0], boolStyle[0] if x > 0 or rho < 0.9 * rhoc else boolStyle[1], 0.5, "load"]
+        rows.append(",".join(repr(v) if isinstance(v, float) else str(v) for v in vals))
+    with open(os.path.join(d, "compress.csv"), "w") as f:
+        f.write(",".join(COLUMNS) + "\n" + "\n".join(rows) + "\n")
+    with open(os.path.join(d, "summary.json"), "w") as f:
+        json.dump({"alpha": alpha, "finished": finished, "increments": len(rows), "wall_s_total": 0.5 * len(rows),
+                   "threads": 1, "software": {"yadefiber": "test", "python": "3"}}, f)
+    if not finished:
+        open(os.path.join(d, "checkpoint.npz"), "w").close()
+    return rho0 * 1.04 ** kc
+
+
+def mainTableRow(text, alpha):
+    table = text.split("### Main table", 1)[1]
+    return next(line for line in table.splitlines() if line.startswith("| %d |" % alpha)).split("|")[1:-1]
+
+
+def test_report_end_to_end(report, tmp_path, capsys):
+    runs, out = str(tmp_path / "runs"), str(tmp_path / "out")
+    rc1 = writeRun(runs, "a20-s1", 20, 17, 6.0)
+    rc2 = writeRun(runs, "a20-s2", 20, 16, 7.0, boolStyle=("1", "0"))
+    rc50 = writeRun(runs, "a50-s1", 50, 17, 5.0, finished=False, last=25)
+    writeRun(runs, "a20-K10-s1", 20, 17, 9.0)
+    writeRun(runs, "a20-s1-tol1e-4", 20, 17, 6.0)
+    assert report.main(["--runs", runs, "--out", out]) == 0
+    text = open(os.path.join(out, "REPORT.md")).read()
+
+    row = mainTableRow(text, 20)
+    assert float(row[2].split()[0]) == pytest.approx(20 * (rc1 + rc2) / 2, abs=0.006)  # alpha rho_c (mean)
+    assert float(row[4].split()[0]) == pytest.approx(2.0, abs=0.02)  # energy exponent
+    assert [float(v) for v in row[3].split("(")[0].split("/")] == pytest.approx([6.0, 7.0], abs=0.01)  # caging
+    c = (rc1 / 20 + rc2 / 20 + rc50 / 50) / (2 / 20 ** 2 + 1 / 50 ** 2)
+    assert float(re.search(r"c = ([0-9.]+)", text).group(1)) == pytest.approx(c, abs=1e-3)
+    assert "partial" in mainTableRow(text, 50)[1]
+    assert re.search(r"\| a100-s1 \| reference \| not run \| 0 \|", text)
+    assert re.search(r"\| a50-s1 \| reference \| partial, 25 increments \| 25 \|", text)
+    assert "the caging number increases with K_S/K_B" in text
+    assert "do not depend on the relaxation" in text
+    for fig in ("fig1_alpha20.png", "fig1_alpha50.png", "fig2_packing_density.png", "fig3_scaling.png",
+                "fig4_flexibility_z.png", "fig5_flexibility_summary.png", "fig6_budget.png"):
+        path = os.path.join(out, "figures", fig)
+        assert "figures/" + fig in text
+        with open(path, "rb") as f:
+            assert f.read(8) == b"\x89PNG\r\n\x1a\n" and os.path.getsize(path) > 1000
+
+
+def test_missing_runs_directory_is_a_clear_error(report, tmp_path, capsys):
+    assert report.main(["--runs", str(tmp_path / "nothing"), "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "no runs directory" in err and "nothing" in err
+    assert not os.path.exists(tmp_path / "REPORT.md")
