@@ -55,7 +55,7 @@ def campaign():
     runs.append(_run("a20-s1-tol1e-6", 20, 1, tol=1e-6, steps=300000, group="budget"))
     runs.append(_run("a20-s1-qv2e5", 20, 1, tol=0.0, relax="quench", steps=200000, group="budget", rho1Factor=1.6))
     def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
-        extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv2e5": 20.0}.get(r["name"], 1.0)
+        extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv2e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early
         return r["alpha"] ** 2 * r["fibers"] * max(r["KS"], 1.0) ** 0.5 * extra
     return sorted(runs, key=cost)
 
@@ -118,6 +118,8 @@ def main(argv):
     while todo or running:
         while todo and len(running) < a.jobs:
             r = todo.pop(0)
+            if state(r) == "finished":  # finished meanwhile by another invocation
+                continue
             os.makedirs(os.path.join(RUNS_DIR, r["name"]), exist_ok=True)
             log = open(os.path.join(RUNS_DIR, r["name"], "run.log"), "a")
             print("[%6.0f s] start %s (%s)" % (time.time() - t0, r["name"], state(r)), flush=True)
