@@ -692,14 +692,14 @@ def relativeSpread(values):
     return (max(v) - min(v)) / abs(float(np.median(v)))
 
 
-def budgetSection(budget, figs):
-    """Table of the budget runs, z and E/N_F at three densities all finished runs reached (beyond
-    rho_c of the reference run when possible), and a verdict computed from the spreads."""
-    out = ["## Relaxation budget (alpha = %d, configuration %d)" % (budget[0]["spec"]["alpha"],
-                                                                    budget[0]["spec"]["seed"]), ""]
+def budgetSection(budget, figs, title="Relaxation budget", noun="relaxation budget", figKey="fig6"):
+    """Table of the runs of one protocol study (the budget, or the initial density), z and E/N_F at
+    three densities all finished runs reached (beyond rho_c of the reference run when possible),
+    and a verdict computed from the spreads."""
+    out = ["## %s (alpha = %d, configuration %d)" % (title, budget[0]["spec"]["alpha"], budget[0]["spec"]["seed"]), ""]
     have = [r for r in budget if r["rows"]]
     if not have:
-        return out + ["No budget run has data.", ""], None
+        return out + ["No %s run has data." % noun, ""], None
     done = [r for r in have if r["state"] == "finished"] or have
     base = next((r for r in done if r["spec"]["group"] == "reference"), done[0])
     lo, hi = max(np.nanmin(r["a"]["density"]) for r in done), min(np.nanmax(r["a"]["density"]) for r in done)
@@ -710,11 +710,12 @@ def budgetSection(budget, figs):
     def at(r, key):
         return [float(np.interp(d, r["a"]["density"], r["a"][key], left=np.nan, right=np.nan)) if r["rows"]
                 else None for d in dens]
-    rows = [(label(r), r["spec"]["relax"], "%g" % r["spec"]["tol"], "%g" % r["spec"]["steps"], num(r["rhoc"], "%.4f"),
+    rows = [(label(r), "%.4g" % r["spec"]["rho0"], r["spec"]["relax"], "%g" % r["spec"]["tol"], "%g" % r["spec"]["steps"],
+             num(r["rhoc"], "%.4f"),
              num(r["zc"], "%.2f")) + tuple(num(v, "%.2f") for v in at(r, "contacts_per_fiber"))
             + tuple(num(v, "%.3g") for v in at(r, "energy_per_fiber")) + ("%d" % r["steps"], duration(r["wall"]))
             for r in budget]
-    out += table(("run", "relax", "tol", "steps/increment", "rho_c", "caging") + tuple("z(%.4f)" % d for d in dens)
+    out += table(("run", "rho0", "relax", "tol", "steps/increment", "rho_c", "caging") + tuple("z(%.4f)" % d for d in dens)
                  + tuple("E/N_F(%.4f)" % d for d in dens) + ("steps", "wall time"), rows)
     srho = relativeSpread([r["rhoc"] for r in have])
     scag = relativeSpread([r["zc"] for r in have])
@@ -725,16 +726,17 @@ def budgetSection(budget, figs):
     nPartial = sum(r["state"] != "finished" for r in have)
     partial = " (%d of them partial, so provisional)" % nPartial if nPartial else ""
     if srho is None:
-        verdict = "Fewer than two budget runs with a transition: no verdict on the budget dependence."
+        verdict = "Fewer than two %s runs with a transition: no verdict on the dependence." % noun
     else:
         dep = srho > inc or (sz is not None and sz > 0.05)
         verdict = ("Across the %d runs with data%s rho_c spreads by %s (one density increment is %.0f %%), the caging "
-                   "number by %s and z at the common densities by up to %s: the results %s on the relaxation "
-                   "budget (criterion: a rho_c spread above one increment or a z spread above 5 %%)." % (
-                       len(have), partial, pct(srho), 100 * inc, pct(scag), pct(sz), "depend" if dep else "do not depend"))
+                   "number by %s and z at the common densities by up to %s: the results %s on the %s "
+                   "(criterion: a rho_c spread above one increment or a z spread above 5 %%)." % (
+                       len(have), partial, pct(srho), 100 * inc, pct(scag), pct(sz), "depend" if dep else "do not depend",
+                       noun))
     out += [verdict, ""]
-    if figs.get("fig6"):
-        out += ["![budget: z(rho)](figures/%s)" % figs["fig6"], ""]
+    if figs.get(figKey):
+        out += ["![%s: z(rho)](figures/%s)" % (noun, figs[figKey]), ""]
     return out, verdict
 
 
@@ -747,7 +749,7 @@ def wallSection(runs):
         ["Total: %s over %d runs with data." % (duration(total), sum(1 for r in runs if r["rows"])), ""]
 
 
-def differencesSection(byAlpha, fit, flexTrend, budgetVerdict):
+def differencesSection(byAlpha, fit, flexTrend, budgetVerdict, startVerdict=None):
     """Each headline number against the reference and its band, from the numbers."""
     out = ["## Differences from the reference", ""]
     if fit:
@@ -778,6 +780,8 @@ def differencesSection(byAlpha, fit, flexTrend, budgetVerdict):
     out += ["- Flexibility: " + t for t in flexTrend]
     if budgetVerdict:
         out.append("- Budget: " + budgetVerdict)
+    if startVerdict:
+        out.append("- Initial density (not given by the reference): " + startVerdict)
     return out + [""]
 
 
@@ -838,11 +842,21 @@ def main(argv=None):
         if items:
             figs["fig6"] = figCurves({"": items}, figdir, "fig6_budget.png", "relaxation budget, alpha = %d"
                                      % b0["alpha"])
+    start = [r for r in runs if r["spec"]["group"] == "start"]
+    if start:
+        s0 = start[0]["spec"]
+        start += [r for r in ref if r["spec"]["alpha"] == s0["alpha"] and r["spec"]["seed"] == s0["seed"]]
+        start.sort(key=lambda r: r["spec"]["rho0"])
+        items = [("rho0 = %.4g" % r["spec"]["rho0"], r) for r in start if r["rows"]]
+        if items:
+            figs["fig7"] = figCurves({"": items}, figdir, "fig7_start.png", "initial density, alpha = %d" % s0["alpha"])
     flexLines, flexTrend = flexSection(flex, figs)
     budgetLines, verdict = budgetSection(budget, figs) if budget else ([], None)
+    startLines, startVerdict = (budgetSection(start, figs, "Initial density", "initial density", "fig7")
+                                if start else ([], None))
     lines = (header(runs, runsMod, libVersion, args) + statusSection(runs) + transitionSection(runs)
              + mainSection(ref, fit, figs) + scalingSection(byAlpha, figs) + flexLines + budgetLines
-             + wallSection(runs) + differencesSection(byAlpha, fit, flexTrend, verdict))
+             + startLines + wallSection(runs) + differencesSection(byAlpha, fit, flexTrend, verdict, startVerdict))
     path = os.path.join(args.out, "REPORT.md")
     with open(path + ".tmp", "w") as f:
         f.write("\n".join(lines))

@@ -17,7 +17,8 @@ rho0 = 0.5 x 4.6/alpha, compressed in 4 % density increments up to 2.2 x 4.6/alp
 0.7; alpha = 100: 5 % increments up to 2 x 4.6/alpha), each fiber translated rigidly with its centre on the affine map, then relaxed with FIRE
 to max|F| D/K_B < 1e-5 (budget 1e5 steps). Configurations 1 and 2 differ by the seed.
 The budget study repeats alpha = 20, configuration 1, at tolerances 1e-4 and 1e-6 and with the
-reference's quenched Verlet at a fixed budget.
+reference's quenched Verlet at a fixed budget (2e5 steps per increment); the start study repeats
+it from initial densities 0.25 and 0.75 x 4.6/alpha.
 """
 import argparse
 import json
@@ -33,10 +34,10 @@ RHO_C_REF = 4.6  # alpha * rho_c of the reference
 
 
 def _run(name, alpha, seed, nf=400, K=1.0, inc=0.04, tol=1e-5, relax="fire", steps=100000, group="reference",
-         rho1Factor=2.2):
+         rho1Factor=2.2, rho0Factor=0.5):
     rc = RHO_C_REF / alpha
     return dict(name=name, group=group, alpha=alpha, seed=seed, fibers=nf, KS=K, KI=K, KB=1.0,
-                rho0=round(0.5 * rc, 6), rho1=round(min(rho1Factor * rc, 0.7), 6), increment=inc, tol=tol,
+                rho0=round(rho0Factor * rc, 6), rho1=round(min(rho1Factor * rc, 0.7), 6), increment=inc, tol=tol,
                 relax=relax, steps=steps)
 
 
@@ -53,6 +54,8 @@ def campaign():
             runs.append(_run("a%d-K%g-s1" % (alpha, K), alpha, 1, K=K, group="flexibility"))
     runs.append(_run("a20-s1-tol1e-4", 20, 1, tol=1e-4, group="budget"))
     runs.append(_run("a20-s1-tol1e-6", 20, 1, tol=1e-6, steps=300000, group="budget"))
+    for f in (0.25, 0.75):  # the reference does not give its initial density
+        runs.append(_run("a20-s1-start%g" % f, 20, 1, rho0Factor=f, group="start"))
     runs.append(_run("a20-s1-qv2e5", 20, 1, tol=0.0, relax="quench", steps=200000, group="budget", rho1Factor=1.6))
     def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
         extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv2e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early
