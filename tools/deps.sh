@@ -12,6 +12,7 @@ PKGS=(
   libgtest-dev               # C++ unit tests
   python3-numpy python3-matplotlib python3-pytest
   lammps openmpi-bin         # independent code for the LAMMPS export test and the benchmark
+  xvfb xauth                 # headless X server: the GUI test runs yade's 3D view under Xvfb
 )
 missing=()
 for p in "${PKGS[@]}"; do
