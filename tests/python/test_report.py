@@ -175,3 +175,25 @@ def test_missing_runs_directory_is_a_clear_error(report, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "no runs directory" in err and "nothing" in err
     assert not os.path.exists(tmp_path / "REPORT.md")
+
+
+def test_campaign_holds_the_runs_the_validation_asks_for():
+    """validation/runs.py: alpha 10-100 in two configurations (N_F 400, 750 at alpha = 100),
+    K_S/K_B = K_I/K_B = 10 and 100 for alpha 20 and 50, all from 0.5 x 4.6/alpha, names unique."""
+    spec = importlib.util.spec_from_file_location("validation_runs", os.path.join(SOURCE_DIR, "validation", "runs.py"))
+    runs = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(runs)
+    c = runs.campaign()
+    assert len({r["name"] for r in c}) == len(c)
+    ref = [r for r in c if r["group"] == "reference"]
+    assert sorted((r["alpha"], r["seed"]) for r in ref) == sorted((a, s) for a in (10, 20, 30, 50, 100) for s in (1, 2))
+    for r in ref:
+        assert r["fibers"] == (750 if r["alpha"] == 100 else 400)
+        assert r["KS"] == r["KI"] == r["KB"] == 1.0 and r["relax"] == "fire"
+        assert r["rho0"] == pytest.approx(0.5 * 4.6 / r["alpha"], rel=1e-5) and r["rho1"] > 1.5 * 4.6 / r["alpha"]
+    flex = {(r["alpha"], r["KS"]) for r in c if r["group"] == "flexibility" and r["KS"] == r["KI"]}
+    assert flex == {(a, k) for a in (20, 50) for k in (10.0, 100.0)}
+    assert any(r["group"] == "budget" and r["relax"] == "quench" and r["tol"] == 0 for r in c)
+    assert [r["name"] for r in c if r["name"] in runs.QUICK] == ["a20-s1", "a20-s2"]
+    cmd = runs.command(ref[0])
+    assert cmd[:3] == ["yade", "-n", "-x"] and "--out" in cmd
