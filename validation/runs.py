@@ -17,7 +17,7 @@ rho0 = 0.5 x 4.6/alpha, compressed in 4 % density increments up to 2.2 x 4.6/alp
 0.7; alpha = 100: 5 % increments up to 2 x 4.6/alpha), each fiber translated rigidly with its centre on the affine map, then relaxed with FIRE
 to max|F| D/K_B < 1e-5 (budget 1e5 steps). Configurations 1 and 2 differ by the seed.
 The budget study repeats alpha = 20, configuration 1, at tolerances 1e-4 and 1e-6 and with the
-reference's quenched Verlet at a fixed budget (2e5 steps per increment); the start study repeats
+reference's quenched Verlet at a fixed budget (1e5 steps per increment); the start study repeats
 it from initial densities 0.25 and 0.75 x 4.6/alpha.
 """
 import argparse
@@ -56,9 +56,12 @@ def campaign():
     runs.append(_run("a20-s1-tol1e-6", 20, 1, tol=1e-6, steps=300000, group="budget"))
     for f in (0.25, 0.75):  # the reference does not give its initial density
         runs.append(_run("a20-s1-start%g" % f, 20, 1, rho0Factor=f, group="start"))
-    runs.append(_run("a20-s1-qv2e5", 20, 1, tol=0.0, relax="quench", steps=200000, group="budget", rho1Factor=1.6))
+    # the reference's quenched Verlet at a fixed budget (1e5 steps per increment, 6 % steps: 2e6
+    # steps per increment, 40 of them, would take days here)
+    runs.append(_run("a20-s1-qv1e5", 20, 1, tol=0.0, relax="quench", steps=100000, group="budget", rho1Factor=1.5,
+                     inc=0.06))
     def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
-        extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv2e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early
+        extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv1e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early
         return r["alpha"] ** 2 * r["fibers"] * max(r["KS"], 1.0) ** 0.5 * extra
     return sorted(runs, key=cost)
 

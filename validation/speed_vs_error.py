@@ -123,10 +123,10 @@ def study(alpha, rho, quick):
             flush=True)
 
     for tol in ((1e-3, 1e-4, 1e-5, 1e-6) if quick else (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)):
-        net, info = runFire(start, tol, 2000000)
+        net, info = runFire(start, tol, 300000)
         add("FIRE", "tol=%g" % tol, info, measure(net))
     for kw in ({"dtFactor": 0.08}, {"dtFactor": 0.32}, {"dtMaxRatio": 2.0}):
-        net, info = runFire(start, 1e-5, 2000000, **kw)
+        net, info = runFire(start, 1e-5, 300000, **kw)  # an unstable variant must not eat 2e6 steps
         add("FIRE", "tol=1e-05 " + " ".join("%s=%g" % i for i in kw.items()), info, measure(net))
     full = [10000, 30000, 100000, 300000, 1000000, 2000000]
     for dtf, budgets in ((0.16, full[:4] if quick else full), (0.32, full[:3] if quick else full[:4])):
