@@ -734,6 +734,18 @@ def budgetSection(budget, figs, title="Relaxation budget", noun="relaxation budg
                    "(criterion: a rho_c spread above one increment or a z spread above 5 %%)." % (
                        len(have), partial, pct(srho), 100 * inc, pct(scag), pct(sz), "depend" if dep else "do not depend",
                        noun))
+    # each run against the base run (the reference run of the campaign): how many density increments
+    # its rho_c moved and how far its z strays at the common densities
+    pairs = []
+    for r in have:
+        if r is base or r["rhoc"] is None or base["rhoc"] is None:
+            continue
+        steps_ = math.log(r["rhoc"] / base["rhoc"]) / math.log1p(inc)
+        dz = [abs(a - b) / b for a, b in zip(at(r, "contacts_per_fiber"), at(base, "contacts_per_fiber"))
+              if a is not None and b is not None and math.isfinite(a) and math.isfinite(b) and b > 0]
+        pairs.append("%s: rho_c %+.1f increments, z within %s" % (label(r), steps_, pct(max(dz) if dz else None)))
+    if pairs:
+        verdict += " Against %s: %s." % (label(base), "; ".join(pairs))
     out += [verdict, ""]
     if figs.get(figKey):
         out += ["![%s: z(rho)](figures/%s)" % (noun, figs[figKey]), ""]
