@@ -71,6 +71,10 @@ if(NOT FIBER_SANITIZE)
   install(FILES ${FIBER_PY_SOURCES} ${FIBER_STAGE}/yadefiber/_version.py DESTINATION ${FIBER_PY_INSTALL_DIR}/yadefiber)
 endif()
 
+# force-evaluation micro-benchmark (bench/force_kernel.cpp: ns per node-evaluation, checksum)
+add_executable(force_kernel bench/force_kernel.cpp)
+target_link_libraries(force_kernel PRIVATE fibercore)
+
 if(FIBER_TESTS)
   enable_testing()
   add_subdirectory(tests)

@@ -1,11 +1,18 @@
 // yade-fiber: the force engine. Loops over the topology (bonds, triples) and the neighbour
 // list and accumulates the force laws of ForceLaws.hpp.
 //
-// Parallel over fibers: a fiber's bonded terms touch only its own nodes, and the full
-// neighbour list lets node i add only to its own force, so no two threads write the same
-// node and every node sums its terms in a fixed order. Energies and the virial are summed
-// per fiber, then over fibers in fiber order. The result is bitwise identical for any
-// thread count and schedule.
+// Forces (every step) are computed over fixed blocks of kBlock consecutive nodes, in
+// structure-of-arrays passes the compiler vectorizes: bond vectors and stretch forces for
+// all bonds touching the block, bending forces for all triples touching it, then a gather
+// that sums for each node the contributions of its two bonds and three triples in a fixed
+// order, then the Hertz pairs of the full neighbour list (node i adds only to its own force).
+// A block writes only its own nodes and recomputes the few bonds and triples it shares with
+// its neighbours, and the block boundaries do not depend on the thread count: the forces are
+// bitwise identical for any thread count and schedule.
+//
+// Energies and the virial (asked for rarely: energy(), stress(), pressure()) are summed in a
+// separate pass per fiber with the scalar laws, then over fibers in fiber order: also
+// independent of the thread count.
 //
 // Virial W = sum_k x_k (x) F_k written in translation-invariant form:
 //   bond (i, j=i+1), d = x_j - x_i:          d (x) F_j
@@ -15,94 +22,297 @@
 #include "FiberNetwork.hpp"
 #include "ForceLaws.hpp"
 
+#include <algorithm>
+
 namespace yadefiber {
 
 namespace {
 
-template <bool Accumulate, bool Ortho>
-void evaluate(FiberNetwork& net, std::vector<Real>& acc) {
-  const FiberParams& p = net.params();
-  const PeriodicCell& cell = net.cell();
-  const std::vector<Index>& off = net.fiberOffsets();
-  const auto& nbOff = net.neighbors().offsets();
-  const auto& nb = net.neighbors().neighbors();
-  const Vec3* x = net.pos.data();
-  Vec3* F = net.force.data();
-  const Index nf = net.numFibers();
-  const Real D = p.D, D2 = D * D, KS = p.KS, KB = p.KB, KI = p.KI;
-  const Vec3 L = cell.hSize().diagonal(), invL = L.cwiseInverse();
-
-  auto minImage = [&](const Vec3& d) -> Vec3 {
+/// Minimum image of a pair vector: inlined for an orthorhombic cell (the common case), the
+/// cell's general form otherwise.
+template <bool Ortho>
+struct MinImage {
+  const PeriodicCell& cell;
+  Vec3 L, invL;
+  explicit MinImage(const PeriodicCell& c) : cell(c), L(c.hSize().diagonal()), invL(L.cwiseInverse()) {}
+  Vec3 operator()(const Vec3& d) const {
     if constexpr (Ortho) {
       return Vec3(d[0] - L[0] * std::nearbyint(d[0] * invL[0]), d[1] - L[1] * std::nearbyint(d[1] * invL[1]),
                   d[2] - L[2] * std::nearbyint(d[2] * invL[2]));
     } else {
       return cell.minImage(d);
     }
+  }
+};
+
+/// Nodes per block of the force pass. The block's scratch (24 arrays of about kBlock doubles,
+/// 25 KB) lives on the stack of the thread and stays in L1. The per-block costs (loop
+/// prologues and epilogues, scheduling) are about 500 instructions: 64 nodes per block cost
+/// 5 % more instructions per node, 256 save 2.5 % but no longer fit a 32 KB L1.
+constexpr Index kBlock = 128;
+
+/// Scratch of one block of nodes lo .. hi-1 (hi - lo <= kBlock), structure of arrays.
+/// Bond slot k holds bond j = lo - 2 + k (nodes j, j+1), k = 0 .. kBlock + 2; triple slot k
+/// holds the triple centred at c = lo - 1 + k, k = 0 .. kBlock + 1, whose bonds are the slots
+/// k and k + 1. Node lo + k then sums bond slots k + 1, k + 2 and triple slots k .. k + 2.
+struct BlockScratch {
+  static constexpr Index kBonds = kBlock + 3, kTriples = kBlock + 2;
+  // positions of the nodes lo - 2 .. hi + 1 (node slot k: node lo - 2 + k)
+  alignas(64) Real xs[kBonds + 1], ys[kBonds + 1], zs[kBonds + 1];
+  // bond vector p = x_{j+1} - x_j, its length r and 1/r^2, the stretch force on node j+1
+  // (-s on node j)
+  alignas(64) Real px[kBonds], py[kBonds], pz[kBonds], r[kBonds], ir2[kBonds];
+  alignas(64) Real sx[kBonds], sy[kBonds], sz[kBonds];
+  // 1 where the bond slot joins two nodes of one fiber (links bit 2 of node j: it has a
+  // successor), else 0; triple slot k is bent where both its bonds k, k+1 are. 64-bit, not
+  // the network's bytes: mixed with doubles, bytes make the vectorizer unpack 32 lanes at once.
+  alignas(64) std::int64_t bonded[kBonds];
+  // |p x q| and p.q of the triple's bonds p, q; its deflection angle phi = pi - theta; the
+  // forces on its first (fa) and last (fb) node (-(fa + fb) on the middle one)
+  alignas(64) Real y[kTriples], xd[kTriples], phi[kTriples];
+  alignas(64) Real fax[kTriples], fay[kTriples], faz[kTriples], fbx[kTriples], fby[kTriples], fbz[kTriples];
+  // bonded force on node lo + k
+  alignas(64) Real gx[kBlock], gy[kBlock], gz[kBlock];
+};
+
+/// In-place square root of v[b .. e) (Eigen's packet sqrt: std::sqrt in a loop does not
+/// vectorize while it may have to set errno).
+inline void sqrtInPlace(Real* v, Index b, Index e) {
+  Eigen::Map<Eigen::ArrayXd> a(v + b, e - b);
+  a = a.sqrt();
+}
+
+/// Bonded (stretch and bending) forces on the nodes lo .. hi-1 into s.gx, s.gy, s.gz.
+void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) {
+  const FiberParams& p = net.params();
+  const Index n = net.numNodes();
+  const Real* X = net.pos.data()->data();  // x_i = X[3i .. 3i+2]
+  const std::uint8_t* links = net.links().data();
+  const Real D = p.D, kS = p.KS / D, kS2 = p.KS / (D * D), KB = p.KB;
+
+  // Bond slots [kb, ke) exist (0 <= j <= n-2); the others get zero vectors and forces, so
+  // that the gather needs no case for the ends of the node range.
+  const Index kb = std::max<Index>(lo - 2, 0) - (lo - 2);
+  const Index ke = std::min<Index>(hi, n - 2) + 1 - (lo - 2);
+  auto clearBond = [&s](Index k) {
+    s.px[k] = s.py[k] = s.pz[k] = s.r[k] = s.ir2[k] = s.sx[k] = s.sy[k] = s.sz[k] = 0;
+    s.bonded[k] = 0;
   };
+  for (Index k = 0; k < kb; ++k) clearBond(k);
+  for (Index k = ke; k < BlockScratch::kBonds; ++k) clearBond(k);
+  for (Index k = kb; k < ke; ++k) s.bonded[k] = (links[lo - 2 + k] >> 1) & 1;
+
+  // Stretch, E = K_S/2 (1 - r/D)^2: F_{j+1} = K_S/D^2 (D - r) p/r. Bond vectors and lengths
+  // first, then the force of every slot, then the masks: a bond between the last node of a
+  // fiber and the first of the next gets zero, coincident nodes (r = 0) are pushed along +x
+  // as law::stretch does.
+  // Why separate mask passes: GCC does not vectorize a loop that computes a value only under
+  // a condition (it will not speculate floating-point operations under the default
+  // -ftrapping-math), but it does vectorize a select between stored values.
+#pragma omp simd
+  for (Index k = kb; k <= ke; ++k) {
+    const Index j = lo - 2 + k;
+    s.xs[k] = X[3 * j];
+    s.ys[k] = X[3 * j + 1];
+    s.zs[k] = X[3 * j + 2];
+  }
+#pragma omp simd
+  for (Index k = kb; k < ke; ++k) {
+    s.px[k] = s.xs[k + 1] - s.xs[k];
+    s.py[k] = s.ys[k + 1] - s.ys[k];
+    s.pz[k] = s.zs[k + 1] - s.zs[k];
+    s.r[k] = s.px[k] * s.px[k] + s.py[k] * s.py[k] + s.pz[k] * s.pz[k];
+  }
+  sqrtInPlace(s.r, kb, ke);
+#pragma omp simd
+  for (Index k = kb; k < ke; ++k) {
+    const Real ir = 1 / s.r[k], g = kS2 * (D - s.r[k]) * ir;
+    s.ir2[k] = ir * ir;
+    s.sx[k] = g * s.px[k];
+    s.sy[k] = g * s.py[k];
+    s.sz[k] = g * s.pz[k];
+  }
+#pragma omp simd
+  for (Index k = kb; k < ke; ++k) {
+    const bool bonded = s.bonded[k] != 0, along = bonded & (s.r[k] > 0);
+    s.sx[k] = along ? s.sx[k] : (bonded ? kS : 0);
+    s.sy[k] = along ? s.sy[k] : 0;
+    s.sz[k] = along ? s.sz[k] : 0;
+  }
+
+  // Triple slots [tb, te) lie in the node range (0 <= c <= n-1); the others get zero forces.
+  const Index tb = std::max<Index>(lo - 1, 0) - (lo - 1);
+  const Index te = std::min<Index>(hi, n - 1) + 1 - (lo - 1);
+  auto clearTriple = [&s](Index k) { s.fax[k] = s.fay[k] = s.faz[k] = s.fbx[k] = s.fby[k] = s.fbz[k] = 0; };
+  for (Index k = 0; k < tb; ++k) clearTriple(k);
+  for (Index k = te; k < BlockScratch::kTriples; ++k) clearTriple(k);
+
+  // Bending, E = K_B/2 phi^2 with phi = pi - theta = atan2(|p x q|, p.q) for the bonds
+  // p = x_c - x_{c-1}, q = x_{c+1} - x_c (law::bend with a = -p, b = q). First |p x q| and p.q.
+#pragma omp simd
+  for (Index k = tb; k < te; ++k) {
+    const Real mx = s.py[k] * s.pz[k + 1] - s.pz[k] * s.py[k + 1];
+    const Real my = s.pz[k] * s.px[k + 1] - s.px[k] * s.pz[k + 1];
+    const Real mz = s.px[k] * s.py[k + 1] - s.py[k] * s.px[k + 1];
+    s.y[k] = mx * mx + my * my + mz * mz;
+    s.xd[k] = s.px[k] * s.px[k + 1] + s.py[k] * s.py[k + 1] + s.pz[k] * s.pz[k + 1];
+  }
+  sqrtInPlace(s.y, tb, te);
+
+  // phi by law::deflectionAngle's Taylor series of atan(y/x), valid for the nearly straight
+  // triples (0 <= y <= x/8: nearly all of them in a network near equilibrium), in every slot.
+  // The mask pass then gives phi = 0 to triples that are not bent (fiber ends) and marks the
+  // others phi = -1; only blocks that have any of those take the scalar atan2 pass.
+#pragma omp simd
+  for (Index k = tb; k < te; ++k) s.phi[k] = law::atanSeries(s.y[k] / s.xd[k]);
+  Index nSlow = 0;
+#pragma omp simd reduction(+ : nSlow)
+  for (Index k = tb; k < te; ++k) {
+    const bool bent = (s.bonded[k] & s.bonded[k + 1]) != 0;
+    const bool straight = (s.xd[k] > 0) & (s.y[k] <= 0.125 * s.xd[k]);
+    s.phi[k] = !bent ? 0 : (straight ? s.phi[k] : -1);
+    nSlow += bent & !straight;
+  }
+  if (nSlow > 0)
+    for (Index k = tb; k < te; ++k)
+      if (s.phi[k] < 0) s.phi[k] = std::atan2(s.y[k], s.xd[k]);
+
+  // With m = p x q (= -(a x b)): fa = K_B phi/(|m| |p|^2) p x m on node c-1 and
+  // fb = K_B phi/(|m| |q|^2) q x m on node c+1, i.e. law::bend's -K_B phi/|a| (n x a^) and
+  // -K_B phi/|b| (b^ x n). The mask pass zeroes triples that are not bent and those with
+  // m = 0 (exactly straight or folded), as the law does (|m| > 0 implies p, q != 0).
+#pragma omp simd
+  for (Index k = tb; k < te; ++k) {
+    const Real ax = s.px[k], ay = s.py[k], az = s.pz[k];
+    const Real bx = s.px[k + 1], by = s.py[k + 1], bz = s.pz[k + 1];
+    const Real mx = ay * bz - az * by, my = az * bx - ax * bz, mz = ax * by - ay * bx;
+    const Real c = KB * s.phi[k] / s.y[k];
+    const Real ga = c * s.ir2[k], gb = c * s.ir2[k + 1];
+    s.fax[k] = ga * (ay * mz - az * my);
+    s.fay[k] = ga * (az * mx - ax * mz);
+    s.faz[k] = ga * (ax * my - ay * mx);
+    s.fbx[k] = gb * (by * mz - bz * my);
+    s.fby[k] = gb * (bz * mx - bx * mz);
+    s.fbz[k] = gb * (bx * my - by * mx);
+  }
+#pragma omp simd
+  for (Index k = tb; k < te; ++k) {
+    const bool use = ((s.bonded[k] & s.bonded[k + 1]) != 0) & (s.y[k] > 0);
+    s.fax[k] = use ? s.fax[k] : 0;
+    s.fay[k] = use ? s.fay[k] : 0;
+    s.faz[k] = use ? s.faz[k] : 0;
+    s.fbx[k] = use ? s.fbx[k] : 0;
+    s.fby[k] = use ? s.fby[k] : 0;
+    s.fbz[k] = use ? s.fbz[k] : 0;
+  }
+
+  // Gather: node i = lo + k gets +s of bond i-1, -s of bond i, fb of triple i-1,
+  // -(fa + fb) of triple i and fa of triple i+1, always added in this order.
+  const Index m = hi - lo;
+#pragma omp simd
+  for (Index k = 0; k < m; ++k) {
+    s.gx[k] = (((s.sx[k + 1] - s.sx[k + 2]) + s.fbx[k]) - (s.fax[k + 1] + s.fbx[k + 1])) + s.fax[k + 2];
+    s.gy[k] = (((s.sy[k + 1] - s.sy[k + 2]) + s.fby[k]) - (s.fay[k + 1] + s.fby[k + 1])) + s.fay[k + 2];
+    s.gz[k] = (((s.sz[k + 1] - s.sz[k + 2]) + s.fbz[k]) - (s.faz[k + 1] + s.fbz[k + 1])) + s.faz[k + 2];
+  }
+}
+
+/// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of every
+/// listed (non-consecutive) pair of the full list, in list order. The full list lets each
+/// node write only its own force.
+template <bool Ortho>
+void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, Index lo, Index hi, const BlockScratch& s) {
+  const std::uint64_t* nbOff = net.neighbors().offsets().data();
+  const std::uint32_t* nb = net.neighbors().neighbors().data();
+  const Real D = net.params().D, D2 = D * D, KI = net.params().KI;
+  const Vec3* x = net.pos.data();
+  Vec3* F = net.force.data();
+  for (Index i = lo; i < hi; ++i) {
+    const Vec3 xi = x[i];
+    Vec3 fi(s.gx[i - lo], s.gy[i - lo], s.gz[i - lo]);
+    for (std::uint64_t k = nbOff[i], ke = nbOff[i + 1]; k < ke; ++k) {
+      const Index j = nb[k];
+      const Vec3 d = minImage(x[j] - xi);
+      const Real r2 = d.squaredNorm();
+      if (r2 >= D2) continue;
+      Vec3 fj;
+      law::hertz(d, r2, D, KI, fj);
+      // coincident nodes: the law's fixed +x direction must flip with the pair's order,
+      // or both nodes (each visiting the pair in the full list) get the same push
+      if (j < i && r2 == 0) fj = -fj;
+      fi -= fj;
+    }
+    F[i] = fi;
+  }
+}
+
+/// Forces on all nodes, parallel over blocks (each thread keeps one BlockScratch).
+template <bool Ortho>
+void evaluateForces(FiberNetwork& net) {
+  const MinImage<Ortho> minImage(net.cell());
+  const Index n = net.numNodes(), nBlocks = (n + kBlock - 1) / kBlock;
+#pragma omp parallel if (n >= kParallelMinNodes)
+  {
+    BlockScratch s;
+#pragma omp for schedule(dynamic, 2)
+    for (Index b = 0; b < nBlocks; ++b) {
+      const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
+      bondedForces(net, lo, hi, s);
+      hertzForces(net, minImage, lo, hi, s);
+    }
+  }
+}
+
+/// Energies by term and the virial of each fiber f into acc[12 f .. 12 f + 11] (stretch,
+/// bend, contact, W column-major), with the scalar laws of ForceLaws.hpp; forces untouched.
+template <bool Ortho>
+void evaluateEnergiesAndVirial(FiberNetwork& net, std::vector<Real>& acc) {
+  const FiberParams& p = net.params();
+  const MinImage<Ortho> minImage(net.cell());
+  const std::vector<Index>& off = net.fiberOffsets();
+  const auto& nbOff = net.neighbors().offsets();
+  const auto& nb = net.neighbors().neighbors();
+  const Vec3* x = net.pos.data();
+  const Index nf = net.numFibers();
+  const Real D = p.D, D2 = D * D, KS = p.KS, KB = p.KB, KI = p.KI;
 
 #pragma omp parallel for schedule(dynamic, 4) if (net.numNodes() >= kParallelMinNodes)
   for (Index f = 0; f < nf; ++f) {
     const Index a = off[f], b = off[f + 1];
     Real eS = 0, eB = 0, eC = 0;
     Mat3 W = Mat3::Zero();
-    for (Index i = a; i < b; ++i) F[i].setZero();
     // stretch: consecutive pairs
     for (Index i = a; i + 1 < b; ++i) {
       const Vec3 d = x[i + 1] - x[i];
       Vec3 fj;
-      const Real e = law::stretch(d, D, KS, fj);
-      F[i + 1] += fj;
-      F[i] -= fj;
-      if constexpr (Accumulate) {
-        eS += e;
-        W.noalias() += d * fj.transpose();
-      }
+      eS += law::stretch(d, D, KS, fj);
+      W.noalias() += d * fj.transpose();
     }
     // bending: consecutive triples, angle at the middle node
     for (Index i = a + 1; i + 1 < b; ++i) {
       const Vec3 u = x[i - 1] - x[i], v = x[i + 1] - x[i];
       Vec3 fu, fv;
-      const Real e = law::bend(u, v, KB, fu, fv);
-      F[i - 1] += fu;
-      F[i + 1] += fv;
-      F[i] -= fu + fv;
-      if constexpr (Accumulate) {
-        eB += e;
-        W.noalias() += u * fu.transpose() + v * fv.transpose();
-      }
+      eB += law::bend(u, v, KB, fu, fv);
+      W.noalias() += u * fu.transpose() + v * fv.transpose();
     }
-    // Hertz: every listed (non-consecutive) pair, full list
+    // Hertz: every listed pair once (i < j)
     for (Index i = a; i < b; ++i) {
-      const Vec3 xi = x[i];
-      Vec3 fi = Vec3::Zero();
       for (std::uint64_t k = nbOff[i]; k < nbOff[i + 1]; ++k) {
         const Index j = nb[k];
-        const Vec3 d = minImage(x[j] - xi);
+        if (j < i) continue;
+        const Vec3 d = minImage(x[j] - x[i]);
         const Real r2 = d.squaredNorm();
         if (r2 >= D2) continue;
         Vec3 fj;
-        const Real e = law::hertz(d, r2, D, KI, fj);
-        // coincident nodes: the law's fixed +x direction must flip with the pair's order,
-        // or both nodes (each visiting the pair in the full list) get the same push
-        if (r2 == 0 && j < i) fj = -fj;
-        fi -= fj;
-        if constexpr (Accumulate) {
-          if (i < j) {
-            eC += e;
-            W.noalias() += d * fj.transpose();
-          }
-        }
+        eC += law::hertz(d, r2, D, KI, fj);
+        W.noalias() += d * fj.transpose();
       }
-      F[i] += fi;
     }
-    if constexpr (Accumulate) {
-      Real* s = &acc[12 * f];
-      s[0] = eS;
-      s[1] = eB;
-      s[2] = eC;
-      for (int k = 0; k < 9; ++k) s[3 + k] = W.data()[k];
-    }
+    Real* s = &acc[12 * f];
+    s[0] = eS;
+    s[1] = eB;
+    s[2] = eC;
+    for (int k = 0; k < 9; ++k) s[3 + k] = W.data()[k];
   }
 }
 
@@ -111,18 +321,15 @@ void evaluate(FiberNetwork& net, std::vector<Real>& acc) {
 void FiberNetwork::computeForces(Energies* energies, Mat3* virial, std::vector<Energies>* perFiber) {
   updateNeighbors();
   const bool acc = energies || virial || perFiber;
-  const Index nf = numFibers();
-  if (acc) scratch_.resize(12 * nf);
   const bool ortho = cell_.isOrthorhombic();
-  if (acc) {
-    if (ortho) evaluate<true, true>(*this, scratch_);
-    else evaluate<true, false>(*this, scratch_);
-  } else {
-    if (ortho) evaluate<false, true>(*this, scratch_);
-    else evaluate<false, false>(*this, scratch_);
-  }
+  if (ortho) evaluateForces<true>(*this);
+  else evaluateForces<false>(*this);
   applyConstraints();
   if (!acc) return;
+  const Index nf = numFibers();
+  scratch_.resize(12 * nf);
+  if (ortho) evaluateEnergiesAndVirial<true>(*this, scratch_);
+  else evaluateEnergiesAndVirial<false>(*this, scratch_);
   Energies e;
   Mat3 W = Mat3::Zero();
   if (perFiber) perFiber->resize(nf);

@@ -47,20 +47,23 @@ inline Real stretch(const Vec3& d, Real D, Real KS, Vec3& fj) {
 /// a relaxed network) take the Taylor series of atan(t), t = y/x, to t^19: its truncation error
 /// t^21/21 < 2^-63 t is below double round-off, and it costs a division and ten fused
 /// multiply-adds instead of a libm call (a third of the force evaluation otherwise).
+/// The series alone (|t| <= 1/8), branch-free so that loops over many triples vectorize.
+inline Real atanSeries(Real t) {
+  const Real t2 = t * t;
+  Real p = -1.0 / 19;
+  p = p * t2 + 1.0 / 17;
+  p = p * t2 - 1.0 / 15;
+  p = p * t2 + 1.0 / 13;
+  p = p * t2 - 1.0 / 11;
+  p = p * t2 + 1.0 / 9;
+  p = p * t2 - 1.0 / 7;
+  p = p * t2 + 1.0 / 5;
+  p = p * t2 - 1.0 / 3;
+  return t + t * t2 * p;
+}
+
 inline Real deflectionAngle(Real y, Real x) {
-  if (x > 0 && y <= 0.125 * x) {
-    const Real t = y / x, t2 = t * t;
-    Real p = -1.0 / 19;
-    p = p * t2 + 1.0 / 17;
-    p = p * t2 - 1.0 / 15;
-    p = p * t2 + 1.0 / 13;
-    p = p * t2 - 1.0 / 11;
-    p = p * t2 + 1.0 / 9;
-    p = p * t2 - 1.0 / 7;
-    p = p * t2 + 1.0 / 5;
-    p = p * t2 - 1.0 / 3;
-    return t + t * t2 * p;
-  }
+  if (x > 0 && y <= 0.125 * x) return atanSeries(y / x);
   return std::atan2(y, x);
 }
 
