@@ -121,6 +121,9 @@ def main(argv):
         tot["ours_s"] += tOurs
         tot["ours_steps"] += r.steps
         tot["reference_est_s"] += refEst
+        if a.json:  # after every increment: an interrupted run keeps what it measured
+            with open(a.json, "w") as f:
+                json.dump({"args": vars(a), "rows": rows, "totals": tot}, f, indent=1)
         print("%3d %8.4f | %7.3f %5s %7d %8.2f | %7s %5s %7s %8s %8s | %9.0f" % (
             k, rho, row["z_ours"], row["conv_ours"], r.steps, tOurs,
             "%.3f" % row["z_lmp"] if a.lammps else "-", row.get("conv_lmp", "-"), row.get("steps_lmp", "-"),
@@ -133,9 +136,6 @@ def main(argv):
              tot["lammps_s"] / tot["ours_s"] if tot["ours_s"] else float("nan"),
              tot["reference_est_s"] / tot["ours_s"] if tot["ours_s"] else float("nan")), flush=True)
     shutil.rmtree(work, ignore_errors=True)
-    if a.json:
-        with open(a.json, "w") as f:
-            json.dump({"args": vars(a), "rows": rows, "totals": tot}, f, indent=1)
     return 0
 
 
