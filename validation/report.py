@@ -303,7 +303,14 @@ def fitRuns(runs):
     rho, z = cat("density"), cat("contacts_per_fiber")
     ent = rho > rc
     strain = cat("max_stretch_strain")
-    return {"energy": energyExponent(rho, cat("energy_per_fiber"), rc),
+    # rms strain of all bonds, from the stretch energy: e_stretch = (alpha - 1) K_S/2 <eps^2> per fiber
+    rms = np.concatenate([np.sqrt(2 * r["a"]["e_stretch"] / ((r["spec"]["alpha"] - 1) * max(r["spec"]["KS"], 1e-300)))
+                          for r in runs])
+    atC = [float(np.sqrt(2 * r["a"]["e_stretch"][r["a"]["density"] > r["rhoc"]][0]
+                         / ((r["spec"]["alpha"] - 1) * max(r["spec"]["KS"], 1e-300))))
+           for r in runs if (r["a"]["density"] > r["rhoc"]).any()]
+    return {"rmsStrainAtRhoc": max(atC) if atC else None,
+            "rmsStrainMax": float(np.nanmax(rms)) if np.isfinite(rms).any() else None,"energy": energyExponent(rho, cat("energy_per_fiber"), rc),
             "pForm": pressureFormExponent(rho, cat("pressure"), rc),
             "pPower": powerLawExponent(rho, cat("pressure"), rc),
             "bForm": bulkFormExponent(cat("rhoB"), cat("bulk_modulus"), rc),
@@ -628,8 +635,9 @@ def scalingSection(byAlpha, figs):
             crows.append((name, "%s ± %s" % (num(zl["slope"], "%.1f"), num(zl["slopeErr"], "%.2g")) if zl else "n/a",
                           num(zl["r2"], "%.4f") if zl else "n/a", zl["n"] if zl else 0, fitStr(f.get("zPower"))))
             rs = lambda st: "%.1f (%.1f–%.1f, n=%d)" % st if st else "n/a"  # noqa: E731
-            erows.append((name, rs(f.get("bendStretch")), rs(f.get("bendContact")),
-                          num(100 * f["maxStrain"], "%.3g %%") if f.get("maxStrain") is not None else "n/a"))
+            pc = lambda v: num(100 * v, "%.3g %%") if v is not None else "n/a"  # noqa: E731
+            erows.append((name, rs(f.get("bendStretch")), rs(f.get("bendContact")), pc(f.get("rmsStrainAtRhoc")),
+                          pc(f.get("rmsStrainMax")), pc(f.get("maxStrain"))))
     out += table(("run", "energy a", "a from P form", "P beta", "a from B form", "B beta"), rows)
     out += ["\\* alpha = 10: the reference's exception (short fibers indent, do not bend).", "",
             "### Contacts per fiber beyond the transition", "",
@@ -638,7 +646,9 @@ def scalingSection(byAlpha, figs):
     out += ["### Energy split", "", "Over the entangled increments (rho > rho_c); reference: bending energy about 10 "
             "times both the stretching and the contact energy, uniaxial fiber strain below 0.05 %.", ""]
     out += table(("run", "e_bend/e_stretch median (range)", "e_bend/e_contact median (range)",
-                  "largest max_stretch_strain"), erows)
+                  "rms bond strain just beyond rho_c", "largest rms bond strain", "largest max_stretch_strain"), erows)
+    out += ["rms bond strain = sqrt(2 e_stretch / ((alpha - 1) K_S)) over all bonds; max_stretch_strain is the "
+            "single most stretched or compressed segment of the network.", ""]
     return out
 
 
