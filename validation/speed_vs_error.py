@@ -1,6 +1,6 @@
 """Speed against error of the static relaxation: which method reaches the relaxed state cheapest.
 
-    /usr/bin/python3 validation/speed_vs_error.py [--alphas 20,50] [--quick] [--out validation]
+    /usr/bin/python3 validation/speed_vs_error.py [--alphas 20,50] [--factors 1.3,2.0] [--quick] [--keep]
 
 Problem: the relaxation of one compression increment, the unit of work of the reference
 protocol. For alpha in --alphas and rho in (1.3 rho_c, 2 rho_c) with rho_c = 4.6/alpha (1.3 rho_c
@@ -184,16 +184,29 @@ def main(argv):
     p.add_argument("--alphas", default="20,50", help="comma-separated aspect ratios (default 20,50)")
     p.add_argument("--quick", action="store_true", help="shorter budgets (QV to 3e5, FIRE to 1e-6)")
     p.add_argument("--out", default=HERE, help="output directory (default validation/)")
+    p.add_argument("--factors", default="1.3,2.0", help="densities in units of 4.6/alpha (default 1.3,2.0)")
+    p.add_argument("--keep", action="store_true",
+                   help="keep the studies of OUT/speed_vs_error.json at other (alpha, rho), replace the rest")
     a = p.parse_args(argv)
     try:
         alphas = [int(s) for s in a.alphas.split(",")]
     except ValueError:
         p.error("invalid --alphas = %r: must be comma-separated integers" % a.alphas)
+    try:
+        factors = [float(s) for s in a.factors.split(",")]
+    except ValueError:
+        p.error("invalid --factors = %r: must be comma-separated numbers" % a.factors)
     yadefiber.setNumThreads(1)
     results = []
+    old = os.path.join(a.out, "speed_vs_error.json")
+    if a.keep and os.path.exists(old):
+        with open(old) as f:
+            results = json.load(f)
     for alpha in alphas:
-        for f in (1.3, 2.0):
-            results.append(study(alpha, f * 4.6 / alpha, a.quick))
+        for f in factors:
+            rho = f * 4.6 / alpha
+            r = study(alpha, rho, a.quick)
+            results = [x for x in results if not (x["alpha"] == alpha and abs(x["rho"] - rho) < 1e-12)] + [r]
             writeOutputs(a.out, results)
     return 0
 
