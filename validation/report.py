@@ -422,6 +422,11 @@ def figPacking(ref, fit, figdir):
     al = np.linspace(8, 110, 200)
     if fit:
         ax.plot(al, fit["c"] / al, "k-", label="fit %.2f/alpha" % fit["c"])
+    if fit and fit.get("onset"):
+        pts = fit["onset"]["points"]
+        ax.plot([a for a, _ in pts], [v for _, v in pts], "^", color="tab:green", mfc="none",
+                label="energy onset (fit %.2f/alpha)" % fit["onset"]["c"])
+        ax.plot(al, fit["onset"]["c"] / al, "-", color="tab:green", lw=0.8)
     ax.plot(al, REF_ALPHA_RHOC / al, "k--", label="reference 4.6/alpha")
     ax.plot(al, RIGID_RODS / al, "k:", label="rigid rods 5.1/alpha")
     ax.set(xscale="log", yscale="log", xlabel="aspect ratio alpha", ylabel="packing density rho_c")
@@ -580,6 +585,13 @@ def mainSection(ref, fit, figs):
         out += ["Least-squares fit over %d runs: **rho_c = c/alpha with c = %.3f ± %s** (reference 4.6, %+.1f %%; "
                 "rigid rods 5.1, %+.1f %%)." % (fit["n"], c, num(fit["err"], "%.2g"), 100 * (c / REF_ALPHA_RHOC - 1),
                                                 100 * (c / RIGID_RODS - 1)), ""]
+        on = fit.get("onset")
+        if on:
+            out += ["The onset of the energy (criterion `energy`: zero of the E/N_F ~ (rho - rho_c)^2 line, where the "
+                    "network starts to carry load) gives **c = %.3f ± %s** over %d runs (reference 4.6, %+.1f %%); "
+                    "alpha rho_c by run: %s." % (on["c"], num(on["err"], "%.2g"), on["n"],
+                                                 100 * (on["c"] / REF_ALPHA_RHOC - 1),
+                                                 ", ".join("%d: %.2f" % (a, a * v) for a, v in on["points"])), ""]
     if figs.get("fig2"):
         out += ["![packing density](figures/%s)" % figs["fig2"], ""]
     rows = []
@@ -838,6 +850,12 @@ def main(argv=None):
             byAlpha.setdefault(r["spec"]["alpha"], []).append(r)
     withRc = [r for r in ref if r["rhoc"] is not None]
     fit = inverseFit([r["spec"]["alpha"] for r in withRc], [r["rhoc"] for r in withRc])
+    # the onset of the energy (zero of the E ~ (rho - rho_c)^2 line), beside the primary criterion
+    onset = [(r["spec"]["alpha"], r["transition"]["energy"]["packing_density"]) for r in ref
+             if (r["transition"] or {}).get("energy")]
+    fit["onset"] = inverseFit([a for a, _ in onset], [v for _, v in onset]) if (fit and onset) else None
+    if fit and fit["onset"]:
+        fit["onset"]["points"] = onset
     figs = {"fig1": [(al, figContacts(rs, al, figdir)) for al, rs in sorted(byAlpha.items())]}
     if withRc:
         figs["fig2"] = figPacking(withRc, fit, figdir)
