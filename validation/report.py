@@ -537,6 +537,8 @@ def header(runs, runsMod, libVersion, args):
            "/usr/bin/python3 validation/report.py    # this report (here: --runs %s --out %s)"
            % (shortPath(args.runs), shortPath(args.out)), "```", "",
            "**Protocol.** " + protocol(runsMod), "",
+           "**Discussion** of what is reproduced and what is not, with the checks made: "
+           "[docs/VALIDATION.md](../docs/VALIDATION.md).", "",
            "**Software** (summary.json of the runs): " + (", ".join(
                "%s %s" % (k, "/".join(sorted(v))) for k, v in sorted(soft.items())) or "n/a")
            + "; threads per run: %s. Transitions recomputed with yadefiber %s." % ("/".join(threads) or "n/a",
