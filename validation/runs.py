@@ -10,6 +10,7 @@ killed campaign loses at most the increment in progress.
     /usr/bin/python3 validation/runs.py [--jobs 2]        # run (or resume) everything missing
     /usr/bin/python3 validation/runs.py --quick           # the alpha = 20 row only (2 configurations)
     /usr/bin/python3 validation/runs.py --only a20-s1,a50-s1
+    /usr/bin/python3 validation/runs.py --quick --runs /tmp/q && /usr/bin/python3 validation/report.py --runs /tmp/q --out /tmp/q
 
 Protocol of every run (the reference's, Rodney et al. 2005): N_F straight fibers placed and
 oriented independently at random (overlaps allowed; the first relaxation removes them) at
@@ -99,7 +100,11 @@ def main(argv):
     p.add_argument("--quick", action="store_true", help="only the alpha = 20 runs (%s)" % ", ".join(QUICK))
     p.add_argument("--only", default=None, help="comma-separated run names")
     p.add_argument("--jobs", type=int, default=1, help="runs at the same time, one thread each (default 1)")
+    p.add_argument("--runs", default=None, help="directory of the runs (default validation/runs)")
     a = p.parse_args(argv)
+    global RUNS_DIR
+    if a.runs:
+        RUNS_DIR = os.path.abspath(a.runs)
     runs = campaign()
     names = [r["name"] for r in runs]
     if a.only:
