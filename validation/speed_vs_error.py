@@ -74,7 +74,10 @@ def runFire(start, tol, maxSteps, **kw):
     net = start.copy()
     f = yadefiber.FireIntegrator(tolerance=tol, **kw)
     t0 = time.process_time()
-    r = f.run(net, maxSteps)
+    try:
+        r = f.run(net, maxSteps)
+    except yadefiber.InstabilityError as e:  # a setting that blows up is a result, not a crash
+        return None, {"cpu_s": time.process_time() - t0, "steps": e.step, "unstable": str(e)}
     return net, {"cpu_s": time.process_time() - t0, "steps": r.steps, "residual": r.residual,
                  "converged": bool(r.converged)}
 
@@ -86,12 +89,14 @@ def runQuench(start, budgets, dtFactor):
     done, cpu, out = 0, 0.0, []
     for b in budgets:
         t0 = time.process_time()
-        r = q.run(net, b - done)
+        try:
+            r = q.run(net, b - done)
+        except yadefiber.InstabilityError as e:
+            out.append((b, None, cpu + time.process_time() - t0, {"unstable": str(e), "step": done + e.step}))
+            break
         cpu += time.process_time() - t0
         done = b
         out.append((b, r.residual, cpu, measure(net)))
-        if not all(math.isfinite(v) for v in out[-1][3].values()):
-            break
     return out
 
 
@@ -112,9 +117,14 @@ def study(alpha, rho, quick):
     print("alpha=%d rho=%.4f nodes=%d reference FIRE 1e-9: steps=%d residual=%.2e cpu=%.1f s z=%.3f E=%.4g P=%.4g"
           % (alpha, rho, start.numNodes, refInfo["steps"], refInfo["residual"], refInfo["cpu_s"], ref["z"], ref["E"],
              ref["P"]), flush=True)
-    pts = []
+    pts, unstable = [], []
 
     def add(method, setting, info, obs):
+        if obs is None or "unstable" in obs or "unstable" in info:
+            msg = (info.get("unstable") or obs.get("unstable")).split(":")[0]
+            unstable.append({"method": method, "setting": setting, "cpu_s": info["cpu_s"], "error": msg})
+            print("  %-28s UNSTABLE (%s)" % (method + " " + setting, msg), flush=True)
+            return
         p = dict(alpha=alpha, rho=rho, method=method, setting=setting, **info, **obs, **errors(obs, ref))
         p["err_max"] = max(p["err_z"], p["err_E"], p["err_P"])
         pts.append(p)
@@ -124,18 +134,19 @@ def study(alpha, rho, quick):
 
     for tol in ((1e-3, 1e-4, 1e-5, 1e-6) if quick else (1e-3, 1e-4, 1e-5, 1e-6, 1e-7)):
         net, info = runFire(start, tol, 300000)
-        add("FIRE", "tol=%g" % tol, info, measure(net))
+        add("FIRE", "tol=%g" % tol, info, measure(net) if net else None)
     for kw in ({"dtFactor": 0.08}, {"dtFactor": 0.32}, {"dtMaxRatio": 2.0}):
         net, info = runFire(start, 1e-5, 300000, **kw)  # an unstable variant must not eat 2e6 steps
-        add("FIRE", "tol=1e-05 " + " ".join("%s=%g" % i for i in kw.items()), info, measure(net))
+        add("FIRE", "tol=1e-05 " + " ".join("%s=%g" % i for i in kw.items()), info, measure(net) if net else None)
     full = [10000, 30000, 100000, 300000, 1000000, 2000000]
     for dtf, budgets in ((0.16, full[:4] if quick else full), (0.32, full[:3] if quick else full[:4])):
         for b, res, cpu, obs in runQuench(start, budgets, dtf):
             add("QV dtFactor=%g" % dtf, "budget=%d" % b, {"cpu_s": cpu, "steps": b, "residual": res,
-                                                         "converged": res <= 1e-5}, obs)
+                                                         "converged": res is not None and res <= 1e-5}, obs)
     for i in pareto(pts):
         pts[i]["pareto"] = True
-    return {"alpha": alpha, "rho": rho, "nodes": start.numNodes, "reference": dict(refInfo, **ref), "points": pts}
+    return {"alpha": alpha, "rho": rho, "nodes": start.numNodes, "reference": dict(refInfo, **ref), "points": pts,
+            "unstable": unstable}
 
 
 def writeOutputs(out, results):
@@ -156,6 +167,8 @@ def writeOutputs(out, results):
             lines.append("| %s | %s | %d | %.2f | %.1e | %.1e | %.1e | %.1e | %s |" % (
                 p["method"], p["setting"], p["steps"], p["cpu_s"], p["residual"], p["err_z"], p["err_E"], p["err_P"],
                 "*" if p.get("pareto") else ""))
+        for u in r.get("unstable", []):
+            lines.append("Unstable: %s %s (%s, after %.1f CPU s)." % (u["method"], u["setting"], u["error"], u["cpu_s"]))
         lines.append("")
     with open(os.path.join(out, "speed_vs_error.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
@@ -187,7 +200,16 @@ def main(argv):
     p.add_argument("--factors", default="1.3,2.0", help="densities in units of 4.6/alpha (default 1.3,2.0)")
     p.add_argument("--keep", action="store_true",
                    help="keep the studies of OUT/speed_vs_error.json at other (alpha, rho), replace the rest")
+    p.add_argument("--combine", nargs="+", metavar="JSON", default=None,
+                   help="run nothing: write OUT's table and plot from these speed_vs_error.json files")
     a = p.parse_args(argv)
+    if a.combine:
+        results = []
+        for path in a.combine:
+            with open(path) as f:
+                results += json.load(f)
+        writeOutputs(a.out, sorted(results, key=lambda r: (r["alpha"], r["rho"])))
+        return 0
     try:
         alphas = [int(s) for s in a.alphas.split(",")]
     except ValueError:
