@@ -181,13 +181,15 @@ def main(argv=None):
                 print("   YADE -j%d failed: %s" % (j, why))
             del net
 
-    # linear scaling: same alpha (20), rho = rho_c/2, ~1e4 and ~1e6 nodes (few FIRE steps: FIRE on
-    # 1e6 nodes is the expensive part of this row)
-    sizes = [(500, 200)] + ([] if args.quick else [(50000, 20)])
-    print("linear scaling (alpha=20, rho=rho_c/2, FIRE 40 steps first):")
+    # linear scaling: same alpha (20), rho = rho_c/2, ~1e4 and ~1e6 nodes, both prepared and timed
+    # alike (the same FIRE steps first, the same timed steps: an unrelaxed network rebuilds its
+    # neighbour list every few steps and measures that instead)
+    prep = 50 if args.quick else 200
+    sizes = [(500, 100)] + ([] if args.quick else [(50000, 100)])
+    print("linear scaling (alpha=20, rho=rho_c/2, FIRE %d steps first):" % prep)
     print("      N | ours ns/node-step 1t   2t | steps | B/node")
     for nf, nsteps in sizes:
-        net, _ = buildNetwork(nf, 20, 0.5 * 4.6 / 20, 40)
+        net, _ = buildNetwork(nf, 20, 0.5 * 4.6 / 20, prep)
         nsteps = nsteps if not args.quick else 50
         rec = {"N": len(net.pos), "steps": nsteps, "ours_ns": {t: timeOurs(net, nsteps, t) for t in (1, 2)},
                "memoryBytes_per_node": net.memoryBytes() / len(net.pos)}
