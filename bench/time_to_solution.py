@@ -60,6 +60,8 @@ def lammpsRelax(net, work, tol, steps):
     d = ylmp.readDump(os.path.join(work, "fiber.pos"))
     net.pos[:, 0], net.pos[:, 1], net.pos[:, 2] = d["xu"], d["yu"], d["zu"]
     net.vel[:] = 0.0
+    # the first "Loop time" line is the minimisation's (lammps.readLoopTime reads the last one,
+    # here the trailing run 0)
     loop = re.findall(r"Loop time of (\S+) on \d+ procs for (\d+) steps", p.stdout)
     reason = re.findall(r"Stopping criterion = (.*)", p.stdout)
     return float(loop[0][0]), int(loop[0][1]), reason[0].strip() if reason else "?"

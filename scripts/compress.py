@@ -17,7 +17,6 @@ import json
 import math
 import os
 import sys
-import time
 
 import yadefiber
 from yadefiber import compress as C
@@ -70,8 +69,8 @@ def parseArgs(argv):
     p.add_argument("--no-overlap", dest="overlap", action="store_false",
                    help="start from a non-overlapping random sequential addition instead of the "
                         "reference's independent random placement (overlaps allowed, removed by the first "
-                        "relaxation); the non-overlapping start jams later (alpha rho_c about 5.8 instead "
-                        "of 4.9 for the default scene) [overlap start unless given]")
+                        "relaxation); the non-overlapping start jams later (first z >= 1 at alpha rho 5.83 "
+                        "instead of 4.88 for the default scene) [overlap start unless given]")
     p.add_argument("--threads", type=int, default=None, help="OpenMP threads (default: yade -jN or all cores)")
     p.add_argument("--out", default=d["out"], help="output directory")
     p.add_argument("--resume", metavar="DIR", default=None,

@@ -57,14 +57,16 @@ def campaign():
     runs.append(_run("a20-s1-tol1e-6", 20, 1, tol=1e-6, steps=300000, group="budget"))
     for f in (0.25, 0.75):  # the reference does not give its initial density
         runs.append(_run("a20-s1-start%g" % f, 20, 1, rho0Factor=f, group="start"))
-    # the reference's quenched Verlet at a fixed budget (1e5 steps per increment, 6 % steps: 2e6
-    # steps per increment, 40 of them, would take days here)
+    # the reference's quenched Verlet at a fixed budget (1e5 steps per increment, 6 % steps: the
+    # reference's 2e6 steps, about 11 min per increment here, would take 7 hours for 40 increments)
     runs.append(_run("a20-s1-qv1e5", 20, 1, tol=0.0, relax="quench", steps=100000, group="budget", rho1Factor=1.5,
                      inc=0.06))
+
     def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
         extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv1e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early
         return r["alpha"] ** 2 * r["fibers"] * max(r["KS"], 1.0) ** 0.5 * extra
     return sorted(runs, key=cost)
+
 
 QUICK = ("a20-s1", "a20-s2")
 

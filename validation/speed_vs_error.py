@@ -23,12 +23,9 @@ E/N_F and pressure against the reference. Writes OUT/speed_vs_error.json, .md (t
 """
 import argparse
 import json
-import math
 import os
 import sys
 import time
-
-import numpy as np
 
 import yadefiber
 from yadefiber import compress as C
@@ -203,6 +200,7 @@ def main(argv):
     p.add_argument("--combine", nargs="+", metavar="JSON", default=None,
                    help="run nothing: write OUT's table and plot from these speed_vs_error.json files")
     a = p.parse_args(argv)
+    os.makedirs(a.out, exist_ok=True)
     if a.combine:
         results = []
         for path in a.combine:

@@ -15,7 +15,6 @@ import threading
 out = sys.argv[1]
 os.makedirs(out, exist_ok=True)
 threading.Timer(90.0, lambda: os._exit(3)).start()  # watchdog: never hang the test suite
-source = os.environ.get("FIBER_SOURCE_DIR", os.path.join(os.path.dirname(os.path.abspath(out)), "..", ".."))
 script = os.path.join(os.environ["FIBER_SOURCE_DIR"], "scripts", "compress.py")
 sys.argv = [script, "--alpha", "8", "--fibers", "40", "--rho0", "0.25", "--rho1", "0.5", "--increment", "0.12",
             "--out", os.path.join(out, "job"), "--no-plot", "--quiet"]
