@@ -105,7 +105,7 @@ TEST(NeighborList, EqualsBruteForceOnRandomPeriodicConfigurations) {
   }
 }
 
-TEST(NeighborList, StaysCompleteWhileNodesMoveLessThanHalfTheSkin) {
+TEST(NeighborList, StaysFreshWhileTheTwoLargestDisplacementsAddUpToLessThanTheSkin) {
   FiberParams p;
   auto net = randomNetwork(40, 8, 0.2, 21, p);
   net->updateNeighbors(true);
@@ -124,10 +124,83 @@ TEST(NeighborList, StaysCompleteWhileNodesMoveLessThanHalfTheSkin) {
   const auto within = brutePairs(*net, p.D);
   const auto listed = listedPairs(*net);
   for (const auto& pr : within) EXPECT_TRUE(listed.count(pr)) << "missing pair " << pr.first << ", " << pr.second;
-  // one node beyond skin/2 triggers a rebuild
-  net->pos[3] = x0[3] + 0.51 * skin * Vec3::UnitX();
+  // one fast node alone may move almost a whole skin
+  net->pos = x0;
+  net->pos[3] = x0[3] + 0.95 * skin * Vec3::UnitX();
+  net->updateNeighbors();
+  EXPECT_EQ(net->neighbors().numBuilds(), builds);
+  // a second one moving 0.1 skin makes the pair sum exceed the skin
+  net->pos[7] = x0[7] + 0.1 * skin * Vec3::UnitY();
   net->updateNeighbors();
   EXPECT_EQ(net->neighbors().numBuilds(), builds + 1);
+}
+
+TEST(NeighborList, RebuildsBeforeAnUnlistedPairComesWithinTheCutoff) {
+  // two single-node fibers just outside D + skin, moving towards each other by 0.51 skin each:
+  // neither moved a whole skin, both together did, and the pair must then be listed
+  FiberParams p;
+  auto two = [&](Real gap) {
+    return std::make_shared<FiberNetwork>(PeriodicCell(Mat3::Identity() * 20.0),
+                                          std::vector<Vec3>{Vec3(5, 5, 5), Vec3(5 + gap, 5, 5)},
+                                          std::vector<Index>{0, 1, 2}, p);
+  };
+  auto probe = two(1.0);
+  probe->setAdaptiveSkin(false);
+  probe->updateNeighbors(true);
+  const Real skin = probe->neighbors().skin();
+  auto net = two(p.D + 1.001 * skin);
+  net->setAdaptiveSkin(false);
+  net->updateNeighbors(true);
+  EXPECT_TRUE(net->neighbors().neighbors().empty());
+  net->pos[0].x() += 0.51 * skin;
+  net->pos[1].x() -= 0.51 * skin;
+  ASSERT_LT((net->pos[1] - net->pos[0]).norm(), p.D);
+  net->updateNeighbors();
+  ASSERT_EQ(net->neighbors().neighbors().size(), 2u) << "the approaching pair was not listed";
+  net->computeForces();
+  EXPECT_LT(net->force[0].x(), 0) << "no Hertz repulsion: the pair was missed";
+}
+
+TEST(NeighborList, AdaptiveSkinWidensForFastNodesAndLeavesTrajectoriesUnchanged) {
+  FiberParams p;
+  auto net = randomNetwork(60, 10, 0.15, 4, p);
+  ASSERT_TRUE(net->adaptiveSkin());
+  net->updateNeighbors(true);
+  const Real skin0 = net->neighbors().skin();
+  std::mt19937_64 rng(9);
+  std::normal_distribution<Real> g(0, 1);
+  // every evaluation moves every node by 0.6 of the current skin: stale at every check
+  for (int k = 0; k < 12; ++k) {
+    const Real s = net->neighbors().skin();
+    for (auto& x : net->pos) x += 0.6 * s * Vec3(g(rng), g(rng), g(rng)).normalized();
+    net->updateNeighbors();
+    const auto within = brutePairs(*net, p.D);
+    const auto listed = listedPairs(*net);
+    for (const auto& pr : within) ASSERT_TRUE(listed.count(pr)) << "missing pair after " << k << " moves";
+  }
+  const Real wide = net->neighbors().skin();
+  EXPECT_GT(wide, 2.5 * skin0);
+  EXPECT_LE(wide, FiberNetwork::kMaxAdaptiveSkin * p.D + 1e-12);
+  // a list that lasted longer than kSlowRebuild checks narrows the skin again
+  for (Index k = 0; k <= FiberNetwork::kSlowRebuild; ++k) net->updateNeighbors();
+  for (auto& x : net->pos) x += 0.6 * wide * Vec3(g(rng), g(rng), g(rng)).normalized();
+  net->updateNeighbors();
+  EXPECT_LT(net->neighbors().skin(), wide);
+
+  // the same network driven by its forces plus the same random kicks (fast enough to make
+  // lists stale within a few steps), with and without the adaptive skin: identical bits
+  auto a = randomNetwork(60, 10, 0.3, 5, p), b = randomNetwork(60, 10, 0.3, 5, p);
+  b->setAdaptiveSkin(false);
+  for (int step = 0; step < 200; ++step) {
+    std::vector<Vec3> kick(a->numNodes());
+    for (auto& v : kick) v = 0.08 * Vec3(g(rng), g(rng), g(rng));
+    for (auto* n : {a.get(), b.get()}) {
+      n->computeForces();
+      for (Index i = 0; i < n->numNodes(); ++i) n->pos[i] += 0.05 * n->force[i] + kick[i];
+    }
+  }
+  EXPECT_GT(a->neighbors().skin(), b->neighbors().skin()) << "the test did not exercise the adaptive skin";
+  for (Index i = 0; i < a->numNodes(); ++i) ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
 }
 
 // Hertz forces and energy through the list equal a brute-force O(N^2) evaluation of

@@ -43,7 +43,7 @@ FiberNetwork::FiberNetwork(const PeriodicCell& cell, std::vector<Vec3> p,
       links_[i] = static_cast<std::uint8_t>((i > offsets_[f] ? 1 : 0) | (i + 1 < offsets_[f + 1] ? 2 : 0));
   vel.assign(n, Vec3::Zero());
   force.assign(n, Vec3::Zero());
-  skin_ = 0.3 * params_.D;
+  skin_ = listSkin_ = 0.3 * params_.D;
   cell_.requireCutoff(params_.D, "interaction cutoff D");
 }
 
@@ -57,7 +57,7 @@ void FiberNetwork::setParams(const FiberParams& p) {
   const bool dChanged = p.D != params_.D;
   params_ = p;
   if (dChanged) {
-    skin_ = 0.3 * p.D;
+    skin_ = listSkin_ = 0.3 * p.D;
     nlist_ = NeighborList();
   }
 }
@@ -65,6 +65,7 @@ void FiberNetwork::setParams(const FiberParams& p) {
 void FiberNetwork::setSkin(Real s) {
   requireNonNegative("skin", s);
   skin_ = s;
+  listSkin_ = s;
   nlist_ = NeighborList();
 }
 
@@ -114,10 +115,29 @@ Real FiberNetwork::kineticEnergy() const {
 }
 
 void FiberNetwork::updateNeighbors(bool forceRebuild) {
-  if (forceRebuild || nlist_.needsRebuild(pos, cell_)) {
-    requireFiniteState();
-    nlist_.build(pos, cell_, links_, params_.D, skin_);
+  ++checksSinceBuild_;
+  const NeighborList::Staleness st =
+      forceRebuild ? NeighborList::Staleness::Reset : nlist_.staleness(pos, cell_);
+  if (st == NeighborList::Staleness::Fresh) return;
+  requireFiniteState();
+  // adaptive skin: widen the list when fast nodes made it stale within a few evaluations,
+  // narrow it back towards the set skin when it lasted long (forces do not depend on the
+  // skin: pairs beyond D are skipped and every node's list is in ascending order)
+  if (adaptiveSkin_ && st == NeighborList::Staleness::Moved) {
+    const Real widest = std::max(skin_, kMaxAdaptiveSkin * params_.D);
+    if (checksSinceBuild_ < kFastRebuild)
+      listSkin_ = std::min(widest, kSkinGrowth * listSkin_);
+    else if (checksSinceBuild_ > kSlowRebuild)
+      listSkin_ = std::max(skin_, listSkin_ / kSkinGrowth);
   }
+  nlist_.build(pos, cell_, links_, params_.D, listSkin_);
+  checksSinceBuild_ = 0;
+}
+
+void FiberNetwork::setAdaptiveSkin(bool on) {
+  adaptiveSkin_ = on;
+  listSkin_ = skin_;
+  nlist_ = NeighborList();
 }
 
 void FiberNetwork::requireFiniteState() const {

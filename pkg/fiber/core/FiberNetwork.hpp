@@ -57,9 +57,17 @@ class FiberNetwork {
   /// Centre of mass of fiber f (unwrapped).
   Vec3 fiberCentre(Index f) const;
 
-  /// Verlet skin (default 0.3 D); shrunk automatically in small cells.
+  /// Verlet skin set by the user (default 0.3 D); shrunk automatically in small cells.
   Real skin() const { return skin_; }
   void setSkin(Real s);
+  /// Adaptive skin (default on): a list that went stale in fewer than kFastRebuild force
+  /// evaluations is rebuilt with a skin kSkinGrowth times wider (up to kMaxAdaptiveSkin D),
+  /// one that lasted more than kSlowRebuild with a narrower one (down to skin()). The skin in
+  /// use is neighbors().skin(). Forces and trajectories do not depend on it.
+  bool adaptiveSkin() const { return adaptiveSkin_; }
+  void setAdaptiveSkin(bool on);
+  static constexpr Index kFastRebuild = 10, kSlowRebuild = 50;
+  static constexpr Real kSkinGrowth = 1.25, kMaxAdaptiveSkin = 1.0;
   /// Rebuild the neighbour list if it is stale (or always when force is true).
   void updateNeighbors(bool force = false);
   const NeighborList& neighbors() const { return nlist_; }
@@ -103,7 +111,9 @@ class FiberNetwork {
   std::vector<Index> offsets_;
   std::vector<std::uint8_t> links_;
   NeighborList nlist_;
-  Real skin_;
+  Real skin_, listSkin_;
+  bool adaptiveSkin_ = true;
+  Index checksSinceBuild_ = 0;
   std::vector<Real> scratch_;
   std::vector<Index> fixed_;
   std::vector<std::pair<Index, Vec3>> external_;

@@ -4,25 +4,62 @@
 #include <cmath>
 #include <limits>
 
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
 namespace yadefiber {
 
 std::size_t NeighborList::bytes() const {
+  std::size_t listBytes = 0;
+  for (const auto& b : threadLists_) listBytes += b.capacity() * sizeof(std::uint32_t);
   return offsets_.capacity() * sizeof(std::uint64_t) + neighbors_.capacity() * sizeof(std::uint32_t) +
          (binStart_.capacity() + binNodes_.capacity() + nodeBin_.capacity()) * sizeof(std::uint32_t) +
-         pos0_.capacity() * sizeof(Vec3);
+         (pos0_.capacity() + binPos_.capacity() + wrapped_.capacity()) * sizeof(Vec3) + listBytes;
 }
 
-bool NeighborList::needsRebuild(const std::vector<Vec3>& pos, const PeriodicCell& cell) const {
-  if (offsets_.empty() || pos.size() != pos0_.size() || cell.hSize() != h0_) return true;
-  const Real lim2 = 0.25 * skin_ * skin_;
+NeighborList::Staleness NeighborList::staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell) const {
+  if (offsets_.empty() || pos.size() != pos0_.size() || cell.hSize() != h0_) return Staleness::Reset;
+  // A pair missing from the list can come closer than the cutoff only if the two nodes moved
+  // by more than the skin together since the build, so the list is stale once the two
+  // largest displacements add up to more than the skin (one fast node alone may move a
+  // whole skin, not only half of it).
   const Index n = static_cast<Index>(pos.size());
-  int stale = 0;
-#pragma omp parallel for schedule(static) reduction(| : stale) if (n >= kParallelMinNodes)
-  for (Index i = 0; i < n; ++i) {
-    // also catches NaN positions: !(x < lim) is true for NaN
-    if (!((pos[i] - pos0_[i]).squaredNorm() <= lim2)) stale = 1;
+  const Index nBlocks = (n + kRebuildBlock - 1) / kRebuildBlock;
+  if (static_cast<Index>(blockTop2_.size()) < 2 * nBlocks) blockTop2_.resize(2 * nBlocks);
+  int bad = 0;
+#pragma omp parallel for schedule(static) reduction(| : bad) if (n >= kParallelMinNodes)
+  for (Index b = 0; b < nBlocks; ++b) {
+    Real m1 = 0, m2 = 0;
+    for (Index i = b * kRebuildBlock; i < std::min(n, (b + 1) * kRebuildBlock); ++i) {
+      const Real d2 = (pos[i] - pos0_[i]).squaredNorm();
+      if (!(d2 <= skin_ * skin_)) bad = 1;  // also catches NaN positions
+      if (d2 > m2) {
+        if (d2 > m1) {
+          m2 = m1;
+          m1 = d2;
+        } else {
+          m2 = d2;
+        }
+      }
+    }
+    blockTop2_[2 * b] = m1;
+    blockTop2_[2 * b + 1] = m2;
   }
-  return stale != 0;
+  if (bad) return Staleness::Moved;
+  Real m1 = 0, m2 = 0;
+  for (Index k = 0; k < 2 * nBlocks; ++k) {
+    const Real d2 = blockTop2_[k];
+    if (d2 > m2) {
+      if (d2 > m1) {
+        m2 = m1;
+        m1 = d2;
+      } else {
+        m2 = d2;
+      }
+    }
+  }
+  return std::sqrt(m1) + std::sqrt(m2) > skin_ ? Staleness::Moved : Staleness::Fresh;
 }
 
 void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
@@ -83,64 +120,104 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   const Index n = static_cast<Index>(pos.size());
   const std::size_t nBins = static_cast<std::size_t>(nb[0]) * nb[1] * nb[2];
   const Real rl2 = rl * rl;
+  const bool parallel = n >= kParallelMinNodes;
   nodeBin_.resize(n);
-  // 1. bin every node by its wrapped fractional coordinates
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
+  wrapped_.resize(n);
+  // 1. bin every node by its wrapped fractional coordinates; keep the wrapped position
+#pragma omp parallel for schedule(static) if (parallel)
   for (Index i = 0; i < n; ++i) {
     Vec3 s = cell.fractional(pos[i]);
     int b[3];
     for (int k = 0; k < 3; ++k) {
-      const Real f = s[k] - std::floor(s[k]);
-      b[k] = std::min(static_cast<int>(f * nb[k]), nb[k] - 1);
-      if (b[k] < 0) b[k] = 0;  // NaN guard; NaN positions are rejected before forces anyway
+      s[k] -= std::floor(s[k]);
+      b[k] = std::min(static_cast<int>(s[k] * nb[k]), nb[k] - 1);
+      if (b[k] < 0) b[k] = 0;  // NaN guard; NaN positions are rejected before the build
     }
     nodeBin_[i] = static_cast<std::uint32_t>((b[2] * nb[1] + b[1]) * nb[0] + b[0]);
+    wrapped_[i] = cell.hSize() * s;
   }
-  // 2. counting sort: nodes of a bin in ascending index order (deterministic)
+  // 2. counting sort: nodes of a bin in ascending index order (deterministic), with their
+  //    wrapped positions copied alongside so that a bin's candidates are read contiguously
   binStart_.assign(nBins + 1, 0);
   for (Index i = 0; i < n; ++i) ++binStart_[nodeBin_[i] + 1];
   for (std::size_t b = 0; b < nBins; ++b) binStart_[b + 1] += binStart_[b];
   binNodes_.resize(n);
+  binPos_.resize(n);
   {
     std::vector<std::uint32_t> fill(binStart_.begin(), binStart_.end() - 1);
-    for (Index i = 0; i < n; ++i) binNodes_[fill[nodeBin_[i]]++] = static_cast<std::uint32_t>(i);
+    for (Index i = 0; i < n; ++i) {
+      const std::uint32_t k = fill[nodeBin_[i]]++;
+      binNodes_[k] = static_cast<std::uint32_t>(i);
+      binPos_[k] = wrapped_[i];
+    }
   }
-  // 3. for each node, scan the 27 surrounding bins (two passes: count, then fill)
-  auto scan = [&](Index i, auto&& emit) {
+  // 3. for each node, scan the 27 surrounding bins. A bin index that wraps around the cell
+  //    carries the image shift h * (sx, sy, sz): with nb >= 3 bins of width >= rl, that image is
+  //    the only one closer than rl, hence the minimum image (no rounding per candidate).
+  const Mat3& h = cell.hSize();
+  auto wrapBin = [](int v, int m, int& shift) {
+    shift = v < 0 ? -1 : (v >= m ? 1 : 0);
+    return v - shift * m;
+  };
+  auto scan = [&](Index i, std::vector<std::uint32_t>& out) {
     const std::uint32_t bi = nodeBin_[i];
     const int bx = bi % nb[0], by = (bi / nb[0]) % nb[1], bz = bi / (nb[0] * nb[1]);
+    const Vec3 pi = wrapped_[i];
     for (int dz = -1; dz <= 1; ++dz) {
-      const int z = (bz + dz + nb[2]) % nb[2];
+      int sz;
+      const int z = wrapBin(bz + dz, nb[2], sz);
       for (int dy = -1; dy <= 1; ++dy) {
-        const int y = (by + dy + nb[1]) % nb[1];
+        int sy;
+        const int y = wrapBin(by + dy, nb[1], sy);
+        const Vec3 shiftYZ = static_cast<Real>(sy) * h.col(1) + static_cast<Real>(sz) * h.col(2) - pi;
+        const std::size_t row = (static_cast<std::size_t>(z) * nb[1] + y) * nb[0];
         for (int dx = -1; dx <= 1; ++dx) {
-          const int x = (bx + dx + nb[0]) % nb[0];
-          const std::size_t b = (static_cast<std::size_t>(z) * nb[1] + y) * nb[0] + x;
+          int sx;
+          const int x = wrapBin(bx + dx, nb[0], sx);
+          const Vec3 shift = shiftYZ + static_cast<Real>(sx) * h.col(0);
+          const std::size_t b = row + x;
           for (std::uint32_t k = binStart_[b]; k < binStart_[b + 1]; ++k) {
+            if ((binPos_[k] + shift).squaredNorm() >= rl2) continue;
             const Index j = binNodes_[k];
             if (j == i || consecutive(i, j, links)) continue;
-            if (cell.minImage(pos[j] - pos[i]).squaredNorm() < rl2) emit(j);
+            out.push_back(static_cast<std::uint32_t>(j));
           }
         }
       }
     }
   };
+  // one pass: each thread lists a contiguous range of nodes into its own buffer, then copies
+  // it into place once the offsets are known (identical lists for any thread count)
   offsets_.assign(n + 1, 0);
-  std::vector<std::uint32_t> count(n, 0);
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-  for (Index i = 0; i < n; ++i) {
-    std::uint32_t c = 0;
-    scan(i, [&](Index) { ++c; });
-    count[i] = c;
-  }
-  for (Index i = 0; i < n; ++i) offsets_[i + 1] = offsets_[i] + count[i];
-  neighbors_.resize(offsets_[n]);
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-  for (Index i = 0; i < n; ++i) {
-    std::uint64_t k = offsets_[i];
-    scan(i, [&](Index j) { neighbors_[k++] = static_cast<std::uint32_t>(j); });
-    // ascending order: the force sum then does not depend on the bin layout
-    std::sort(neighbors_.begin() + offsets_[i], neighbors_.begin() + offsets_[i + 1]);
+  int nThreads = 1;
+#ifdef _OPENMP
+  if (parallel) nThreads = omp_get_max_threads();
+#endif
+  if (static_cast<int>(threadLists_.size()) < nThreads) threadLists_.resize(nThreads);
+#pragma omp parallel num_threads(nThreads) if (parallel)
+  {
+    int t = 0, nt = 1;
+#ifdef _OPENMP
+    t = omp_get_thread_num();
+    nt = omp_get_num_threads();
+#endif
+    const Index lo = n * t / nt, hi = n * (t + 1) / nt;
+    std::vector<std::uint32_t>& buf = threadLists_[t];
+    buf.clear();
+    for (Index i = lo; i < hi; ++i) {
+      const std::size_t first = buf.size();
+      scan(i, buf);
+      // ascending order: the force sum then does not depend on the bin layout
+      std::sort(buf.begin() + first, buf.end());
+      offsets_[i + 1] = buf.size() - first;
+    }
+#pragma omp barrier
+#pragma omp single
+    {
+      for (Index i = 0; i < n; ++i) offsets_[i + 1] += offsets_[i];
+      neighbors_.resize(offsets_[n]);
+    }
+    std::copy(buf.begin(), buf.end(), neighbors_.begin() + offsets_[lo]);
   }
 }
 

@@ -12,14 +12,19 @@ namespace yadefiber {
 /// Built by binning wrapped fractional coordinates into nb_k >= 3 bins along each cell
 /// vector, bin width >= cutoff + skin measured perpendicular to the faces, so the 27-bin
 /// stencil holds every partner even in a sheared cell. Cells too small for three bins fall
-/// back to the O(N^2) loop (same result). The list is stale once a node has moved more than
-/// skin/2 since the build, or the cell matrix changed.
+/// back to the O(N^2) loop (same result). The list is stale once the two largest node
+/// displacements since the build add up to more than the skin, or the cell matrix changed.
 class NeighborList {
  public:
   /// links[i]: bit 0 set when node i has a predecessor on its fiber, bit 1 a successor.
   void build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
              const std::vector<std::uint8_t>& links, Real cutoff, Real skin);
-  bool needsRebuild(const std::vector<Vec3>& pos, const PeriodicCell& cell) const;
+  /// Fresh: usable. Moved: nodes moved too far. Reset: never built, other nodes or a new cell.
+  enum class Staleness { Fresh, Moved, Reset };
+  Staleness staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell) const;
+  bool needsRebuild(const std::vector<Vec3>& pos, const PeriodicCell& cell) const {
+    return staleness(pos, cell) != Staleness::Fresh;
+  }
 
   /// Neighbours of node i are neighbors()[offsets()[i] .. offsets()[i+1]-1].
   const std::vector<std::uint64_t>& offsets() const { return offsets_; }
@@ -41,7 +46,10 @@ class NeighborList {
   std::vector<std::uint64_t> offsets_;
   std::vector<std::uint32_t> neighbors_;
   std::vector<std::uint32_t> binStart_, binNodes_, nodeBin_;
-  std::vector<Vec3> pos0_;
+  std::vector<Vec3> pos0_, wrapped_, binPos_;  // wrapped_: node order; binPos_: bin order
+  std::vector<std::vector<std::uint32_t>> threadLists_;
+  static constexpr Index kRebuildBlock = 4096;
+  mutable std::vector<Real> blockTop2_;  // scratch of needsRebuild: two largest d^2 per block
   Mat3 h0_ = Mat3::Zero();
   Real cutoff_ = 0, skin_ = 0;
   Index numBuilds_ = 0;

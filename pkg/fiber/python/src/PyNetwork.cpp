@@ -351,7 +351,14 @@ void exportNetwork() {
       .add_property("mass", &getmass, &setmass, "Mass of one node (> 0; default 1).")
       .add_property("skin", &FiberNetwork::skin, &FiberNetwork::setSkin,
                     "Verlet-list skin (length, >= 0; default 0.3 D). The list holds pairs closer than D + skin\n"
-                    "and is rebuilt when a node moved more than skin/2 or the cell changed.")
+                    "and is rebuilt when the two largest node displacements since the build add up to more\n"
+                    "than the skin, or the cell changed. With adaptiveSkin the skin in use (listSkin) widens\n"
+                    "up to 1 D while the list goes stale within 10 force evaluations and narrows back to\n"
+                    "this value once it lasts more than 50.")
+      .add_property("adaptiveSkin", &FiberNetwork::adaptiveSkin, &FiberNetwork::setAdaptiveSkin,
+                    "Adapt the list skin to how fast nodes move (default True; forces do not depend on it).")
+      .add_property("listSkin", +[](const FiberNetwork& n) { return n.neighbors().skin(); },
+                    "The skin of the current neighbour list (0 before the first build).")
       .add_property("numNeighborBuilds", +[](const FiberNetwork& n) { return n.neighbors().numBuilds(); },
                     "How many times the neighbour list was built.")
       .add_property("density", &FiberNetwork::density,
