@@ -50,6 +50,8 @@ struct MinImage {
 /// prologues and epilogues, scheduling) are about 500 instructions: 64 nodes per block cost
 /// 5 % more instructions per node, 256 save 2.5 % but no longer fit a 32 KB L1.
 constexpr Index kBlock = 128;
+/// How many neighbour-list entries ahead the Hertz loop prefetches partner positions.
+constexpr std::uint64_t kPrefetch = 12;
 
 /// Scratch of one block of nodes lo .. hi-1 (hi - lo <= kBlock), structure of arrays.
 /// Bond slot k holds bond j = lo - 2 + k (nodes j, j+1), k = 0 .. kBlock + 2; triple slot k
@@ -227,10 +229,14 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, Index lo, I
   const Real D = net.params().D, D2 = D * D, KI = net.params().KI;
   const Vec3* x = net.pos.data();
   Vec3* F = net.force.data();
+  // partners are scattered over the whole node array: fetch those kPrefetch entries ahead
+  // (in large networks the loads, not the arithmetic, set the cost)
+  const std::uint64_t kEnd = nbOff[hi];
   for (Index i = lo; i < hi; ++i) {
     const Vec3 xi = x[i];
     Vec3 fi(s.gx[i - lo], s.gy[i - lo], s.gz[i - lo]);
     for (std::uint64_t k = nbOff[i], ke = nbOff[i + 1]; k < ke; ++k) {
+      if (k + kPrefetch < kEnd) __builtin_prefetch(&x[nb[k + kPrefetch]]);
       const Index j = nb[k];
       const Vec3 d = minImage(x[j] - xi);
       const Real r2 = d.squaredNorm();

@@ -171,16 +171,22 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
         const int y = wrapBin(by + dy, nb[1], sy);
         const Vec3 shiftYZ = static_cast<Real>(sy) * h.col(1) + static_cast<Real>(sz) * h.col(2) - pi;
         const std::size_t row = (static_cast<std::size_t>(z) * nb[1] + y) * nb[0];
-        for (int dx = -1; dx <= 1; ++dx) {
-          int sx;
-          const int x = wrapBin(bx + dx, nb[0], sx);
-          const Vec3 shift = shiftYZ + static_cast<Real>(sx) * h.col(0);
-          const std::size_t b = row + x;
-          for (std::uint32_t k = binStart_[b]; k < binStart_[b + 1]; ++k) {
+        auto candidates = [&](std::uint32_t k0, std::uint32_t k1, const Vec3& shift) {
+          for (std::uint32_t k = k0; k < k1; ++k) {
             if ((binPos_[k] + shift).squaredNorm() >= rl2) continue;
             const Index j = binNodes_[k];
             if (j == i || consecutive(i, j, links)) continue;
             out.push_back(static_cast<std::uint32_t>(j));
+          }
+        };
+        if (bx >= 1 && bx + 1 < nb[0]) {
+          // the three bins x-1, x, x+1 of the row are contiguous in bin order: one range
+          candidates(binStart_[row + bx - 1], binStart_[row + bx + 2], shiftYZ);
+        } else {
+          for (int dx = -1; dx <= 1; ++dx) {
+            int sx;
+            const int x = wrapBin(bx + dx, nb[0], sx);
+            candidates(binStart_[row + x], binStart_[row + x + 1], shiftYZ + static_cast<Real>(sx) * h.col(0));
           }
         }
       }
