@@ -15,7 +15,7 @@ killed campaign loses at most the increment in progress.
 Protocol of every run (the reference's, Rodney et al. 2005): N_F straight fibers placed and
 oriented independently at random (overlaps allowed; the first relaxation removes them) at
 rho0 = 0.5 x 4.6/alpha, compressed in 4 % density increments up to 2.2 x 4.6/alpha (at most
-0.7; alpha = 100: 5 % increments up to 2 x 4.6/alpha), each fiber translated rigidly with its centre on the affine map, then relaxed with FIRE
+0.7; alpha = 100: 5 % increments up to 3.5 x 4.6/alpha), each fiber translated rigidly with its centre on the affine map, then relaxed with FIRE
 to max|F| D/K_B < 1e-5 (budget 1e5 steps). Configurations 1 and 2 differ by the seed.
 The budget study repeats alpha = 20, configuration 1, at tolerances 1e-4 and 1e-6 and with the
 reference's quenched Verlet at a fixed budget (1e5 steps per increment); the start study repeats
@@ -46,8 +46,9 @@ def campaign():
     """The list of runs (dicts), cheapest group first."""
     runs = []
     for alpha in (10, 20, 30, 50, 100):
-        # alpha = 100 (75,000 nodes): 5 % steps up to 2 rho_c to fit the machine's time
-        big = dict(nf=750, inc=0.05, rho1Factor=2.0) if alpha == 100 else {}
+        # alpha = 100 (75,000 nodes): 5 % steps; up to 3.5 x 4.6/alpha, because the contacts
+        # still grew at 2 x (z = 5.6 at rho = 0.092)
+        big = dict(nf=750, inc=0.05, rho1Factor=3.5) if alpha == 100 else {}
         for seed in (1, 2):
             runs.append(_run("a%d-s%d" % (alpha, seed), alpha, seed, **big))
     for alpha in (20, 50):
