@@ -18,6 +18,18 @@ std::size_t NeighborList::bytes() const {
          (pos0_.capacity() + binPos_.capacity() + wrapped_.capacity()) * sizeof(Vec3) + listBytes;
 }
 
+namespace {
+/// m1 >= m2: the two largest values seen so far, updated with v.
+inline void keepTwoLargest(Real v, Real& m1, Real& m2) {
+  if (v > m1) {
+    m2 = m1;
+    m1 = v;
+  } else if (v > m2) {
+    m2 = v;
+  }
+}
+}  // namespace
+
 NeighborList::Staleness NeighborList::staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell) const {
   if (offsets_.empty() || pos.size() != pos0_.size() || cell.hSize() != h0_) return Staleness::Reset;
   // A pair missing from the list can come closer than the cutoff only if the two nodes moved
@@ -34,31 +46,14 @@ NeighborList::Staleness NeighborList::staleness(const std::vector<Vec3>& pos, co
     for (Index i = b * kRebuildBlock; i < std::min(n, (b + 1) * kRebuildBlock); ++i) {
       const Real d2 = (pos[i] - pos0_[i]).squaredNorm();
       if (!(d2 <= skin_ * skin_)) bad = 1;  // also catches NaN positions
-      if (d2 > m2) {
-        if (d2 > m1) {
-          m2 = m1;
-          m1 = d2;
-        } else {
-          m2 = d2;
-        }
-      }
+      keepTwoLargest(d2, m1, m2);
     }
     blockTop2_[2 * b] = m1;
     blockTop2_[2 * b + 1] = m2;
   }
   if (bad) return Staleness::Moved;
   Real m1 = 0, m2 = 0;
-  for (Index k = 0; k < 2 * nBlocks; ++k) {
-    const Real d2 = blockTop2_[k];
-    if (d2 > m2) {
-      if (d2 > m1) {
-        m2 = m1;
-        m1 = d2;
-      } else {
-        m2 = d2;
-      }
-    }
-  }
+  for (Index k = 0; k < 2 * nBlocks; ++k) keepTwoLargest(blockTop2_[k], m1, m2);
   return std::sqrt(m1) + std::sqrt(m2) > skin_ ? Staleness::Moved : Staleness::Fresh;
 }
 
