@@ -7,15 +7,18 @@ it from rho0 to rho1 in `increments` geometric density increments and relax afte
   `strainSteps` steps (Cell.homoDeform moves the spheres affinely, YADE's way), then
   NewtonIntegrator with Cundall damping relaxes until max|F| D/K_B < tol or `maxSteps`;
 - yadefiber: scaleCell(f, 'fibers') (fibers translated affinely, the reference protocol), then
-  QuenchedVerletIntegrator with the same tolerance and step budget.
+  FIRE to --ours-tol (default 1e-5, our converged default) within --ours-steps, or with
+  --relax quench the QuenchedVerletIntegrator with YADE's tolerance and step budget.
 
 After each increment: contacts per fiber (yadefiber's rule, 0.996 D, adjacent pairs of the same two
 fibers grouped; for YADE through a FiberNetwork built at YADE's positions), pressure (YADE:
 utils.getStress, Love-Weber; both positive in compression; plus Eq. (1)'s virial pressure of
-YADE's configuration), residual, steps and wall time. Writes <out>.csv and <out>.png.
+YADE's configuration), residual, steps and wall time. Writes <out>.csv, <out>.json (settings, totals) and <out>.png;
+<out> defaults to validation/compare_yade (validation/compare_yade_quick with --quick), which
+validation/report.py puts into REPORT.md.
 
-    PYTHONPATH=build-h5/python yade -j2 -n -x validation/compare_yade.py --quick
-    PYTHONPATH=build-h5/python yade -j2 -n -x validation/compare_yade.py          # full, see docs
+    yade -j2 -n -x validation/compare_yade.py --quick
+    yade -j1 -n -x validation/compare_yade.py --threads 1         # full: alpha 20, 400 fibers
 """
 import argparse
 import csv
@@ -26,7 +29,8 @@ import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(sys.argv[0] if sys.argv and sys.argv[0].endswith(".py") else __file__)))
+HERE = os.path.dirname(os.path.abspath(sys.argv[0] if sys.argv and sys.argv[0].endswith(".py") else __file__))
+sys.path.insert(0, HERE)
 import yade_native as yn  # noqa: E402
 import yadefiber  # noqa: E402
 from yade import O, Matrix3  # noqa: E402
@@ -76,21 +80,31 @@ def run(args):
     # --- yadefiber on the same initial network
     if not args.skip_ours:
         yadefiber.setNumThreads(args.threads)
-        integ = yadefiber.QuenchedVerletIntegrator(tolerance=args.tol)
+        if args.relax == "fire":
+            integ, budget = yadefiber.FireIntegrator(tolerance=args.ours_tol), args.ours_steps
+        else:
+            integ, budget = yadefiber.QuenchedVerletIntegrator(tolerance=args.tol), args.max_steps
         for k in range(1, args.increments + 1):
             t0 = time.perf_counter()
             fnet.scaleCell((rhos[k - 1] / rhos[k]) ** (1.0 / 3.0), mode="fibers")
-            r = integ.run(fnet, args.max_steps)
+            r = integ.run(fnet, budget)
             wall = time.perf_counter() - t0
             rows.append(dict(code="yadefiber", increment=k, rho=fnet.density,
                              contactsPerFiber=fnet.contacts()["perFiber"], pressure=fnet.pressure(),
                              pressureEq1=fnet.pressure(), residual=r.residual, steps=r.steps, wallTime=wall,
-                             dt=integ.timeStep(fnet) if callable(getattr(integ, "timeStep", None)) else float("nan")))
+                             dt=integ.timeStep(fnet) if args.relax == "quench" else float("nan")))
             print(rows[-1], flush=True)
     return rows
 
 
-def write(rows, out):
+def write(rows, out, args=None, total=None):
+    if args is not None:
+        import json
+        with open(out + ".json", "w") as f:
+            json.dump({"settings": vars(args), "total_wall_s": total,
+                       "wall_s": {c: sum(r["wallTime"] for r in rows if r["code"] == c) for c in ("yade", "yadefiber")},
+                       "steps": {c: sum(r["steps"] for r in rows if r["code"] == c) for c in ("yade", "yadefiber")},
+                       "yadefiber_version": yadefiber.__version__}, f, indent=1)
     with open(out + ".csv", "w", newline="") as f:
         w = csv.DictWriter(f, fieldnames=FIELDS)
         w.writeheader()
@@ -127,27 +141,41 @@ def main(argv):
     ap.add_argument("--nf", type=int, default=400)
     ap.add_argument("--alpha", type=int, default=20)
     ap.add_argument("--rho0", type=float, default=0.15)
-    ap.add_argument("--rho1", type=float, default=0.35)
-    ap.add_argument("--increments", type=int, default=5)
-    ap.add_argument("--max-steps", type=int, default=1500, help="step budget per increment, both codes")
+    ap.add_argument("--rho1", type=float, default=0.40)
+    ap.add_argument("--increments", type=int, default=8)
+    ap.add_argument("--max-steps", type=int, default=10000,
+                    help="YADE's step budget per increment (and ours with --relax quench)")
     ap.add_argument("--strain-steps", type=int, default=200, help="YADE steps under velGrad per increment")
     ap.add_argument("--check-every", type=int, default=250)
-    ap.add_argument("--tol", type=float, default=1e-3, help="max|F| D/K_B to stop relaxing")
+    ap.add_argument("--tol", type=float, default=1e-5,
+                    help="YADE's max|F| D/K_B to stop relaxing (default 1e-5, as ours)")
     ap.add_argument("--damping", type=float, default=0.2)
     ap.add_argument("--inertia-scale", type=float, default=10.0)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--relax", choices=("fire", "quench"), default="fire",
+                    help="our relaxation: FIRE to --ours-tol (default) or quenched Verlet with YADE's tol and budget")
+    ap.add_argument("--ours-tol", type=float, default=1e-5, help="our FIRE tolerance, max|F| D/K_B (default 1e-5)")
+    ap.add_argument("--ours-steps", type=int, default=100000, help="our FIRE step budget per increment")
     ap.add_argument("--skip-ours", action="store_true")
-    ap.add_argument("--out", default="compare_yade")
+    ap.add_argument("--out", default=None, help="output prefix (default validation/compare_yade[_quick])")
     args = ap.parse_args(argv)
     if args.quick:
         args.nf, args.alpha, args.rho0, args.rho1, args.increments = 60, 10, 0.1, 0.3, 4
         args.max_steps = min(args.max_steps, 2000)
-        if args.out == "compare_yade":
-            args.out = "compare_yade_quick"
+    if args.out is None:
+        args.out = os.path.join(HERE, "compare_yade_quick" if args.quick else "compare_yade")
+    for name in ("nf", "alpha", "increments", "max_steps", "strain_steps", "check_every", "ours_steps", "threads"):
+        if getattr(args, name) < 1:
+            ap.error("invalid --%s = %r: must be >= 1" % (name.replace("_", "-"), getattr(args, name)))
+    for name in ("tol", "ours_tol"):
+        if not getattr(args, name) > 0:
+            ap.error("invalid --%s = %r: must be > 0" % (name.replace("_", "-"), getattr(args, name)))
+    if not 0 < args.rho0 < 1 or not 0 < args.rho1 < 1:
+        ap.error("invalid --rho0/--rho1 = %r/%r: relative densities must be in (0, 1)" % (args.rho0, args.rho1))
     t0 = time.perf_counter()
     rows = run(args)
-    write(rows, args.out)
+    write(rows, args.out, args, time.perf_counter() - t0)
     print("wrote %s.csv %s.png in %.1f s" % (args.out, args.out, time.perf_counter() - t0), flush=True)
 
 

@@ -821,6 +821,53 @@ def differencesSection(byAlpha, fit, flexTrend, budgetVerdict, startVerdict=None
     return out + [""]
 
 
+def yadeSection(prefix, outDir):
+    """The native-YADE comparison (validation/compare_yade.py): its curves, residuals and wall
+    times beside ours, from PREFIX.csv/.json/.png; [] when it was not run."""
+    if not os.path.exists(prefix + ".csv"):
+        return []
+    with open(prefix + ".csv") as f:
+        rows = list(csv.DictReader(f))
+    settings = {}
+    if os.path.exists(prefix + ".json"):
+        with open(prefix + ".json") as f:
+            settings = json.load(f).get("settings", {})
+    by = {c: {int(r["increment"]): r for r in rows if r["code"] == c} for c in ("yade", "yadefiber")}
+    out = ["## Native YADE on the same network (validation/compare_yade.py)", ""]
+    if settings:
+        out += ["N_F = %s, alpha = %s, rho %s -> %s in %s increments. YADE: CohFrictMat bonds + frictionless "
+                "Hertz-Mindlin, cell shrunk by velGrad over %s steps, NewtonIntegrator damping %s, relaxed to "
+                "max|F| D/K_B < %g or %s steps. Ours: %s. Mapping of K_S, K_B, K_I to YADE's parameters and what "
+                "YADE cannot express: docs/YADE_COMPARISON.md." % (
+                    settings.get("nf"), settings.get("alpha"), settings.get("rho0"), settings.get("rho1"),
+                    settings.get("increments"), settings.get("strain_steps"), settings.get("damping"),
+                    settings.get("tol", float("nan")), settings.get("max_steps"),
+                    "FIRE to %g" % settings.get("ours_tol") if settings.get("relax", "fire") == "fire"
+                    else "quenched Verlet, same tolerance and budget"), ""]
+    hdr = ("increment", "rho", "YADE z", "YADE P", "YADE residual", "YADE steps", "YADE wall",
+           "ours z", "ours P", "ours residual", "ours steps", "ours wall")
+    body = []
+    for k in sorted(set(by["yade"]) | set(by["yadefiber"])):
+        y, o = by["yade"].get(k), by["yadefiber"].get(k)
+        cells = [str(k), num(float((y or o)["rho"]), "%.4f")]
+        for r in (y, o):
+            cells += (["n/a"] * 5 if r is None else
+                      [num(float(r["contactsPerFiber"]), "%.2f"), num(float(r["pressure"]), "%.3g"),
+                       num(float(r["residual"]), "%.2g"), r["steps"], duration(float(r["wallTime"]))])
+        body.append(cells)
+    out += table(hdr, body)
+    tot = {c: sum(float(r["wallTime"]) for r in by[c].values()) for c in by}
+    steps = {c: sum(int(r["steps"]) for r in by[c].values()) for c in by}
+    unconv = {c: sum(float(r["residual"]) > settings.get("tol" if c == "yade" else "ours_tol", float("inf"))
+                     for r in by[c].values()) for c in by}
+    out += ["Total: YADE %s (%d steps, %d of %d increments above its tolerance), ours %s (%d steps, %d of %d)."
+            % (duration(tot["yade"]), steps["yade"], unconv["yade"], len(by["yade"]), duration(tot["yadefiber"]),
+               steps["yadefiber"], unconv["yadefiber"], len(by["yadefiber"])), ""]
+    if os.path.exists(prefix + ".png"):
+        out += ["![native YADE vs ours](%s)" % os.path.relpath(prefix + ".png", outDir), ""]
+    return out
+
+
 # ---- main -------------------------------------------------------------------------------------
 def main(argv=None):
     """Command line entry: returns the exit status (2 with a message for a missing runs directory)."""
@@ -828,8 +875,10 @@ def main(argv=None):
     p.add_argument("--runs", default=os.path.join(HERE, "runs"), help="runs directory (default validation/runs)")
     p.add_argument("--out", default=HERE, help="output directory: REPORT.md there, figures in OUT/figures "
                                                "(default validation)")
+    p.add_argument("--yade", default=os.path.join(HERE, "compare_yade"),
+                   help="prefix of validation/compare_yade.py's output (default validation/compare_yade)")
     args = p.parse_args(argv)
-    args.runs, args.out = os.path.abspath(args.runs), os.path.abspath(args.out)
+    args.runs, args.out, args.yade = os.path.abspath(args.runs), os.path.abspath(args.out), os.path.abspath(args.yade)
     if not os.path.isdir(args.runs):
         sys.stderr.write("report.py: error: no runs directory %s: run the campaign first "
                          "(/usr/bin/python3 validation/runs.py) or give --runs DIR\n" % args.runs)
@@ -898,7 +947,8 @@ def main(argv=None):
                                 if start else ([], None))
     lines = (header(runs, runsMod, libVersion, args) + statusSection(runs) + transitionSection(runs)
              + mainSection(ref, fit, figs) + scalingSection(byAlpha, figs) + flexLines + budgetLines
-             + startLines + wallSection(runs) + differencesSection(byAlpha, fit, flexTrend, verdict, startVerdict))
+             + startLines + yadeSection(args.yade, args.out) + wallSection(runs)
+             + differencesSection(byAlpha, fit, flexTrend, verdict, startVerdict))
     path = os.path.join(args.out, "REPORT.md")
     with open(path + ".tmp", "w") as f:
         f.write("\n".join(lines))

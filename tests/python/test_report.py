@@ -148,8 +148,9 @@ def test_report_end_to_end(report, tmp_path, capsys):
     rc50 = writeRun(runs, "a50-s1", 50, 17, 5.0, finished=False, last=25)
     writeRun(runs, "a20-K10-s1", 20, 17, 9.0)
     writeRun(runs, "a20-s1-tol1e-4", 20, 17, 6.0)
-    assert report.main(["--runs", runs, "--out", out]) == 0
+    assert report.main(["--runs", runs, "--out", out, "--yade", str(tmp_path / "none")]) == 0
     text = open(os.path.join(out, "REPORT.md")).read()
+    assert "Native YADE" not in text  # no comparison output, no section
 
     row = mainTableRow(text, 20)
     assert float(row[2].split()[0]) == pytest.approx(20 * (rc1 + rc2) / 2, abs=0.006)  # alpha rho_c (mean)
@@ -168,6 +169,29 @@ def test_report_end_to_end(report, tmp_path, capsys):
         assert "figures/" + fig in text
         with open(path, "rb") as f:
             assert f.read(8) == b"\x89PNG\r\n\x1a\n" and os.path.getsize(path) > 1000
+
+
+def test_yade_comparison_section(report, tmp_path):
+    """The compare_yade.py table: every increment of both codes, totals and unconverged counts."""
+    runs, out, prefix = str(tmp_path / "runs"), str(tmp_path / "out"), str(tmp_path / "cmp")
+    writeRun(runs, "a20-s1", 20, 17, 6.0)
+    with open(prefix + ".csv", "w") as f:
+        f.write("code,increment,rho,contactsPerFiber,pressure,pressureEq1,residual,steps,wallTime,dt\n")
+        f.write("yade,1,0.2,4.5,2e-5,2e-5,3e-3,10000,120.0,0.316\nyade,2,0.3,8.25,1e-4,1e-4,5e-6,7000,80.0,0.316\n")
+        f.write("yadefiber,1,0.2,0.5,1e-6,1e-6,9e-6,4000,2.0,nan\nyadefiber,2,0.3,7.75,2e-5,2e-5,8e-6,6000,3.0,nan\n")
+    with open(prefix + ".json", "w") as f:
+        json.dump({"settings": {"nf": 400, "alpha": 20, "rho0": 0.15, "rho1": 0.3, "increments": 2, "tol": 1e-5,
+                                "ours_tol": 1e-5, "relax": "fire", "max_steps": 10000, "strain_steps": 200,
+                                "damping": 0.2}}, f)
+    assert report.main(["--runs", runs, "--out", out, "--yade", prefix]) == 0
+    text = open(os.path.join(out, "REPORT.md")).read()
+    sec = text.split("## Native YADE", 1)[1].split("\n## ", 1)[0]
+    lines = [ln for ln in sec.splitlines() if ln.startswith("| 1 |") or ln.startswith("| 2 |")]
+    assert len(lines) == 2
+    cells = lines[1].split("|")[1:-1]
+    assert [c.strip() for c in cells[:3]] == ["2", "0.3000", "8.25"] and cells[7].strip() == "7.75"
+    assert "1 of 2 increments above its tolerance" in sec and "(10000 steps, 0 of 2)" in sec
+    assert "FIRE to 1e-05" in sec and "docs/YADE_COMPARISON.md" in sec
 
 
 def test_missing_runs_directory_is_a_clear_error(report, tmp_path, capsys):
