@@ -18,7 +18,8 @@ FiberNetwork.random(seed=1), relaxed briefly with FIRE (realistic overlaps), it 
   `yade -jN -n -x validation/yade_native.py --input net.npz --time-steps K` for N = 1, 2, which
   prints {"ns_per_body_step": ...}; else "YADE: not available".
 
-Then a linear-scaling row: ns per node-step at ~1e4 and ~1e6 nodes (1e6 only without --quick).
+Then the linear-scaling rows: ns per node-step at ~1e4 and ~1e6 nodes (1e6 only without --quick),
+unrelaxed and in a compression increment, with the neighbour-list builds and the list skin.
 This is a script that prints numbers, not a test. The machine is shared: the load average is
 printed with the results, read the numbers with it.
 """
@@ -54,15 +55,21 @@ def rssBytes():
     return 0
 
 
-def timeOurs(net, steps, threads):
-    """ns per node-step of QuenchedVerletIntegrator on a copy of net with `threads` threads."""
+def timeOurs(net, steps, threads, stats=None):
+    """ns per node-step of QuenchedVerletIntegrator on a copy of net with `threads` threads;
+    stats (a dict), when given, receives the neighbour-list builds of the timed steps and the
+    list skin at the end."""
     yadefiber.setNumThreads(threads)
     work = net.copy()
     integ = yadefiber.QuenchedVerletIntegrator(tolerance=0.0)
     integ.run(work, 10)                       # warm-up: neighbour list, caches, thread pool
+    builds = work.numNeighborBuilds
     t0 = time.perf_counter()
     integ.run(work, steps)
     wall = time.perf_counter() - t0
+    if stats is not None:
+        stats["rebuilds"] = work.numNeighborBuilds - builds
+        stats["listSkin"] = work.listSkin
     return 1e9 * wall / (steps * len(work.pos))
 
 
@@ -182,21 +189,40 @@ def main(argv=None):
             del net
 
     # linear scaling: same alpha (20), rho = rho_c/2, ~1e4 and ~1e6 nodes, both prepared and timed
-    # alike (the same FIRE steps first, the same timed steps: an unrelaxed network rebuilds its
-    # neighbour list every few steps and measures that instead)
+    # alike, in two states: 'unrelaxed' (the same FIRE steps from the random placement: fast nodes
+    # somewhere at every step, the list goes stale often) and 'increment' (relaxed by FIRE to 1e-4,
+    # then one 3 % compression increment: the state a compression spends its time in)
     prep = 50 if args.quick else 200
     sizes = [(500, 100)] + ([] if args.quick else [(50000, 100)])
-    print("linear scaling (alpha=20, rho=rho_c/2, FIRE %d steps first):" % prep)
-    print("      N | ours ns/node-step 1t   2t | steps | B/node")
+    print("linear scaling (alpha=20, rho=rho_c/2; unrelaxed: FIRE %d steps first; increment: FIRE to 1e-4, "
+          "then rho x 1.03):" % prep)
+    print("      N | state     | ours ns/node-step 1t   2t | list builds 1t 2t | list skin/D | steps | B/node")
     for nf, nsteps in sizes:
         net, _ = buildNetwork(nf, 20, 0.5 * 4.6 / 20, prep)
         nsteps = nsteps if not args.quick else 50
-        rec = {"N": len(net.pos), "steps": nsteps, "ours_ns": {t: timeOurs(net, nsteps, t) for t in (1, 2)},
-               "memoryBytes_per_node": net.memoryBytes() / len(net.pos)}
-        out["scaling"].append(rec)
-        print("%7d | %20s %4s | %5d | %6.0f" % (rec["N"], fmt(rec["ours_ns"][1]), fmt(rec["ours_ns"][2]), nsteps,
-                                               rec["memoryBytes_per_node"]), flush=True)
+        for state in ("unrelaxed", "increment"):
+            if state == "increment":
+                res = yadefiber.FireIntegrator(tolerance=1e-4).run(net, 2000 if args.quick else 30000)
+                net.scaleCell(1.03 ** (-1.0 / 3.0), mode="fibers")
+                net.vel[:] = 0.0
+            stats = {1: {}, 2: {}}
+            rec = {"N": len(net.pos), "state": state, "steps": nsteps,
+                   "ours_ns": {t: timeOurs(net, nsteps, t, stats[t]) for t in (1, 2)},
+                   "rebuilds": {t: stats[t]["rebuilds"] for t in (1, 2)}, "listSkin": stats[1]["listSkin"],
+                   "memoryBytes_per_node": net.memoryBytes() / len(net.pos)}
+            if state == "increment":
+                rec["prep_residual"], rec["prep_steps"] = res.residual, res.steps
+            out["scaling"].append(rec)
+            print("%7d | %-9s | %20s %4s | %14d %2d | %11.2f | %5d | %6.0f" % (
+                rec["N"], state, fmt(rec["ours_ns"][1]), fmt(rec["ours_ns"][2]), rec["rebuilds"][1],
+                rec["rebuilds"][2], rec["listSkin"], nsteps, rec["memoryBytes_per_node"]), flush=True)
         del net
+    for state in ("unrelaxed", "increment"):
+        rs = [r for r in out["scaling"] if r["state"] == state]
+        if len(rs) == 2:
+            print("%s: cost at %d nodes / cost at %d nodes = %.2f (1 thread), %.2f (2 threads); target <= 1.5"
+                  % (state, rs[1]["N"], rs[0]["N"], rs[1]["ours_ns"][1] / rs[0]["ours_ns"][1],
+                     rs[1]["ours_ns"][2] / rs[0]["ours_ns"][2]))
     out["loadavg_end"] = os.getloadavg()
     print("load average at the end: %.2f %.2f %.2f" % os.getloadavg())
     shutil.rmtree(tmp, ignore_errors=True)

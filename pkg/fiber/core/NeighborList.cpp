@@ -14,8 +14,9 @@ std::size_t NeighborList::bytes() const {
   std::size_t listBytes = 0;
   for (const auto& b : threadLists_) listBytes += b.capacity() * sizeof(std::uint32_t);
   return offsets_.capacity() * sizeof(std::uint64_t) + neighbors_.capacity() * sizeof(std::uint32_t) +
-         (binStart_.capacity() + binNodes_.capacity() + nodeBin_.capacity()) * sizeof(std::uint32_t) +
-         (pos0_.capacity() + binPos_.capacity() + wrapped_.capacity()) * sizeof(Vec3) + listBytes;
+         (binStart_.capacity() + binNodes_.capacity() + nodeBin_.capacity() + nodeRank_.capacity()) *
+             sizeof(std::uint32_t) +
+         (pos0_.capacity() + binPos_.capacity()) * sizeof(Vec3) + listBytes;
 }
 
 namespace {
@@ -117,22 +118,23 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   const Real rl2 = rl * rl;
   const bool parallel = n >= kParallelMinNodes;
   nodeBin_.resize(n);
-  wrapped_.resize(n);
-  // 1. bin every node by its wrapped fractional coordinates; keep the wrapped position
+  nodeRank_.resize(n);
+  // wrapped fractional coordinates of node i, in [0, 1) (NaN positions are rejected before)
+  auto fractional = [&](Index i) {
+    Vec3 s = cell.fractional(pos[i]);
+    for (int k = 0; k < 3; ++k) s[k] -= std::floor(s[k]);
+    return s;
+  };
+  // 1. bin every node by its wrapped fractional coordinates
 #pragma omp parallel for schedule(static) if (parallel)
   for (Index i = 0; i < n; ++i) {
-    Vec3 s = cell.fractional(pos[i]);
+    const Vec3 s = fractional(i);
     int b[3];
-    for (int k = 0; k < 3; ++k) {
-      s[k] -= std::floor(s[k]);
-      b[k] = std::min(static_cast<int>(s[k] * nb[k]), nb[k] - 1);
-      if (b[k] < 0) b[k] = 0;  // NaN guard; NaN positions are rejected before the build
-    }
+    for (int k = 0; k < 3; ++k) b[k] = std::max(0, std::min(static_cast<int>(s[k] * nb[k]), nb[k] - 1));
     nodeBin_[i] = static_cast<std::uint32_t>((b[2] * nb[1] + b[1]) * nb[0] + b[0]);
-    wrapped_[i] = cell.hSize() * s;
   }
-  // 2. counting sort: nodes of a bin in ascending index order (deterministic), with their
-  //    wrapped positions copied alongside so that a bin's candidates are read contiguously
+  // 2. counting sort: nodes of a bin in ascending index order (deterministic); their wrapped
+  //    positions are stored in bin order, so that a bin's candidates are read contiguously
   binStart_.assign(nBins + 1, 0);
   for (Index i = 0; i < n; ++i) ++binStart_[nodeBin_[i] + 1];
   for (std::size_t b = 0; b < nBins; ++b) binStart_[b + 1] += binStart_[b];
@@ -143,9 +145,11 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
     for (Index i = 0; i < n; ++i) {
       const std::uint32_t k = fill[nodeBin_[i]]++;
       binNodes_[k] = static_cast<std::uint32_t>(i);
-      binPos_[k] = wrapped_[i];
+      nodeRank_[i] = k;
     }
   }
+#pragma omp parallel for schedule(static) if (parallel)
+  for (Index k = 0; k < n; ++k) binPos_[k] = cell.hSize() * fractional(binNodes_[k]);
   // 3. for each node, scan the 27 surrounding bins. A bin index that wraps around the cell
   //    carries the image shift h * (sx, sy, sz): with nb >= 3 bins of width >= rl, that image is
   //    the only one closer than rl, hence the minimum image (no rounding per candidate).
@@ -157,7 +161,7 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   auto scan = [&](Index i, std::vector<std::uint32_t>& out) {
     const std::uint32_t bi = nodeBin_[i];
     const int bx = bi % nb[0], by = (bi / nb[0]) % nb[1], bz = bi / (nb[0] * nb[1]);
-    const Vec3 pi = wrapped_[i];
+    const Vec3 pi = binPos_[nodeRank_[i]];
     for (int dz = -1; dz <= 1; ++dz) {
       int sz;
       const int z = wrapBin(bz + dz, nb[2], sz);

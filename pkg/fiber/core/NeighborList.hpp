@@ -46,7 +46,8 @@ class NeighborList {
   std::vector<std::uint64_t> offsets_;
   std::vector<std::uint32_t> neighbors_;
   std::vector<std::uint32_t> binStart_, binNodes_, nodeBin_;
-  std::vector<Vec3> pos0_, wrapped_, binPos_;  // wrapped_: node order; binPos_: bin order
+  std::vector<std::uint32_t> nodeRank_;  // position of node i in bin order
+  std::vector<Vec3> pos0_, binPos_;        // binPos_: wrapped positions in bin order
   std::vector<std::vector<std::uint32_t>> threadLists_;
   static constexpr Index kRebuildBlock = 4096;
   mutable std::vector<Real> blockTop2_;  // scratch of needsRebuild: two largest d^2 per block
