@@ -11,12 +11,10 @@
 namespace yadefiber {
 
 std::size_t NeighborList::bytes() const {
-  std::size_t listBytes = 0;
-  for (const auto& b : threadLists_) listBytes += b.capacity() * sizeof(std::uint32_t);
   return offsets_.capacity() * sizeof(std::uint64_t) + neighbors_.capacity() * sizeof(std::uint32_t) +
          (binStart_.capacity() + binNodes_.capacity() + nodeBin_.capacity() + nodeRank_.capacity()) *
              sizeof(std::uint32_t) +
-         (pos0_.capacity() + binPos_.capacity()) * sizeof(Vec3) + listBytes;
+         (pos0_.capacity() + binPos_.capacity()) * sizeof(Vec3);
 }
 
 namespace {
@@ -193,12 +191,17 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   };
   // one pass: each thread lists a contiguous range of nodes into its own buffer, then copies
   // it into place once the offsets are known (identical lists for any thread count)
+  // one pass: each thread lists a contiguous range of nodes into its own buffer (reserved
+  // from the previous list's size), then copies it into place once the offsets are known and
+  // frees it (the list is held once); identical lists for any thread count
   offsets_.assign(n + 1, 0);
+  const std::size_t lastPairs = neighbors_.size();
   int nThreads = 1;
 #ifdef _OPENMP
   if (parallel) nThreads = omp_get_max_threads();
 #endif
-  if (static_cast<int>(threadLists_.size()) < nThreads) threadLists_.resize(nThreads);
+  std::vector<std::vector<std::uint32_t>> lists(nThreads);
+  int used = 1;
 #pragma omp parallel num_threads(nThreads) if (parallel)
   {
     int t = 0, nt = 1;
@@ -207,8 +210,9 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
     nt = omp_get_num_threads();
 #endif
     const Index lo = n * t / nt, hi = n * (t + 1) / nt;
-    std::vector<std::uint32_t>& buf = threadLists_[t];
-    buf.clear();
+    std::vector<std::uint32_t>& buf = lists[t];
+    buf.reserve(static_cast<std::size_t>(1.1 * static_cast<double>(lastPairs) * static_cast<double>(hi - lo) /
+                                          static_cast<double>(std::max<Index>(n, 1))) + 64);
     for (Index i = lo; i < hi; ++i) {
       const std::size_t first = buf.size();
       scan(i, buf);
@@ -219,11 +223,20 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
 #pragma omp barrier
 #pragma omp single
     {
+      used = nt;
       for (Index i = 0; i < n; ++i) offsets_[i + 1] += offsets_[i];
-      neighbors_.resize(offsets_[n]);
+      if (nt > 1) {
+        neighbors_.clear();
+        neighbors_.shrink_to_fit();
+        neighbors_.resize(offsets_[n]);
+      }
     }
-    std::copy(buf.begin(), buf.end(), neighbors_.begin() + offsets_[lo]);
+    if (nt > 1) {
+      std::copy(buf.begin(), buf.end(), neighbors_.begin() + offsets_[lo]);
+      std::vector<std::uint32_t>().swap(buf);
+    }
   }
+  if (used == 1) neighbors_.swap(lists[0]);  // a single range is the list itself
 }
 
 }  // namespace yadefiber

@@ -48,7 +48,6 @@ class NeighborList {
   std::vector<std::uint32_t> binStart_, binNodes_, nodeBin_;
   std::vector<std::uint32_t> nodeRank_;  // position of node i in bin order
   std::vector<Vec3> pos0_, binPos_;        // binPos_: wrapped positions in bin order
-  std::vector<std::vector<std::uint32_t>> threadLists_;
   static constexpr Index kRebuildBlock = 4096;
   mutable std::vector<Real> blockTop2_;  // scratch of needsRebuild: two largest d^2 per block
   Mat3 h0_ = Mat3::Zero();
