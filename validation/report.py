@@ -760,16 +760,28 @@ def budgetSection(budget, figs, title="Relaxation budget", noun="relaxation budg
                        noun))
     # each run against the base run (the reference run of the campaign): how many density increments
     # its rho_c moved and how far its z strays at the common densities
-    pairs = []
+    pairs, tighter = [], []
     for r in have:
         if r is base or r["rhoc"] is None or base["rhoc"] is None:
             continue
         steps_ = math.log(r["rhoc"] / base["rhoc"]) / math.log1p(inc)
         dz = [abs(a - b) / b for a, b in zip(at(r, "contacts_per_fiber"), at(base, "contacts_per_fiber"))
               if a is not None and b is not None and math.isfinite(a) and math.isfinite(b) and b > 0]
-        pairs.append("%s: rho_c %+.1f increments, z within %s" % (label(r), steps_, pct(max(dz) if dz else None)))
+        dzMax = max(dz) if dz else None
+        pairs.append("%s: rho_c %+.1f increments, z within %s" % (label(r), steps_, pct(dzMax)))
+        if (r["spec"]["relax"] == base["spec"]["relax"] and 0 < r["spec"]["tol"] < base["spec"]["tol"]
+                and r["spec"]["rho0"] == base["spec"]["rho0"]):
+            tighter.append((r, steps_, dzMax))
     if pairs:
         verdict += " Against %s: %s." % (label(base), "; ".join(pairs))
+    # convergence of the campaign's own setting: the same relaxation to a tighter tolerance
+    for r, steps_, dzMax in tighter:
+        same = abs(steps_) <= 1 and dzMax is not None and dzMax <= 0.05
+        verdict += (" Convergence of the campaign's setting (%s to %g): relaxing to %g instead moves rho_c by %+.1f "
+                    "increments and z by at most %s, so %s; looser budgets end the ramp earlier." % (
+                        base["spec"]["relax"], base["spec"]["tol"], r["spec"]["tol"], steps_, pct(dzMax),
+                        "the results do not depend on the budget once it is reached" if same else
+                        "the results still depend on the tolerance"))
     out += [verdict, ""]
     if figs.get(figKey):
         out += ["![%s: z(rho)](figures/%s)" % (noun, figs[figKey]), ""]

@@ -148,6 +148,7 @@ def test_report_end_to_end(report, tmp_path, capsys):
     rc50 = writeRun(runs, "a50-s1", 50, 17, 5.0, finished=False, last=25)
     writeRun(runs, "a20-K10-s1", 20, 17, 9.0)
     writeRun(runs, "a20-s1-tol1e-4", 20, 17, 6.0)
+    writeRun(runs, "a20-s1-tol1e-6", 20, 17, 6.0)
     assert report.main(["--runs", runs, "--out", out, "--yade", str(tmp_path / "none")]) == 0
     text = open(os.path.join(out, "REPORT.md")).read()
     assert "Native YADE" not in text  # no comparison output, no section
@@ -163,6 +164,8 @@ def test_report_end_to_end(report, tmp_path, capsys):
     assert re.search(r"\| a50-s1 \| reference \| partial, 25 increments \| 25 \|", text)
     assert "the caging number increases with K_S/K_B" in text
     assert "do not depend on the relaxation" in text
+    assert ("relaxing to 1e-06 instead moves rho_c by +0.0 increments and z by at most 0.0 %, so the results do not "
+            "depend on the budget once it is reached") in text
     for fig in ("fig1_alpha20.png", "fig1_alpha50.png", "fig2_packing_density.png", "fig3_scaling.png",
                 "fig4_flexibility_z.png", "fig5_flexibility_summary.png", "fig6_budget.png"):
         path = os.path.join(out, "figures", fig)
