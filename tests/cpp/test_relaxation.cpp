@@ -2,6 +2,7 @@
 // problems with analytic answers: the clamped cantilever of the reference, a bent fiber
 // relaxing straight, two crossing fibers pressed together. Tier: unit (< 1 s each).
 #include "FireIntegrator.hpp"
+#include "NetworkGenerator.hpp"
 #include "QuenchedVerletIntegrator.hpp"
 
 #include <gtest/gtest.h>
@@ -216,4 +217,29 @@ TEST(Relaxation, CrossingFibersPressedTogetherReachHertzBalance) {
     finals[engine == Engine::Fire ? 0 : 1] = net.pos;
   }
   for (int i = 0; i < 8; ++i) EXPECT_LT((finals[0][i] - finals[1][i]).norm(), 1e-7 * D) << "node " << i;
+}
+
+// The fixed-budget quenched Verlet fuses the second half kick of a step with the next step's
+// half kick and drift; a tolerance that is never reached takes the separate passes. Both must
+// give the same trajectory bit for bit (large enough to run threaded, quenching and not).
+TEST(Relaxation, FusedFixedBudgetQuenchedVerletEqualsSeparatePasses) {
+  for (bool quench : {true, false}) {
+    SCOPED_TRACE(quench ? "quenched" : "plain Verlet");
+    auto a = randomNetwork(150, 20, 0.3, 12, FiberParams());
+    auto b = randomNetwork(150, 20, 0.3, 12, FiberParams());
+    ASSERT_GE(a->numNodes(), kParallelMinNodes);
+    QuenchedVerletIntegrator fused, separate;
+    fused.quench = separate.quench = quench;
+    separate.tolerance = 1e-300;  // never reached: the unfused loop
+    const RelaxResult ra = fused.run(*a, 400);
+    const RelaxResult rb = separate.run(*b, 400);
+    EXPECT_EQ(ra.steps, 400);
+    EXPECT_EQ(rb.steps, 400);
+    EXPECT_FALSE(rb.converged);
+    EXPECT_EQ(ra.residual, rb.residual);
+    for (Index i = 0; i < a->numNodes(); ++i) {
+      ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
+      ASSERT_EQ(a->vel[i], b->vel[i]) << "node " << i;
+    }
+  }
 }

@@ -1,5 +1,6 @@
 #include "QuenchedVerletIntegrator.hpp"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
@@ -54,28 +55,63 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   if (tolerance > 0 && res.residual <= tolerance) res.converged = true;
 
   const Real scale = net.params().D / net.params().forceScaleK();
+  // With a fixed budget (tolerance 0) nothing but an instability stops the loop early, so the
+  // second half kick of a step and the first half kick and drift of the next one are fused into
+  // one pass over the nodes (one read of x, v, F per step less; the arithmetic, hence every
+  // bit of the trajectory, is that of the separate passes). An instability found in the fused
+  // pass undoes the drifts already made (to round-off) before it is reported.
+  const bool fused = tolerance <= 0;
+  bool drifted = false;  // fused: x and v already advanced by the next step's kick and drift
   while (!res.converged && res.steps < maxSteps) {
-    // half kick + drift
+    if (!drifted) {
+      // half kick + drift
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-    for (Index i = 0; i < n; ++i) {
-      v[i] += half * F[i];
-      x[i] += h * v[i];
+      for (Index i = 0; i < n; ++i) {
+        v[i] += half * F[i];
+        x[i] += h * v[i];
+      }
     }
     net.computeForces();
+    const bool next = fused && res.steps + 1 < maxSteps;
     // half kick + quench, fused with the instability check of the coming drift and the
-    // max-norm residual (max is exact in any order: deterministic)
+    // max-norm residual (max is exact in any order: deterministic), and with a fixed budget
+    // the next step's half kick + drift
     Index bad = std::numeric_limits<Index>::max();
     Real maxF2 = 0;
+    std::vector<Index> stuck;  // fused: the nodes that did not drift (instability only)
 #pragma omp parallel for schedule(static) reduction(min : bad) reduction(max : maxF2) if (n >= kParallelMinNodes)
     for (Index i = 0; i < n; ++i) {
       v[i] += half * F[i];
       if (quench && F[i].dot(v[i]) < 0) v[i].setZero();
       const Vec3 d = h * (v[i] + half * F[i]);
-      if (!(F[i].allFinite() && d.squaredNorm() <= jump2)) bad = std::min(bad, i);
+      const bool ok = F[i].allFinite() && d.squaredNorm() <= jump2;
+      if (!ok) {
+        bad = std::min(bad, i);
+        if (next) {
+#pragma omp critical(qvStuck)
+          stuck.push_back(i);
+        }
+      }
       maxF2 = std::max(maxF2, F[i].squaredNorm());
+      if (next && ok) {
+        v[i] += half * F[i];
+        x[i] += h * v[i];
+      }
     }
+    drifted = next;
     ++res.steps;
-    if (bad != std::numeric_limits<Index>::max()) failIfBad(res.steps);
+    if (bad != std::numeric_limits<Index>::max()) {
+      if (next) {
+        std::sort(stuck.begin(), stuck.end());
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
+        for (Index i = 0; i < n; ++i) {
+          if (std::binary_search(stuck.begin(), stuck.end(), i)) continue;
+          x[i] -= h * v[i];
+          v[i] -= half * F[i];
+        }
+      }
+      failIfBad(res.steps);
+    }
     if (tolerance > 0) {
       res.residual = residualNorm == ResidualNorm::Max ? std::sqrt(maxF2) * scale : forceResidual(net, residualNorm);
       res.converged = res.residual <= tolerance;
