@@ -189,8 +189,6 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
       }
     }
   };
-  // one pass: each thread lists a contiguous range of nodes into its own buffer, then copies
-  // it into place once the offsets are known (identical lists for any thread count)
   // one pass: each thread lists a contiguous range of nodes into its own buffer (reserved
   // from the previous list's size), then copies it into place once the offsets are known and
   // frees it (the list is held once); identical lists for any thread count

@@ -32,15 +32,17 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
 
   net.requireFiniteState();
   net.computeForces();
-  // Scans forces for non-finite values and the coming drift for jumps > D/2; returns the
-  // offending node or -1. The drift of the next step is h (v + h/(2m) F).
+  // Node i may take the coming drift h (v + h/(2m) F): finite force, jump <= D/2.
+  auto driftOk = [&](Index i) {
+    const Vec3 d = h * (v[i] + half * F[i]);
+    return F[i].allFinite() && d.squaredNorm() <= jump2;
+  };
+  // The first node that may not (the offending node), or -1.
   auto check = [&]() -> Index {
     Index bad = std::numeric_limits<Index>::max();
 #pragma omp parallel for schedule(static) reduction(min : bad) if (n >= kParallelMinNodes)
-    for (Index i = 0; i < n; ++i) {
-      const Vec3 d = h * (v[i] + half * F[i]);
-      if (!(F[i].allFinite() && d.squaredNorm() <= jump2)) bad = std::min(bad, i);
-    }
+    for (Index i = 0; i < n; ++i)
+      if (!driftOk(i)) bad = std::min(bad, i);
     return bad == std::numeric_limits<Index>::max() ? -1 : bad;
   };
   auto failIfBad = [&](Index step) {
@@ -83,8 +85,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     for (Index i = 0; i < n; ++i) {
       v[i] += half * F[i];
       if (quench && F[i].dot(v[i]) < 0) v[i].setZero();
-      const Vec3 d = h * (v[i] + half * F[i]);
-      const bool ok = F[i].allFinite() && d.squaredNorm() <= jump2;
+      const bool ok = driftOk(i);
       if (!ok) {
         bad = std::min(bad, i);
         if (next) {
