@@ -17,6 +17,25 @@ Real QuenchedVerletIntegrator::timeStep(const FiberNetwork& net) const {
   return dt > 0 ? dt : defaultTimeStep(net.params(), dtFactor);
 }
 
+namespace {
+
+/// Nodes per block of the update passes: a block's positions, velocities and forces (18 KB)
+/// stay in L1 between its second half kick and the next step's first half kick and drift.
+constexpr Index kUpdateBlock = 256;
+
+/// Half kick and drift of the doubles [b, e) of the flat arrays (3 per node): v += half F,
+/// x += h v. Written once, for the fused and the separate passes alike, so that both give the
+/// same bits.
+inline void kickDrift(Real* X, Real* V, const Real* F, Index b, Index e, Real half, Real h) {
+#pragma omp simd
+  for (Index k = b; k < e; ++k) {
+    V[k] += half * F[k];
+    X[k] += h * V[k];
+  }
+}
+
+}  // namespace
+
 RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) const {
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
@@ -24,18 +43,24 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   const Real h = timeStep(net);
   const Real half = 0.5 * h / net.params().mass;
   const Real jump2 = 0.25 * net.params().D * net.params().D;  // (D/2)^2
-  const Index n = net.numNodes();
-  Vec3* x = net.pos.data();
-  Vec3* v = net.vel.data();
-  Vec3* F = net.force.data();
+  const Index n = net.numNodes(), nBlocks = (n + kUpdateBlock - 1) / kUpdateBlock;
+  // flat views: node i's x, v, F are X[3i .. 3i+2], ...
+  Real* X = net.pos.data()->data();
+  Real* V = net.vel.data()->data();
+  const Real* F = net.force.data()->data();
+  const bool quenchOn = quench;
   RelaxResult res;
 
   net.requireFiniteState();
   net.computeForces();
-  // Node i may take the coming drift h (v + h/(2m) F): finite force, jump <= D/2.
-  auto driftOk = [&](Index i) {
-    const Vec3 d = h * (v[i] + half * F[i]);
-    return F[i].allFinite() && d.squaredNorm() <= jump2;
+  // Node i may take the coming drift h (v + h/(2m) F): its length is at most D/2 (false for
+  // a non-finite force or velocity: NaN and infinity fail the comparison).
+  auto driftOkFor = [=](Real vx, Real vy, Real vz, Real fx, Real fy, Real fz) {
+    const Real dx = h * (vx + half * fx), dy = h * (vy + half * fy), dz = h * (vz + half * fz);
+    return dx * dx + dy * dy + dz * dz <= jump2;
+  };
+  auto driftOk = [=](Index i) {
+    return driftOkFor(V[3 * i], V[3 * i + 1], V[3 * i + 2], F[3 * i], F[3 * i + 1], F[3 * i + 2]);
   };
   // The first node that may not (the offending node), or -1.
   auto check = [&]() -> Index {
@@ -48,8 +73,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   auto failIfBad = [&](Index step) {
     const Index bad = check();
     if (bad < 0) return;
-    if (!F[bad].allFinite()) throwInstability(net, step, bad, "has a non-finite force", h);
-    const Real jump = (h * (v[bad] + half * F[bad])).norm() / net.params().D;
+    if (!net.force[bad].allFinite()) throwInstability(net, step, bad, "has a non-finite force", h);
+    const Real jump = (h * (net.vel[bad] + half * net.force[bad])).norm() / net.params().D;
     throwInstability(net, step, bad, "would move " + formatReal(jump) + " D in one time step (limit 0.5 D)", h);
   };
   failIfBad(0);
@@ -58,57 +83,73 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
 
   const Real scale = net.params().D / net.params().forceScaleK();
   // With a fixed budget (tolerance 0) nothing but an instability stops the loop early, so the
-  // second half kick of a step and the first half kick and drift of the next one are fused into
-  // one pass over the nodes (one read of x, v, F per step less; the arithmetic, hence every
-  // bit of the trajectory, is that of the separate passes). An instability found in the fused
-  // pass undoes the drifts already made (to round-off) before it is reported.
+  // second half kick of a step and the first half kick and drift of the next one are fused,
+  // block by block, while the block is in L1 (the arithmetic, hence every bit of the
+  // trajectory, is that of the separate passes). An instability found in the fused pass
+  // undoes the drifts already made (to round-off) before it is reported.
   const bool fused = tolerance <= 0;
   bool drifted = false;  // fused: x and v already advanced by the next step's kick and drift
+  std::vector<Index> stuck;  // fused: the nodes that did not drift (instability only)
   while (!res.converged && res.steps < maxSteps) {
     if (!drifted) {
-      // half kick + drift
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-      for (Index i = 0; i < n; ++i) {
-        v[i] += half * F[i];
-        x[i] += h * v[i];
-      }
+      for (Index b = 0; b < nBlocks; ++b)
+        kickDrift(X, V, F, 3 * b * kUpdateBlock, 3 * std::min(n, (b + 1) * kUpdateBlock), half, h);
     }
     net.computeForces();
     const bool next = fused && res.steps + 1 < maxSteps;
-    // half kick + quench, fused with the instability check of the coming drift and the
-    // max-norm residual (max is exact in any order: deterministic), and with a fixed budget
-    // the next step's half kick + drift
-    Index bad = std::numeric_limits<Index>::max();
+    // Per block: half kick + quench, with the count of nodes whose coming drift is not ok and
+    // the max-norm residual (max is exact in any order: deterministic); branch-free, so that
+    // it vectorizes and no unpredictable quench branch stalls it. Then, with a fixed budget,
+    // the next step's half kick + drift of the block (node by node, skipping the nodes that
+    // may not drift, in a block that has any).
+    Index nBad = 0;
     Real maxF2 = 0;
-    std::vector<Index> stuck;  // fused: the nodes that did not drift (instability only)
-#pragma omp parallel for schedule(static) reduction(min : bad) reduction(max : maxF2) if (n >= kParallelMinNodes)
-    for (Index i = 0; i < n; ++i) {
-      v[i] += half * F[i];
-      if (quench && F[i].dot(v[i]) < 0) v[i].setZero();
-      const bool ok = driftOk(i);
-      if (!ok) {
-        bad = std::min(bad, i);
-        if (next) {
+#pragma omp parallel for schedule(static) reduction(+ : nBad) reduction(max : maxF2) if (n >= kParallelMinNodes)
+    for (Index b = 0; b < nBlocks; ++b) {
+      const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
+      Index blockBad = 0;
+      Real m2 = 0;
+#pragma omp simd reduction(+ : blockBad) reduction(max : m2)
+      for (Index i = lo; i < hi; ++i) {
+        const Real fx = F[3 * i], fy = F[3 * i + 1], fz = F[3 * i + 2];
+        const Real vx = V[3 * i] + half * fx, vy = V[3 * i + 1] + half * fy, vz = V[3 * i + 2] + half * fz;
+        const bool stop = quenchOn & (fx * vx + fy * vy + fz * vz < 0);
+        const Real qx = stop ? 0 : vx, qy = stop ? 0 : vy, qz = stop ? 0 : vz;
+        V[3 * i] = qx;
+        V[3 * i + 1] = qy;
+        V[3 * i + 2] = qz;
+        blockBad += driftOkFor(qx, qy, qz, fx, fy, fz) ? 0 : 1;
+        m2 = std::max(m2, fx * fx + fy * fy + fz * fz);
+      }
+      nBad += blockBad;
+      maxF2 = std::max(maxF2, m2);
+      if (!next) continue;
+      if (blockBad == 0) {
+        kickDrift(X, V, F, 3 * lo, 3 * hi, half, h);
+        continue;
+      }
+      for (Index i = lo; i < hi; ++i) {
+        if (driftOk(i)) {
+          kickDrift(X, V, F, 3 * i, 3 * i + 3, half, h);
+        } else {
 #pragma omp critical(qvStuck)
           stuck.push_back(i);
         }
       }
-      maxF2 = std::max(maxF2, F[i].squaredNorm());
-      if (next && ok) {
-        v[i] += half * F[i];
-        x[i] += h * v[i];
-      }
     }
     drifted = next;
     ++res.steps;
-    if (bad != std::numeric_limits<Index>::max()) {
+    if (nBad > 0) {
       if (next) {
         std::sort(stuck.begin(), stuck.end());
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
         for (Index i = 0; i < n; ++i) {
           if (std::binary_search(stuck.begin(), stuck.end(), i)) continue;
-          x[i] -= h * v[i];
-          v[i] -= half * F[i];
+          for (int c = 0; c < 3; ++c) {
+            X[3 * i + c] -= h * V[3 * i + c];
+            V[3 * i + c] -= half * F[3 * i + c];
+          }
         }
       }
       failIfBad(res.steps);
