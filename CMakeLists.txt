@@ -21,7 +21,9 @@ find_package(OpenMP REQUIRED)
 set(FIBER_PY_SUFFIX "${Python3_VERSION_MAJOR}${Python3_VERSION_MINOR}")
 find_package(Boost 1.74 REQUIRED COMPONENTS python${FIBER_PY_SUFFIX} numpy${FIBER_PY_SUFFIX})
 
-add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+# -fno-math-errno: the core never reads errno, and without it std::sqrt in a loop does not
+# vectorize (it might have to set errno)
+add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-math-errno)
 if(FIBER_NATIVE AND NOT FIBER_SANITIZE)
   add_compile_options(-march=native)
 endif()

@@ -77,11 +77,13 @@ struct BlockScratch {
   alignas(64) Real gx[kBlock], gy[kBlock], gz[kBlock];
 };
 
-/// In-place square root of v[b .. e) (Eigen's packet sqrt: std::sqrt in a loop does not
-/// vectorize while it may have to set errno).
+/// In-place square root of v[b .. e), correctly rounded and vectorized (the core is built
+/// with -fno-math-errno, without which std::sqrt in a loop does not vectorize). Not Eigen's
+/// packet sqrt: with AVX-512 it is rsqrt14 plus Newton steps, one ulp off for about 40 % of
+/// arguments, so a value would depend on whether it took the vector or the scalar path.
 inline void sqrtInPlace(Real* v, Index b, Index e) {
-  Eigen::Map<Eigen::ArrayXd> a(v + b, e - b);
-  a = a.sqrt();
+#pragma omp simd
+  for (Index k = b; k < e; ++k) v[k] = std::sqrt(v[k]);
 }
 
 /// Bonded (stretch and bending) forces on the nodes lo .. hi-1 into s.gx, s.gy, s.gz.
@@ -219,37 +221,86 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
   }
 }
 
+/// Touching pairs per chunk of the Hertz pass: the chunk's scratch (6 arrays, 12 KB) stays in
+/// L1 beside the block's.
+constexpr Index kPairChunk = 256;
+
+/// Scratch of one chunk of touching pairs (r < D), structure of arrays: the pair vector
+/// d = minImage(x_j - x_i) (overwritten by the force on j), r^2, the sign
+/// the law's fixed +x direction takes for coincident nodes (-1 when j < i), and the node i
+/// (its place in the block).
+struct PairScratch {
+  alignas(64) Real dx[kPairChunk], dy[kPairChunk], dz[kPairChunk], r2[kPairChunk];
+  alignas(64) Real sign[kPairChunk];
+  alignas(64) std::int32_t owner[kPairChunk];
+};
+
 /// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of every
 /// listed (non-consecutive) pair of the full list, in list order. The full list lets each
 /// node write only its own force.
+///
+/// Three passes per chunk: (a) node by node, the pair vectors of the listed pairs and r^2;
+/// the touching ones (r < D) are kept, compacted without a branch (whether a listed pair
+/// touches is a coin toss near the transition: a branch on it would be mispredicted often);
+/// partners are scattered over the node array, so their positions are prefetched kPrefetch
+/// entries ahead (in large networks the loads set the cost); (b) the law for the kept pairs,
+/// vectorized; (c) each node subtracts its pairs' forces, in list order (so the forces do not
+/// depend on the chunking; they agree with law::hertz to the last bits). The chunk is
+/// processed whenever it is full and at the end of the block.
 template <bool Ortho>
-void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, Index lo, Index hi, const BlockScratch& s) {
+void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, Index lo, Index hi, BlockScratch& s,
+                 PairScratch& c) {
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
   const std::uint32_t* nb = net.neighbors().neighbors().data();
-  const Real D = net.params().D, D2 = D * D, KI = net.params().KI;
+  const Real D = net.params().D, D2 = D * D, invD = 1 / D, coef = 1.25 * net.params().KI / D;
   const Vec3* x = net.pos.data();
   Vec3* F = net.force.data();
-  // partners are scattered over the whole node array: fetch those kPrefetch entries ahead
-  // (in large networks the loads, not the arithmetic, set the cost)
   const std::uint64_t kEnd = nbOff[hi];
+  Index m = 0;  // pairs kept in the chunk
+  auto flush = [&]() {
+    // (b) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
+    //     pushed along +x, the direction flipping with the pair's order, or both nodes (each
+    //     visiting the pair in the full list) would get the same push
+#pragma omp simd
+    for (Index q = 0; q < m; ++q) {
+      const Real r = std::sqrt(c.r2[q]), delta = 1 - r * invD;  // delta >= 0: r <= D
+      const Real g = coef * delta * std::sqrt(delta);
+      const bool apart = r > 0;
+      const Real ir = apart ? 1 / r : 0;
+      c.dx[q] = apart ? g * (c.dx[q] * ir) : g * c.sign[q];
+      c.dy[q] = g * (c.dy[q] * ir);
+      c.dz[q] = g * (c.dz[q] * ir);
+    }
+    // (c) in list order
+    for (Index q = 0; q < m; ++q) {
+      const Index a = c.owner[q];
+      s.gx[a] -= c.dx[q];
+      s.gy[a] -= c.dy[q];
+      s.gz[a] -= c.dz[q];
+    }
+    m = 0;
+  };
+  // (a)
   for (Index i = lo; i < hi; ++i) {
     const Vec3 xi = x[i];
-    Vec3 fi(s.gx[i - lo], s.gy[i - lo], s.gz[i - lo]);
+    const std::int32_t a = static_cast<std::int32_t>(i - lo);
     for (std::uint64_t k = nbOff[i], ke = nbOff[i + 1]; k < ke; ++k) {
+      if (m == kPairChunk) flush();
       if (k + kPrefetch < kEnd) __builtin_prefetch(&x[nb[k + kPrefetch]]);
       const Index j = nb[k];
       const Vec3 d = minImage(x[j] - xi);
       const Real r2 = d.squaredNorm();
-      if (r2 >= D2) continue;
-      Vec3 fj;
-      law::hertz(d, r2, D, KI, fj);
-      // coincident nodes: the law's fixed +x direction must flip with the pair's order,
-      // or both nodes (each visiting the pair in the full list) get the same push
-      if (j < i && r2 == 0) fj = -fj;
-      fi -= fj;
+      c.dx[m] = d[0];
+      c.dy[m] = d[1];
+      c.dz[m] = d[2];
+      c.r2[m] = r2;
+      c.sign[m] = j < i ? -1 : 1;
+      c.owner[m] = a;
+      m += r2 < D2;
     }
-    F[i] = fi;
   }
+  if (m > 0) flush();
+  for (Index i = lo; i < hi; ++i) F[i] = Vec3(s.gx[i - lo], s.gy[i - lo], s.gz[i - lo]);
 }
 
 /// Forces on all nodes, parallel over blocks (each thread keeps one BlockScratch).
@@ -260,11 +311,12 @@ void evaluateForces(FiberNetwork& net) {
 #pragma omp parallel if (n >= kParallelMinNodes)
   {
     BlockScratch s;
+    PairScratch c;
 #pragma omp for schedule(dynamic, 2)
     for (Index b = 0; b < nBlocks; ++b) {
       const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
       bondedForces(net, lo, hi, s);
-      hertzForces(net, minImage, lo, hi, s);
+      hertzForces(net, minImage, lo, hi, s, c);
     }
   }
 }

@@ -90,6 +90,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   const bool fused = tolerance <= 0;
   bool drifted = false;  // fused: x and v already advanced by the next step's kick and drift
   std::vector<Index> stuck;  // fused: the nodes that did not drift (instability only)
+  Real lastMaxF2 = -1;       // max |F|^2 after the last step
   while (!res.converged && res.steps < maxSteps) {
     if (!drifted) {
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
@@ -139,6 +140,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       }
     }
     drifted = next;
+    lastMaxF2 = maxF2;
     ++res.steps;
     if (nBad > 0) {
       if (next) {
@@ -159,7 +161,9 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       res.converged = res.residual <= tolerance;
     }
   }
-  if (tolerance <= 0) res.residual = forceResidual(net, residualNorm);
+  if (tolerance <= 0)
+    res.residual = residualNorm == ResidualNorm::Max && lastMaxF2 >= 0 ? std::sqrt(lastMaxF2) * scale
+                                                                        : forceResidual(net, residualNorm);
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }
