@@ -4,7 +4,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <random>
 
 using namespace yadefiber;
 
@@ -125,4 +127,78 @@ TEST(RandomNetwork, RejectsBadParameters) {
   EXPECT_THROW(randomNetwork(10, 10, 0.0, 1, p), std::invalid_argument);
   EXPECT_THROW(randomNetwork(10, 10, 1.5, 1, p), std::invalid_argument);
   EXPECT_THROW(randomNetwork(1, 2, 0.9, 1, p), std::invalid_argument);  // cell narrower than 2 D
+}
+
+// sortFibers renumbers fibers along the Morton curve of their wrapped centres: checked
+// against an independent key (bits interleaved one at a time), with the physics unchanged
+// (the forces and energies are those of the same fibers, permuted) and the per-node data
+// (velocities, fixed nodes, external forces) following their nodes.
+TEST(SortFibers, MortonOrderOfCentresWithTheNodesAndTheirDataFollowing) {
+  // fibers of unequal length at random places, in placement (not spatial) order
+  std::mt19937_64 rng(21);
+  std::uniform_real_distribution<Real> u(0, 1);
+  const Real L = 14;
+  std::vector<Vec3> pos;
+  std::vector<Index> off(1, 0);
+  for (int f = 0; f < 30; ++f) {
+    const Index len = 3 + f % 5;
+    const Vec3 c(L * u(rng), L * u(rng), L * u(rng) - L);  // some centres outside the cell
+    const Vec3 d = Vec3(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5).normalized();
+    for (Index k = 0; k < len; ++k) pos.push_back(c + (static_cast<Real>(k) - 0.5 * static_cast<Real>(len - 1)) * d);
+    off.push_back(off.back() + len);
+  }
+  FiberNetwork net(PeriodicCell(L * Mat3::Identity()), pos, off, FiberParams());
+  for (Index i = 0; i < net.numNodes(); ++i) net.vel[i] = Vec3(static_cast<Real>(i), 0, 0);
+  net.setFixedNodes({4, 17});
+  net.setExternalForces({{9, Vec3(0, 0, 1.5)}});
+  Energies e0;
+  net.computeForces(&e0);
+  const std::vector<Vec3> force0 = net.force;
+  const FiberNetwork before = net;
+
+  const std::vector<Index> order = net.sortFibers();
+  ASSERT_EQ(static_cast<Index>(order.size()), net.numFibers());
+  auto key = [&](const Vec3& centre) {
+    Vec3 s = centre / L;
+    std::uint64_t b[3], k = 0;
+    for (int a = 0; a < 3; ++a) b[a] = static_cast<std::uint64_t>((s[a] - std::floor(s[a])) * (1 << 21));
+    for (int bit = 20; bit >= 0; --bit)
+      for (int a = 0; a < 3; ++a) k = k << 1 | ((b[a] >> bit) & 1);
+    return k;
+  };
+  std::vector<bool> seen(order.size(), false);
+  for (Index f = 0; f < net.numFibers(); ++f) {
+    const Index g = order[f];
+    ASSERT_FALSE(seen[g]) << "fiber " << g << " twice";
+    seen[g] = true;
+    ASSERT_EQ(net.fiberSize(f), before.fiberSize(g));
+    for (Index k = 0; k < net.fiberSize(f); ++k) {
+      const Index i = net.fiberOffsets()[f] + k, j = before.fiberOffsets()[g] + k;
+      EXPECT_EQ(net.pos[i], before.pos[j]);
+      EXPECT_EQ(net.vel[i], before.vel[j]);
+    }
+    if (f > 0) EXPECT_LE(key(net.fiberCentre(f - 1)), key(net.fiberCentre(f))) << "fiber " << f;
+  }
+  // the data of old nodes 4, 17 and 9 moved with them
+  auto newIndex = [&](Index j) {
+    const Index g = before.fiberOf(j);
+    const Index f = std::find(order.begin(), order.end(), g) - order.begin();
+    return net.fiberOffsets()[f] + (j - before.fiberOffsets()[g]);
+  };
+  EXPECT_EQ(net.fixedNodes(), (std::vector<Index>{newIndex(4), newIndex(17)}));
+  ASSERT_EQ(net.externalForces().size(), 1u);
+  EXPECT_EQ(net.externalForces()[0].first, newIndex(9));
+  // the same physics: energies and the forces of every node
+  Energies e1;
+  net.computeForces(&e1);
+  ASSERT_GT(e0.contact, 0) << "the test network has no contact";
+  EXPECT_NEAR(e1.stretch, e0.stretch, 1e-12 * (1 + e0.stretch));
+  EXPECT_NEAR(e1.bend, e0.bend, 1e-12 * (1 + e0.bend));
+  EXPECT_NEAR(e1.contact, e0.contact, 1e-12 * e0.contact);
+  for (Index j = 0; j < before.numNodes(); ++j)
+    EXPECT_LT((net.force[newIndex(j)] - force0[j]).norm(), 1e-12) << "old node " << j;
+  // and the generator's networks come sorted: sorting again changes nothing
+  auto gen = randomNetwork(50, 6, 0.1, 8, FiberParams());
+  const std::vector<Index> again = gen->sortFibers();
+  for (Index f = 0; f < gen->numFibers(); ++f) EXPECT_EQ(again[f], f);
 }

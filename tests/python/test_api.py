@@ -296,6 +296,26 @@ def test_copy_is_independent():
     assert c.energy()["total"] != net.energy()["total"]
 
 
+def test_sort_fibers_renumbers_in_place_keeping_views_and_physics():
+    # two fibers far apart listed right-to-left: sorting puts the one at small x first
+    right = straight(4, x0=12.0, y=2.0, z=2.0)
+    left = straight(3, x0=1.0, y=2.0, z=2.0)
+    net = yadefiber.FiberNetwork(pos=np.vstack([right, left]), fiberOffsets=[0, 4, 7], cellSize=(20, 20, 20))
+    net.fixedNodes = [5]
+    net.vel[:] = np.arange(21, dtype=float).reshape(7, 3)
+    view = net.pos
+    energy = net.energy()
+    order = net.sortFibers()
+    assert order == [1, 0]
+    assert list(net.fiberOffsets) == [0, 3, 7]
+    np.testing.assert_array_equal(view, np.vstack([left, right]))  # the old view sees the new order
+    expected = np.arange(12, 21, dtype=float).reshape(3, 3)
+    expected[1] = 0.0  # old node 5, fixed: energy() zeroed its velocity
+    np.testing.assert_array_equal(net.vel[:3], expected)
+    assert list(net.fixedNodes) == [1]
+    assert net.energy() == pytest.approx(energy, rel=1e-12, abs=1e-15)
+
+
 @pytest.mark.skipif(INSIDE_YADE, reason="plain python3 returns numpy; inside yade see test_yade_interop")
 def test_cell_takes_sequences_and_returns_numpy_in_plain_python():
     h = [[10.0, 1.0, 0.0], [0.0, 11.0, 0.0], [0.0, 0.0, 12.0]]

@@ -140,6 +140,57 @@ void FiberNetwork::setAdaptiveSkin(bool on) {
   nlist_ = NeighborList();
 }
 
+namespace {
+/// The 21 low bits of v spread to every third bit (bit k to bit 3k).
+std::uint64_t spreadBits(std::uint64_t v) {
+  v &= 0x1fffff;
+  v = (v | v << 32) & 0x1f00000000ffffULL;
+  v = (v | v << 16) & 0x1f0000ff0000ffULL;
+  v = (v | v << 8) & 0x100f00f00f00f00fULL;
+  v = (v | v << 4) & 0x10c30c30c30c30c3ULL;
+  v = (v | v << 2) & 0x1249249249249249ULL;
+  return v;
+}
+}  // namespace
+
+std::vector<Index> FiberNetwork::sortFibers() {
+  const Index nf = numFibers();
+  std::vector<std::uint64_t> key(nf);
+  constexpr Real kCells = 1 << 21;
+  for (Index f = 0; f < nf; ++f) {
+    Vec3 s = cell_.fractional(fiberCentre(f));
+    std::uint64_t b[3];
+    for (int k = 0; k < 3; ++k) {
+      s[k] -= std::floor(s[k]);
+      b[k] = static_cast<std::uint64_t>(std::min(kCells - 1, std::max<Real>(0, s[k] * kCells)));
+    }
+    key[f] = spreadBits(b[0]) << 2 | spreadBits(b[1]) << 1 | spreadBits(b[2]);
+  }
+  std::vector<Index> order(nf);
+  for (Index f = 0; f < nf; ++f) order[f] = f;
+  std::stable_sort(order.begin(), order.end(), [&key](Index a, Index b) { return key[a] < key[b]; });
+  // new node index of every old node, then every per-node array in the new order
+  std::vector<Index> newOff(1, 0), newOf(numNodes());
+  for (Index f : order) {
+    for (Index i = offsets_[f]; i < offsets_[f + 1]; ++i) newOf[i] = newOff.back() + (i - offsets_[f]);
+    newOff.push_back(newOff.back() + fiberSize(f));
+  }
+  // in place: numpy views of pos and vel (Python) keep pointing at the network's memory
+  auto permute = [&newOf](auto& v) {
+    const std::remove_reference_t<decltype(v)> old(v);
+    for (std::size_t i = 0; i < v.size(); ++i) v[newOf[i]] = old[i];
+  };
+  permute(pos);
+  permute(vel);
+  permute(force);
+  permute(links_);
+  offsets_.swap(newOff);
+  for (Index& i : fixed_) i = newOf[i];
+  for (auto& e : external_) e.first = newOf[e.first];
+  nlist_ = NeighborList();
+  return order;
+}
+
 void FiberNetwork::requireFiniteState() const {
   for (Index i = 0; i < numNodes(); ++i) {
     if (!pos[i].allFinite())

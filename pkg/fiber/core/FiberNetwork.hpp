@@ -96,6 +96,13 @@ class FiberNetwork {
   void setExternalForces(std::vector<std::pair<Index, Vec3>> forces);
   const std::vector<std::pair<Index, Vec3>>& externalForces() const { return external_; }
 
+  /// Renumber the fibers in Morton (Z-curve) order of their wrapped centres, so that fibers
+  /// close in space are close in memory: the Hertz partners of a node are then mostly in
+  /// cache, and with a static split of the nodes over threads mostly on the same thread.
+  /// Nodes keep their order within a fiber; velocities, forces, fixed nodes and external
+  /// forces follow their nodes. Returns the order: new fiber f is old fiber order[f].
+  std::vector<Index> sortFibers();
+
   /// Reject non-finite positions/velocities with a clear error naming the node.
   void requireFiniteState() const;
 

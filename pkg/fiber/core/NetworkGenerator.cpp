@@ -114,8 +114,10 @@ std::shared_ptr<FiberNetwork> randomNetwork(Index nFibers, Index alpha, Real den
     }
     off.push_back(off.back() + alpha);
   }
-  return std::make_shared<FiberNetwork>(PeriodicCell(edge * Mat3::Identity()), std::move(pos), std::move(off),
-                                        params);
+  auto net = std::make_shared<FiberNetwork>(PeriodicCell(edge * Mat3::Identity()), std::move(pos), std::move(off),
+                                            params);
+  net->sortFibers();
+  return net;
 }
 
 }  // namespace yadefiber

@@ -14,7 +14,7 @@ Real cubeEdgeForDensity(Index nFibers, Index alpha, Real density, Real D);
 /// N_F straight fibers of alpha nodes spaced D, centres uniform in a cubic periodic cell
 /// sized for the relative density, directions uniform on the unit sphere. Reproducible: the
 /// same seed gives the same network on every machine (64-bit Mersenne twister, doubles from
-/// its top 53 bits).
+/// its top 53 bits). The fibers are numbered in spatial order (FiberNetwork::sortFibers).
 ///
 /// overlap = true: fibers are placed independently (they may interpenetrate; the first
 /// relaxation pushes them apart). overlap = false: random sequential addition, a trial fiber

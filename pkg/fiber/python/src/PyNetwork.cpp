@@ -114,6 +114,12 @@ NetPtr makeRandom(bp::object nFibers, bp::object alpha, bp::object density, bp::
                        makeParams(D, KS, KB, KI, mass), overlap);
 }
 
+bp::list sortFibers(FiberNetwork& n) {
+  bp::list l;
+  for (Index f : n.sortFibers()) l.append(f);
+  return l;
+}
+
 // --- attributes ------------------------------------------------------------------------
 np::ndarray getPos(bp::object self) {
   FiberNetwork& n = bp::extract<FiberNetwork&>(self);
@@ -398,6 +404,12 @@ void exportNetwork() {
            "updateNeighbors(force=False): rebuild the Verlet list if stale (or always).")
       .def("fiberCentre", &fiberCentre, (arg("fiber")), "fiberCentre(fiber) -> Vector3 centre of mass (unwrapped).")
       .def("fiberOf", &fiberOf, (arg("node")), "fiberOf(node) -> index of the fiber owning node.")
+      .def("sortFibers", &sortFibers,
+           "sortFibers() -> order: renumber the fibers in Morton (Z-curve) order of their wrapped\n"
+           "centres, so that fibers close in space are close in memory (faster force evaluation in\n"
+           "large networks and better scaling over threads; FiberNetwork.random does it already).\n"
+           "Nodes keep their order within a fiber; velocities, fixedNodes and externalForces follow\n"
+           "their nodes; pos and vel views stay valid. New fiber f is old fiber order[f] (a list).")
       .def("copy", &copyNetwork, "copy() -> an independent FiberNetwork with the same nodes, velocities, cell and parameters.")
       .def("memoryBytes", &memoryBytes, "memoryBytes() -> bytes held by node arrays, topology and neighbour list.");
 }
