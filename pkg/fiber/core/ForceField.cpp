@@ -77,15 +77,6 @@ struct BlockScratch {
   alignas(64) Real gx[kBlock], gy[kBlock], gz[kBlock];
 };
 
-/// In-place square root of v[b .. e), correctly rounded and vectorized (the core is built
-/// with -fno-math-errno, without which std::sqrt in a loop does not vectorize). Not Eigen's
-/// packet sqrt: with AVX-512 it is rsqrt14 plus Newton steps, one ulp off for about 40 % of
-/// arguments, so a value would depend on whether it took the vector or the scalar path.
-inline void sqrtInPlace(Real* v, Index b, Index e) {
-#pragma omp simd
-  for (Index k = b; k < e; ++k) v[k] = std::sqrt(v[k]);
-}
-
 /// Bonded (stretch and bending) forces on the nodes lo .. hi-1 into s.gx, s.gy, s.gz.
 void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) {
   const FiberParams& p = net.params();
@@ -106,13 +97,12 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
   for (Index k = ke; k < BlockScratch::kBonds; ++k) clearBond(k);
   for (Index k = kb; k < ke; ++k) s.bonded[k] = (links[lo - 2 + k] >> 1) & 1;
 
-  // Stretch, E = K_S/2 (1 - r/D)^2: F_{j+1} = K_S/D^2 (D - r) p/r. Bond vectors and lengths
-  // first, then the force of every slot, then the masks: a bond between the last node of a
-  // fiber and the first of the next gets zero, coincident nodes (r = 0) are pushed along +x
-  // as law::stretch does.
-  // Why separate mask passes: GCC does not vectorize a loop that computes a value only under
-  // a condition (it will not speculate floating-point operations under the default
-  // -ftrapping-math), but it does vectorize a select between stored values.
+  // Stretch, E = K_S/2 (1 - r/D)^2: F_{j+1} = K_S/D^2 (D - r) p/r, in one pass per slot: the
+  // bond vector, its length, the force, and the masks as selects: a bond between the last node
+  // of a fiber and the first of the next gets zero, coincident nodes (r = 0) are pushed along
+  // +x as law::stretch does. (Selects between values computed in every slot: GCC does not
+  // vectorize a value computed only under a condition, it will not speculate floating-point
+  // operations under the default -ftrapping-math.)
 #pragma omp simd
   for (Index k = kb; k <= ke; ++k) {
     const Index j = lo - 2 + k;
@@ -122,26 +112,18 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
   }
 #pragma omp simd
   for (Index k = kb; k < ke; ++k) {
-    s.px[k] = s.xs[k + 1] - s.xs[k];
-    s.py[k] = s.ys[k + 1] - s.ys[k];
-    s.pz[k] = s.zs[k + 1] - s.zs[k];
-    s.r[k] = s.px[k] * s.px[k] + s.py[k] * s.py[k] + s.pz[k] * s.pz[k];
-  }
-  sqrtInPlace(s.r, kb, ke);
-#pragma omp simd
-  for (Index k = kb; k < ke; ++k) {
-    const Real ir = 1 / s.r[k], g = kS2 * (D - s.r[k]) * ir;
+    const Real px = s.xs[k + 1] - s.xs[k], py = s.ys[k + 1] - s.ys[k], pz = s.zs[k + 1] - s.zs[k];
+    const Real r = std::sqrt(px * px + py * py + pz * pz);
+    const Real ir = 1 / r, g = kS2 * (D - r) * ir;
+    s.px[k] = px;
+    s.py[k] = py;
+    s.pz[k] = pz;
+    s.r[k] = r;
     s.ir2[k] = ir * ir;
-    s.sx[k] = g * s.px[k];
-    s.sy[k] = g * s.py[k];
-    s.sz[k] = g * s.pz[k];
-  }
-#pragma omp simd
-  for (Index k = kb; k < ke; ++k) {
-    const bool bonded = s.bonded[k] != 0, along = bonded & (s.r[k] > 0);
-    s.sx[k] = along ? s.sx[k] : (bonded ? kS : 0);
-    s.sy[k] = along ? s.sy[k] : 0;
-    s.sz[k] = along ? s.sz[k] : 0;
+    const bool bonded = s.bonded[k] != 0, along = bonded & (r > 0);
+    s.sx[k] = along ? g * px : (bonded ? kS : 0);
+    s.sy[k] = along ? g * py : 0;
+    s.sz[k] = along ? g * pz : 0;
   }
 
   // Triple slots [tb, te) lie in the node range (0 <= c <= n-1); the others get zero forces.
@@ -152,29 +134,24 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
   for (Index k = te; k < BlockScratch::kTriples; ++k) clearTriple(k);
 
   // Bending, E = K_B/2 phi^2 with phi = pi - theta = atan2(|p x q|, p.q) for the bonds
-  // p = x_c - x_{c-1}, q = x_{c+1} - x_c (law::bend with a = -p, b = q). First |p x q| and p.q.
-#pragma omp simd
+  // p = x_c - x_{c-1}, q = x_{c+1} - x_c (law::bend with a = -p, b = q). First |p x q|, p.q and
+  // phi by law::deflectionAngle's Taylor series of atan(y/x), valid for the nearly straight
+  // triples (0 <= y <= x/8: nearly all of them in a network near equilibrium), in every slot;
+  // triples that are not bent (fiber ends) get phi = 0, the others beyond the series phi = -1,
+  // and only blocks that have any of those take the scalar atan2 pass.
+  Index nSlow = 0;
+#pragma omp simd reduction(+ : nSlow)
   for (Index k = tb; k < te; ++k) {
     const Real mx = s.py[k] * s.pz[k + 1] - s.pz[k] * s.py[k + 1];
     const Real my = s.pz[k] * s.px[k + 1] - s.px[k] * s.pz[k + 1];
     const Real mz = s.px[k] * s.py[k + 1] - s.py[k] * s.px[k + 1];
-    s.y[k] = mx * mx + my * my + mz * mz;
-    s.xd[k] = s.px[k] * s.px[k + 1] + s.py[k] * s.py[k + 1] + s.pz[k] * s.pz[k + 1];
-  }
-  sqrtInPlace(s.y, tb, te);
-
-  // phi by law::deflectionAngle's Taylor series of atan(y/x), valid for the nearly straight
-  // triples (0 <= y <= x/8: nearly all of them in a network near equilibrium), in every slot.
-  // The mask pass then gives phi = 0 to triples that are not bent (fiber ends) and marks the
-  // others phi = -1; only blocks that have any of those take the scalar atan2 pass.
-#pragma omp simd
-  for (Index k = tb; k < te; ++k) s.phi[k] = law::atanSeries(s.y[k] / s.xd[k]);
-  Index nSlow = 0;
-#pragma omp simd reduction(+ : nSlow)
-  for (Index k = tb; k < te; ++k) {
+    const Real y = std::sqrt(mx * mx + my * my + mz * mz);
+    const Real xd = s.px[k] * s.px[k + 1] + s.py[k] * s.py[k + 1] + s.pz[k] * s.pz[k + 1];
+    s.y[k] = y;
+    s.xd[k] = xd;
     const bool bent = (s.bonded[k] & s.bonded[k + 1]) != 0;
-    const bool straight = (s.xd[k] > 0) & (s.y[k] <= 0.125 * s.xd[k]);
-    s.phi[k] = !bent ? 0 : (straight ? s.phi[k] : -1);
+    const bool straight = (xd > 0) & (y <= 0.125 * xd);
+    s.phi[k] = !bent ? 0 : (straight ? law::atanSeries(y / xd) : -1);
     nSlow += bent & !straight;
   }
   if (nSlow > 0)
@@ -183,31 +160,22 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
 
   // With m = p x q (= -(a x b)): fa = K_B phi/(|m| |p|^2) p x m on node c-1 and
   // fb = K_B phi/(|m| |q|^2) q x m on node c+1, i.e. law::bend's -K_B phi/|a| (n x a^) and
-  // -K_B phi/|b| (b^ x n). The mask pass zeroes triples that are not bent and those with
-  // m = 0 (exactly straight or folded), as the law does (|m| > 0 implies p, q != 0).
+  // -K_B phi/|b| (b^ x n); zero for triples that are not bent and those with m = 0 (exactly
+  // straight or folded), as the law has it (|m| > 0 implies p, q != 0).
 #pragma omp simd
   for (Index k = tb; k < te; ++k) {
     const Real ax = s.px[k], ay = s.py[k], az = s.pz[k];
     const Real bx = s.px[k + 1], by = s.py[k + 1], bz = s.pz[k + 1];
     const Real mx = ay * bz - az * by, my = az * bx - ax * bz, mz = ax * by - ay * bx;
+    const bool use = ((s.bonded[k] & s.bonded[k + 1]) != 0) & (s.y[k] > 0);
     const Real c = KB * s.phi[k] / s.y[k];
-    const Real ga = c * s.ir2[k], gb = c * s.ir2[k + 1];
+    const Real ga = use ? c * s.ir2[k] : 0, gb = use ? c * s.ir2[k + 1] : 0;
     s.fax[k] = ga * (ay * mz - az * my);
     s.fay[k] = ga * (az * mx - ax * mz);
     s.faz[k] = ga * (ax * my - ay * mx);
     s.fbx[k] = gb * (by * mz - bz * my);
     s.fby[k] = gb * (bz * mx - bx * mz);
     s.fbz[k] = gb * (bx * my - by * mx);
-  }
-#pragma omp simd
-  for (Index k = tb; k < te; ++k) {
-    const bool use = ((s.bonded[k] & s.bonded[k + 1]) != 0) & (s.y[k] > 0);
-    s.fax[k] = use ? s.fax[k] : 0;
-    s.fay[k] = use ? s.fay[k] : 0;
-    s.faz[k] = use ? s.faz[k] : 0;
-    s.fbx[k] = use ? s.fbx[k] : 0;
-    s.fby[k] = use ? s.fby[k] : 0;
-    s.fbz[k] = use ? s.fbz[k] : 0;
   }
 
   // Gather: node i = lo + k gets +s of bond i-1, -s of bond i, fb of triple i-1,
