@@ -1,6 +1,7 @@
 // Unit tests of the relaxation engines (FireIntegrator, QuenchedVerletIntegrator) on
 // problems with analytic answers: the clamped cantilever of the reference, a bent fiber
-// relaxing straight, two crossing fibers pressed together. Tier: unit (< 1 s each).
+// relaxing straight, two crossing fibers pressed together; and of their fused passes against
+// the plain ones (FIRE step by step, its undo of a refused drift). Tier: unit (< 1 s each).
 #include "FireIntegrator.hpp"
 #include "NetworkGenerator.hpp"
 #include "QuenchedVerletIntegrator.hpp"
@@ -240,6 +241,164 @@ TEST(Relaxation, FusedFixedBudgetQuenchedVerletEqualsSeparatePasses) {
     for (Index i = 0; i < a->numNodes(); ++i) {
       ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
       ASSERT_EQ(a->vel[i], b->vel[i]) << "node " << i;
+    }
+  }
+}
+
+// ---------------------------------------------------------------------------------------
+// FIRE step by step. FireIntegrator fuses its node passes (the norms of the coming velocity
+// update are taken right after the force evaluation; velocity update, mixing and drift are
+// one pass; sums run in fixed lanes), so it is compared here with the FIRE 2.0 steps written
+// out plainly, node by node, on overlapping networks whose relaxation takes uphill back-offs
+// and dmax-capped steps. The sums are added in another order, so the two agree to round-off,
+// not bitwise.
+namespace {
+
+struct FireTrace {
+  Index backOffs = 0, capped = 0;
+};
+
+FireTrace referenceFire(FiberNetwork& net, const FireIntegrator& p, Index steps) {
+  const Real dt0 = p.initialTimeStep(net), dtMax = p.dtMaxRatio * dt0, dtMin = p.dtMinRatio * dt0;
+  const Real m = net.params().mass, stepCap = p.dmax * net.params().D;
+  const Index n = net.numNodes();
+  Real dt = dt0, alpha = p.alphaStart, lastDrift = 0;
+  Index nPos = 0;
+  FireTrace trace;
+  net.computeForces();
+  for (Index step = 0; step < steps; ++step) {
+    std::vector<Vec3>& x = net.pos;
+    std::vector<Vec3>& v = net.vel;
+    const std::vector<Vec3>& F = net.force;
+    Real P = 0;
+    for (Index i = 0; i < n; ++i) P += F[i].dot(v[i]);
+    if (P > 0) {
+      if (++nPos > p.nDelay) {
+        dt = std::min(dt * p.fInc, dtMax);
+        alpha *= p.fAlpha;
+      }
+    } else {
+      // uphill: shrink dt and restart mixing (not during the initial delay), back off half
+      // of the last drift and stop
+      nPos = 0;
+      if (!(p.initialDelay && step < p.nDelay)) {
+        if (dt * p.fDec >= dtMin) dt *= p.fDec;
+        alpha = p.alphaStart;
+      }
+      for (Index i = 0; i < n; ++i) {
+        x[i] -= 0.5 * lastDrift * v[i];
+        v[i].setZero();
+      }
+      ++trace.backOffs;
+    }
+    Real v2 = 0, F2 = 0, vmax2 = 0;
+    for (Index i = 0; i < n; ++i) {
+      v[i] += dt / m * F[i];  // semi-implicit Euler: velocity first
+      v2 += v[i].squaredNorm();
+      F2 += F[i].squaredNorm();
+      vmax2 = std::max(vmax2, v[i].squaredNorm());
+    }
+    const Real vn = std::sqrt(v2), Fn = std::sqrt(F2);
+    const Real mix = Fn > 0 ? alpha * vn / Fn : 0;
+    const Real vmax = std::sqrt(vmax2) * (1 - alpha) + alpha * vn;  // bound on |v_i| after mixing
+    Real hx = dt;
+    if (vmax * hx > stepCap) {
+      hx = stepCap / vmax;
+      ++trace.capped;
+    }
+    lastDrift = hx;
+    for (Index i = 0; i < n; ++i) {
+      v[i] = (1 - alpha) * v[i] + mix * F[i];
+      x[i] += hx * v[i];
+    }
+    net.computeForces();
+  }
+  return trace;
+}
+
+Real maxAbs(const std::vector<Vec3>& a) {
+  Real m = 0;
+  for (const Vec3& x : a) m = std::max(m, x.lpNorm<Eigen::Infinity>());
+  return m;
+}
+
+}  // namespace
+
+TEST(Relaxation, FireFollowsThePlainFireStepsBackOffsAndCapIncluded) {
+  struct Row {
+    Index fibers, alpha, steps;
+  };
+  // 210 nodes (serial) and 3020 nodes (parallel blocks when threads are available); neither
+  // a multiple of 8, so that the lane sums have a tail
+  const Row rows[] = {{21, 10, 1}, {21, 10, 8}, {21, 10, 60}, {21, 10, 200}, {151, 20, 30}};
+  for (const Row& row : rows) {
+    SCOPED_TRACE(std::to_string(row.fibers) + " fibers, " + std::to_string(row.steps) + " steps");
+    auto a = randomNetwork(row.fibers, row.alpha, 0.3, 3, FiberParams());
+    auto b = randomNetwork(row.fibers, row.alpha, 0.3, 3, FiberParams());
+    FireIntegrator fire;
+    fire.tolerance = 1e-300;  // never reached: every step is taken
+    const RelaxResult r = fire.run(*a, row.steps);
+    const FireTrace trace = referenceFire(*b, fire, row.steps);
+    ASSERT_EQ(r.steps, row.steps);
+    if (row.steps >= 60) {
+      EXPECT_GT(trace.backOffs, 0);  // the comparison covers the back-off ...
+      EXPECT_GT(trace.capped, 0);    // ... and the dmax cap
+    }
+    const Real xScale = 1 + maxAbs(b->pos), vScale = maxAbs(b->vel);
+    for (Index i = 0; i < a->numNodes(); ++i) {
+      ASSERT_LT((a->pos[i] - b->pos[i]).lpNorm<Eigen::Infinity>(), 1e-11 * xScale) << "node " << i;
+      ASSERT_LT((a->vel[i] - b->vel[i]).lpNorm<Eigen::Infinity>(), 1e-9 * vScale) << "node " << i;
+    }
+  }
+}
+
+// A drift longer than D/2 is refused and reported; the network keeps the positions of the
+// last good step. The pull on the fastest node goes roughly along its velocity (P > 0: the
+// drifts of the step are undone) or against it (P < 0: the back-off is undone as well), on a
+// small (serial) and a large (parallel) network; with dmax = 0.6 the refused drift is just
+// beyond the limit (0.6 D), with dmax = 10 far beyond.
+TEST(Relaxation, FireRefusedDriftRestoresTheLastGoodPositions) {
+  struct Row {
+    Index fibers, alpha;
+    bool uphill;
+    Real dmax;
+  };
+  const Row rows[] = {{20, 10, false, 10}, {20, 10, true, 10}, {20, 10, false, 0.6}, {20, 10, true, 0.6},
+                      {150, 20, false, 10}, {150, 20, true, 0.6}};
+  for (const Row& row : rows) {
+    SCOPED_TRACE(std::to_string(row.fibers) + " fibers, " + (row.uphill ? "uphill" : "downhill") +
+                 ", dmax = " + std::to_string(row.dmax));
+    auto net = randomNetwork(row.fibers, row.alpha, 0.3, 5, FiberParams());
+    FireIntegrator fire;
+    fire.tolerance = 1e-300;
+    fire.run(*net, 20);  // moving now, and the FIRE state carries over to the next call
+    Index k = 0;
+    for (Index i = 0; i < net->numNodes(); ++i)
+      if (net->vel[i].squaredNorm() > net->vel[k].squaredNorm()) k = i;
+    ASSERT_GT(net->vel[k].norm(), 1e-6);
+    const std::vector<Vec3> good = net->pos;
+    // along the diagonal nearest to v_k, so that each component of a 0.6 D drift is 0.35 D
+    const Vec3& vk = net->vel[k];
+    const Vec3 diagonal = Vec3(vk.x() < 0 ? -1 : 1, vk.y() < 0 ? -1 : 1, vk.z() < 0 ? -1 : 1).normalized();
+    const Real pull = 1e4 / (fire.initialTimeStep(*net) * fire.initialTimeStep(*net));
+    net->setExternalForces({{k, (row.uphill ? -pull : pull) * diagonal}});
+    net->computeForces();
+    Real P = 0;
+    for (Index i = 0; i < net->numNodes(); ++i) P += net->force[i].dot(net->vel[i]);
+    ASSERT_EQ(P < 0, row.uphill);
+    fire.dmax = row.dmax;
+    try {
+      fire.run(*net, 5);
+      FAIL() << "no instability reported";
+    } catch (const InstabilityError& e) {
+      EXPECT_EQ(e.node(), k);
+      EXPECT_EQ(e.step(), 0);
+      EXPECT_NE(std::string(e.what()).find("would move"), std::string::npos) << e.what();
+    }
+    const Real tol = 1e-12 * (1 + maxAbs(good));
+    for (Index i = 0; i < net->numNodes(); ++i) {
+      ASSERT_LT((net->pos[i] - good[i]).lpNorm<Eigen::Infinity>(), tol) << "node " << i;
+      ASSERT_EQ(net->vel[i], Vec3::Zero()) << "node " << i;
     }
   }
 }

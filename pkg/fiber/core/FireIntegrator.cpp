@@ -29,6 +29,97 @@ Real FireIntegrator::initialTimeStep(const FiberNetwork& net) const {
 
 void FireIntegrator::restart() { state_ = State{}; }
 
+namespace {
+
+/// Nodes per block of the node passes. Block results are combined in block order, so nothing
+/// depends on the thread count; a block's x, v and F (18 KB) stay in L1 within a pass.
+constexpr Index kBlock = 256;
+
+/// Lanes of the block sums. Node i of a block is added to lane i % kLanes, each lane in
+/// ascending i, and the lanes are added in lane order at the end. The sum is thereby one
+/// fixed expression of the data, which the compiler vectorizes (the lanes are one vector
+/// register) without reassociating anything: it does not depend on the vector width, on the
+/// alignment of the arrays or on loop peeling.
+constexpr Index kLanes = 8;
+
+/// What a FIRE step needs from the nodes after a force evaluation: the power P = sum F.v,
+/// sum |F|^2 and max |F_i|^2 (residual, mixing), and the norms of the velocities that the
+/// coming velocity update will give, w = v + c F with c = dt/m of that step: sum |w|^2 and
+/// max |w_i|^2 (mixing, dmax cap). Knowing them before the update lets one pass do the
+/// update, the mixing and the drift.
+struct NodeSums {
+  Real P = 0, F2 = 0, W2 = 0, maxF2 = 0, maxW2 = 0;
+};
+
+/// The terms of NodeSums of node i (flat arrays: node i at 3i .. 3i+2) added to lane j.
+struct SumLanes {
+  Real p[kLanes] = {}, f2[kLanes] = {}, w2[kLanes] = {}, mF[kLanes] = {}, mW[kLanes] = {};
+  void add(Index j, const Real* V, const Real* F, Real c, Index i) {
+    const Real fx = F[3 * i], fy = F[3 * i + 1], fz = F[3 * i + 2];
+    const Real vx = V[3 * i], vy = V[3 * i + 1], vz = V[3 * i + 2];
+    const Real wx = vx + c * fx, wy = vy + c * fy, wz = vz + c * fz;
+    const Real fi2 = fx * fx + fy * fy + fz * fz, wi2 = wx * wx + wy * wy + wz * wz;
+    p[j] += fx * vx + fy * vy + fz * vz;
+    f2[j] += fi2;
+    w2[j] += wi2;
+    mF[j] = std::max(mF[j], fi2);
+    mW[j] = std::max(mW[j], wi2);
+  }
+};
+
+/// NodeSums of the nodes [lo, hi). Branch-free: a non-finite force shows as a non-finite F2
+/// (NaN and infinity propagate through a sum of squares), which the caller checks once.
+NodeSums nodeSums(const Real* V, const Real* F, Real c, Index lo, Index hi) {
+  SumLanes s;
+  const Index full = lo + (hi - lo) / kLanes * kLanes;
+  for (Index i = lo; i < full; i += kLanes) {
+#pragma omp simd
+    for (Index j = 0; j < kLanes; ++j) s.add(j, V, F, c, i + j);
+  }
+  for (Index i = full; i < hi; ++i) s.add(i - full, V, F, c, i);
+  NodeSums r;
+  for (Index j = 0; j < kLanes; ++j) {
+    r.P += s.p[j];
+    r.F2 += s.f2[j];
+    r.W2 += s.w2[j];
+    r.maxF2 = std::max(r.maxF2, s.mF[j]);
+    r.maxW2 = std::max(r.maxW2, s.mW[j]);
+  }
+  return r;
+}
+
+/// A drift d of a node is allowed if it is finite and not longer than sqrt(jump2) (false for
+/// NaN and infinity).
+inline bool driftOk(Real dx, Real dy, Real dz, Real jump2) { return dx * dx + dy * dy + dz * dz <= jump2; }
+
+/// The FIRE 2.0 update of the doubles [b, e) of the flat arrays, semi-implicit Euler with
+/// mixing:
+///   v <- v + c F                       velocity update, c = dt/m
+///   v <- (1 - alpha) v + mixF F        mixing, mixF = alpha |v| / |F| with the global norms
+///   x <- x + hx v                      drift, hx <= dt (dmax cap)
+/// component by component, on contiguous doubles (no per-node shuffles, full-width loads and
+/// stores). The per-node drift limit is checked conservatively here: the return value counts
+/// the components beyond `safe`, and a node whose components are all within safe = 0.28 D has
+/// |d|^2 <= 3 (0.28 D)^2 < (D/2)^2. A component beyond `guard` (= D > D/2 >= any component of
+/// an allowed drift) or not finite is not added, so that the caller can undo the drifts
+/// exactly as they were added if some node must not move.
+Index kickMixDrift(Real* X, Real* V, const Real* F, Index b, Index e, Real c, Real keep, Real mixF, Real hx,
+                   Real safe, Real guard) {
+  Index beyondSafe = 0;
+#pragma omp simd reduction(+ : beyondSafe)
+  for (Index k = b; k < e; ++k) {
+    const Real f = F[k];
+    const Real v = keep * (V[k] + c * f) + mixF * f;
+    const Real d = hx * v;
+    V[k] = v;
+    X[k] += std::abs(d) <= guard ? d : 0;
+    beyondSafe += std::abs(d) <= safe ? 0 : 1;
+  }
+  return beyondSafe;
+}
+
+}  // namespace
+
 RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
@@ -36,74 +127,75 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   const Real dt0 = initialTimeStep(net), dtMax = dtMaxRatio * dt0, dtMin = dtMinRatio * dt0;
   const Real invM = 1.0 / net.params().mass;
   const Real D = net.params().D, stepCap = dmax * D, jump2 = 0.25 * D * D;  // jump limit (D/2)^2
-  const Index n = net.numNodes();
-  Vec3* x = net.pos.data();
-  Vec3* v = net.vel.data();
-  Vec3* F = net.force.data();
-  const Index block = 1024, nBlocks = (n + block - 1) / block;
-  std::vector<Real> scratch(2 * nBlocks);
+  const Index n = net.numNodes(), nBlocks = (n + kBlock - 1) / kBlock;
+  // flat views: node i's x, v, F are X[3i .. 3i+2], ...
+  Real* X = net.pos.data()->data();
+  Real* V = net.vel.data()->data();
+  const Real* F = net.force.data()->data();
+  const bool parallel = n >= kParallelMinNodes;
   RelaxResult res;
 
-  // After every force evaluation, one pass gives what the next step needs: P = F.v and
-  // |F|^2 (block sums in block order: deterministic), max |F|^2 (the residual) and the first
-  // node with a non-finite force.
-  std::vector<Real> post(4 * nBlocks);
-  Real P = 0, F2 = 0, maxF2 = 0;
+  // FIRE state: carried over from the previous call on the same network (so that repeated
+  // short calls, e.g. from YADE's loop, behave as one long minimisation), fresh otherwise.
+  // Committed once the first force evaluation passed its checks.
+  State start = state_;
+  if (start.net != &net || start.numNodes != n) start = State{&net, n, dt0, alphaStart, 0, 0};
+  // dt of the coming step if it is downhill (P > 0): it grows after nDelay such steps in a row
+  const auto downhillDt = [&](Real h, Index nPos) { return nPos + 1 > nDelay ? std::min(h * fInc, dtMax) : h; };
+
+  // After every force evaluation, one pass over the nodes (nodeSums) gives the residual, the
+  // power P and the global norms the coming step needs, its velocity update taken to be that
+  // of a downhill step (P > 0); an uphill step zeroes v in its back-off and takes the norms
+  // of its update anew. Block results are combined in block order (deterministic). The
+  // forces are checked through sum |F|^2 alone, node by node only when it is not finite.
+  std::vector<NodeSums> blocks(nBlocks);
+  auto sumNodes = [&](Real c) {
+#pragma omp parallel for schedule(static) if (parallel)
+    for (Index b = 0; b < nBlocks; ++b) blocks[b] = nodeSums(V, F, c, b * kBlock, std::min(n, (b + 1) * kBlock));
+    NodeSums s;
+    for (const NodeSums& t : blocks) {
+      s.P += t.P;
+      s.F2 += t.F2;
+      s.W2 += t.W2;
+      s.maxF2 = std::max(s.maxF2, t.maxF2);
+      s.maxW2 = std::max(s.maxW2, t.maxW2);
+    }
+    return s;
+  };
+  NodeSums sums;
   const Real scale = D / net.params().forceScaleK();
-  auto afterForces = [&](Index step, Real dtNow) {
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-    for (Index b = 0; b < nBlocks; ++b) {
-      Real p = 0, f2 = 0, m2 = 0, badI = -1;
-      for (Index i = b * block; i < std::min(n, (b + 1) * block); ++i) {
-        const Real fi2 = F[i].squaredNorm();
-        if (badI < 0 && !F[i].allFinite()) badI = static_cast<Real>(i);
-        p += F[i].dot(v[i]);
-        f2 += fi2;
-        m2 = std::max(m2, fi2);
-      }
-      post[4 * b] = p;
-      post[4 * b + 1] = f2;
-      post[4 * b + 2] = m2;
-      post[4 * b + 3] = badI;
+  auto afterForces = [&](Index step, Real dtNow, Real dtNext) {
+    sums = sumNodes(dtNext * invM);
+    if (!(sums.F2 <= std::numeric_limits<Real>::max())) {
+      // a non-finite force, or only finite forces whose |F|^2 overflows (then the
+      // velocities become non-finite, which the drift check reports)
+      for (Index i = 0; i < n; ++i)
+        if (!net.force[i].allFinite()) throwInstability(net, step, i, "has a non-finite force", dtNow);
     }
-    P = F2 = maxF2 = 0;
-    for (Index b = 0; b < nBlocks; ++b) {
-      if (post[4 * b + 3] >= 0)
-        throwInstability(net, step, static_cast<Index>(post[4 * b + 3]), "has a non-finite force", dtNow);
-      P += post[4 * b];
-      F2 += post[4 * b + 1];
-      maxF2 = std::max(maxF2, post[4 * b + 2]);
-    }
-    res.residual = residualNorm == ResidualNorm::Max ? std::sqrt(maxF2) * scale : std::sqrt(F2 / n) * scale;
+    res.residual = residualNorm == ResidualNorm::Max ? std::sqrt(sums.maxF2) * scale
+                                                     : std::sqrt(sums.F2 / n) * scale;
     res.converged = res.residual <= tolerance;
   };
 
   net.requireFiniteState();
   net.computeForces();
-  afterForces(0, dt0);
-
-  // FIRE state: carried over from the previous call on the same network (so that repeated
-  // short calls, e.g. from YADE's loop, behave as one long minimisation), fresh otherwise
-  if (state_.net != &net || state_.numNodes != n) restart();
-  if (state_.net == nullptr) {
-    state_ = State{&net, n, dt0, alphaStart, 0, 0};
-  }
+  afterForces(0, dt0, downhillDt(start.dt, start.nPos));
+  state_ = start;
   Real& h = state_.dt;
   Real& alpha = state_.alpha;
   Index& nPos = state_.nPos;
   // velocities before this step's uphill back-off (allocated on the first one), so that a
   // failing step can restore the positions it started from
-  std::vector<Vec3> vBack;
-  Real hBack = 0;
+  std::vector<Real> vBack;
+  Real back = 0;  // the back-off moved x by -back * vBack
+  std::vector<Index> beyondSafe(nBlocks);
   while (!res.converged && res.steps < maxSteps) {
     const Index step = res.steps;
     bool backedOff = false;
-    if (P > 0) {
+    if (sums.P > 0) {
       // downhill: after nDelay steps, accelerate and mix less
-      if (++nPos > nDelay) {
-        h = std::min(h * fInc, dtMax);
-        alpha *= fAlpha;
-      }
+      h = downhillDt(h, nPos);
+      if (++nPos > nDelay) alpha *= fAlpha;
     } else {
       // uphill: shrink dt (not during the initial delay), restart mixing, step back half a
       // step and stop (FIRE 2.0 correction)
@@ -112,79 +204,76 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
         if (h * fDec >= dtMin) h *= fDec;
         alpha = alphaStart;
       }
-      if (vBack.empty()) vBack.resize(n);
+      if (vBack.empty()) vBack.resize(3 * n);
       backedOff = true;
       // undo half of the last drift, which moved x by lastDrift * v (lastDrift < h when the
       // dmax cap was active: backing off by 0.5 h v would then throw nodes far away)
-      hBack = state_.lastDrift;
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-      for (Index i = 0; i < n; ++i) {
-        vBack[i] = v[i];
-        x[i] -= 0.5 * hBack * v[i];
-        v[i].setZero();
+      back = 0.5 * state_.lastDrift;
+#pragma omp parallel for schedule(static) if (parallel)
+      for (Index b = 0; b < nBlocks; ++b) {
+#pragma omp simd
+        for (Index k = 3 * b * kBlock; k < 3 * std::min(n, (b + 1) * kBlock); ++k) {
+          vBack[k] = V[k];
+          X[k] -= back * V[k];
+          V[k] = 0;
+        }
       }
+      // the velocity update now starts from rest, with this step's dt: its norms anew
+      const NodeSums rest = sumNodes(h * invM);
+      sums.W2 = rest.W2;
+      sums.maxW2 = rest.maxW2;
     }
-    // semi-implicit Euler: velocity update first ...
-    // with block sums of |v|^2 (added in block order: deterministic) and the block maxima
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-    for (Index b = 0; b < nBlocks; ++b) {
-      Real sum = 0, mx = 0;
-      for (Index i = b * block; i < std::min(n, (b + 1) * block); ++i) {
-        v[i] += h * invM * F[i];
-        const Real vi2 = v[i].squaredNorm();
-        sum += vi2;
-        mx = std::max(mx, vi2);
-      }
-      scratch[2 * b] = sum;
-      scratch[2 * b + 1] = mx;
-    }
-    Real v2 = 0, vmax2 = 0;
-    for (Index b = 0; b < nBlocks; ++b) {
-      v2 += scratch[2 * b];
-      vmax2 = std::max(vmax2, scratch[2 * b + 1]);
-    }
-    // ... then mixing v = (1 - alpha) v + alpha |v| F^, with the global norms ...
-    const Real Fn = std::sqrt(F2), vn = std::sqrt(v2);
+    // Semi-implicit Euler, v += (dt/m) F, then the mixing v = (1 - alpha) v + alpha |v| F^
+    // with the global norms (|v| that of the updated velocities, known from sums), then the
+    // drift, its step length capped at dmax D: one pass over the nodes (kickMixDrift).
+    const Real Fn = std::sqrt(sums.F2), vn = std::sqrt(sums.W2);
     const Real mixF = (Fn > 0) ? alpha * vn / Fn : 0;
-    // ... and the drift, its step length capped at dmax D.
-    const Real vmax = std::sqrt(vmax2) * (1 - alpha) + alpha * vn;  // bound on |v_i| after mixing
+    const Real vmax = std::sqrt(sums.maxW2) * (1 - alpha) + alpha * vn;  // bound on |v_i| after mixing
     Real hx = h;
     if (vmax * hx > stepCap) hx = stepCap / vmax;
     state_.lastDrift = hx;
-    // a drift must be finite and shorter than D/2 (only reachable with dmax > 0.5)
-    const auto driftOk = [jump2](const Vec3& d) { return d.squaredNorm() <= jump2; };  // false for NaN
-    Index bad = std::numeric_limits<Index>::max();
-#pragma omp parallel for schedule(static) reduction(min : bad) if (n >= kParallelMinNodes)
-    for (Index i = 0; i < n; ++i) {
-      v[i] = (1 - alpha) * v[i] + mixF * F[i];
-      const Vec3 d = hx * v[i];
-      if (!driftOk(d)) bad = std::min(bad, i);
-      else x[i] += d;
+    // A drift must be finite and not longer than D/2 (only reachable with dmax > 0.5). The
+    // pass counts per block the components beyond 0.28 D (none with dmax < 0.28 unless
+    // something is not finite); only such blocks are checked node by node.
+    const Real c = h * invM, keep = 1 - alpha, safe = 0.28 * D, guard = D;
+#pragma omp parallel for schedule(static) if (parallel)
+    for (Index b = 0; b < nBlocks; ++b)
+      beyondSafe[b] = kickMixDrift(X, V, F, 3 * b * kBlock, 3 * std::min(n, (b + 1) * kBlock), c, keep, mixF, hx,
+                                   safe, guard);
+    Index bad = -1;
+    for (Index b = 0; b < nBlocks && bad < 0; ++b) {
+      if (beyondSafe[b] == 0) continue;
+      for (Index i = b * kBlock; i < std::min(n, (b + 1) * kBlock) && bad < 0; ++i)
+        if (!driftOk(hx * V[3 * i], hx * V[3 * i + 1], hx * V[3 * i + 2], jump2)) bad = i;
     }
-    if (bad != std::numeric_limits<Index>::max()) {
-      // undo the partial drift so the last good positions remain (to round-off)
-      const Vec3 dBad = hx * v[bad];
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-      for (Index i = 0; i < n; ++i) {
-        const Vec3 d = hx * v[i];
-        if (driftOk(d)) x[i] -= d;
-        if (backedOff) x[i] += 0.5 * hBack * vBack[i];
-        v[i].setZero();
+    if (bad >= 0) {
+      // node `bad` (the first) must not move: undo the drifts as they were added, so that the
+      // last good positions remain (to round-off)
+      const Vec3 dBad = hx * net.vel[bad];
+#pragma omp parallel for schedule(static) if (parallel)
+      for (Index b = 0; b < nBlocks; ++b) {
+#pragma omp simd
+        for (Index k = 3 * b * kBlock; k < 3 * std::min(n, (b + 1) * kBlock); ++k) {
+          const Real d = hx * V[k];
+          X[k] -= std::abs(d) <= guard ? d : 0;
+          if (backedOff) X[k] += back * vBack[k];
+          V[k] = 0;
+        }
       }
       if (dBad.allFinite())
         throwInstability(net, step, bad, "would move " + formatReal(dBad.norm() / D) + " D in one time step (limit 0.5 D)", h);
       // overflowing global norms poison every velocity: name the node with the largest force
-      if (!(std::isfinite(F2) && std::isfinite(v2))) {
+      if (!(std::isfinite(sums.F2) && std::isfinite(sums.W2))) {
         Real fmax = -1;
         for (Index i = 0; i < n; ++i)
-          if (F[i].lpNorm<Eigen::Infinity>() > fmax) fmax = F[(bad = i)].lpNorm<Eigen::Infinity>();
+          if (net.force[i].lpNorm<Eigen::Infinity>() > fmax) fmax = net.force[(bad = i)].lpNorm<Eigen::Infinity>();
       }
       throwInstability(net, step, bad, "has a non-finite velocity", h);
     }
     net.computeForces();
     ++res.steps;
     ++state_.steps;
-    afterForces(res.steps, h);
+    afterForces(res.steps, h, downhillDt(h, nPos));
   }
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
