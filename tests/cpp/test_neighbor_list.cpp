@@ -2,10 +2,15 @@
 // brute-force O(N^2) search whose minimum image is found independently (explicit search
 // over the 64 nearest periodic images, not PeriodicCell::minImage), and of the Hertz forces
 // computed through the list against the same brute force. Tier: unit (< 1 s each).
+// Every listed node's partners must also be in ascending index order (the force sum depends
+// on it), and the list must not depend on the number of threads.
 #include "FiberNetwork.hpp"
 #include "NetworkGenerator.hpp"
 
 #include <gtest/gtest.h>
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 #include <algorithm>
 #include <cmath>
@@ -47,6 +52,21 @@ std::set<std::pair<Index, Index>> brutePairs(const FiberNetwork& net, Real rc) {
       if (bruteMinImage(h, net.pos[j] - net.pos[i]).norm() < rc) s.emplace(i, j);
     }
   return s;
+}
+
+/// True when every node's partners are in strictly ascending order.
+bool ascending(const NeighborList& nl) {
+  for (std::size_t i = 0; i + 1 < nl.offsets().size(); ++i)
+    for (std::uint64_t k = nl.offsets()[i] + 1; k < nl.offsets()[i + 1]; ++k)
+      if (!(nl.neighbors()[k - 1] < nl.neighbors()[k])) return false;
+  return true;
+}
+
+/// The most partners of any node.
+std::uint64_t mostPartners(const NeighborList& nl) {
+  std::uint64_t m = 0;
+  for (std::size_t i = 0; i + 1 < nl.offsets().size(); ++i) m = std::max(m, nl.offsets()[i + 1] - nl.offsets()[i]);
+  return m;
 }
 
 std::set<std::pair<Index, Index>> listedPairs(const FiberNetwork& net) {
@@ -102,7 +122,96 @@ TEST(NeighborList, EqualsBruteForceOnRandomPeriodicConfigurations) {
     EXPECT_FALSE(expected.empty());
     EXPECT_EQ(listed.size(), net->neighbors().neighbors().size()) << "duplicate entries";
     EXPECT_TRUE(listed == expected) << "listed " << listed.size() << " pairs, brute force " << expected.size();
+    EXPECT_TRUE(ascending(net->neighbors()));
   }
+}
+
+// Cells with all six off-diagonal terms and clumps of nodes far denser than any relaxed
+// network: up to ~80 partners per node (the sorts for 2-16, 17-32 and more partners), clumps
+// placed at a corner of the cell so that their partners are found through the ghost bins of
+// all three directions at once, and the smallest cells that still use the cell list.
+struct ClumpRow {
+  const char* name;
+  std::uint64_t seed;
+  Mat3 h;                     // cell matrix (columns: cell vectors)
+  std::vector<Index> clumps;  // clumps of two-node fibers, nodes in a ball of radius 0.9 D
+  Index freeFibers;           // random straight 6-node fibers anywhere
+};
+
+TEST(NeighborList, EqualsBruteForceInTriclinicCellsWithDenseClumps) {
+  Mat3 tri;
+  tri << 9.0, 2.1, -1.7,
+         -1.2, 8.5, 2.4,
+         1.5, -2.2, 9.5;
+  Mat3 small;  // three bins of width >= rl along each vector
+  small << 4.4, 0.6, 0.0,
+           0.0, 4.3, -0.5,
+           0.4, 0.0, 4.5;
+  const ClumpRow rows[] = {
+      {"cubic, one clump of 40", 41, Mat3::Identity() * 10.0, {40}, 20},
+      {"triclinic, clumps of 24 and 80", 42, tri, {24, 80}, 30},
+      {"triclinic, four clumps of 20 to 50", 43, tri, {50, 20, 30, 40}, 10},
+      {"three bins per vector", 44, small, {30}, 8},
+  };
+  for (const auto& row : rows) {
+    SCOPED_TRACE(row.name);
+    std::mt19937_64 rng(row.seed);
+    std::uniform_real_distribution<Real> u(-1, 1);
+    std::vector<Vec3> pos;
+    std::vector<Index> offsets{0};
+    const PeriodicCell cell(row.h);
+    for (std::size_t c = 0; c < row.clumps.size(); ++c) {
+      // the first clump sits at the corner (fractional (0, 0, 0)), the others anywhere
+      const Vec3 centre = c == 0 ? Vec3::Zero() : Vec3(row.h * Vec3(u(rng) + 1, u(rng) + 1, u(rng) + 1) / 2);
+      const Index size = row.clumps[c];
+      for (Index k = 0; k < size; ++k) {
+        Vec3 d;
+        do d = Vec3(u(rng), u(rng), u(rng));
+        while (d.norm() > 1);
+        pos.push_back(centre + 0.9 * d);
+        if (k % 2 == 1 || k + 1 == size) offsets.push_back(static_cast<Index>(pos.size()));
+      }
+    }
+    for (Index f = 0; f < row.freeFibers; ++f) {
+      Vec3 x = row.h * Vec3(u(rng) + 1, u(rng) + 1, u(rng) + 1) / 2;
+      const Vec3 dir = Vec3(u(rng), u(rng), u(rng)).normalized();
+      for (int k = 0; k < 6; ++k, x += dir) pos.push_back(x);
+      offsets.push_back(static_cast<Index>(pos.size()));
+    }
+    FiberNetwork net(cell, pos, offsets, FiberParams());
+    net.setAdaptiveSkin(false);
+    net.updateNeighbors(true);
+    ASSERT_TRUE(net.neighbors().usedCellList());
+    const auto expected = brutePairs(net, net.neighbors().listCutoff());
+    const auto listed = listedPairs(net);
+    EXPECT_EQ(listed.size(), net.neighbors().neighbors().size()) << "duplicate entries";
+    EXPECT_TRUE(listed == expected) << "listed " << listed.size() << " pairs, brute force " << expected.size();
+    EXPECT_TRUE(ascending(net.neighbors()));
+    EXPECT_GT(mostPartners(net.neighbors()), 32u) << "the test missed the long lists";
+  }
+}
+
+TEST(NeighborList, SameListForAnyNumberOfThreads) {
+  // large enough to be listed in parallel (kParallelMinNodes), built twice per thread count
+  // (the second build reuses the storage of the first)
+  auto net = randomNetwork(300, 12, 0.2, 51, FiberParams());
+  ASSERT_GE(net->numNodes(), kParallelMinNodes);
+  auto list = [&](int threads) {
+#ifdef _OPENMP
+    const int before = omp_get_max_threads();
+    omp_set_num_threads(threads);
+#endif
+    net->updateNeighbors(true);
+    net->updateNeighbors(true);
+#ifdef _OPENMP
+    omp_set_num_threads(before);
+#endif
+    return std::make_pair(net->neighbors().offsets(), net->neighbors().neighbors());
+  };
+  const auto one = list(1);
+  EXPECT_TRUE(ascending(net->neighbors()));
+  EXPECT_GT(one.second.size(), 0u);
+  for (int t : {2, 3}) EXPECT_TRUE(list(t) == one) << t << " threads";
 }
 
 TEST(NeighborList, StaysFreshWhileTheTwoLargestDisplacementsAddUpToLessThanTheSkin) {

@@ -3,6 +3,11 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <utility>
+
+#if defined(__AVX2__) || defined(__AVX512F__)
+#include <immintrin.h>
+#endif
 
 #ifdef _OPENMP
 #include <omp.h>
@@ -11,10 +16,9 @@
 namespace yadefiber {
 
 std::size_t NeighborList::bytes() const {
-  return offsets_.capacity() * sizeof(std::uint64_t) + neighbors_.capacity() * sizeof(std::uint32_t) +
-         (binStart_.capacity() + binNodes_.capacity() + nodeBin_.capacity() + nodeRank_.capacity()) *
-             sizeof(std::uint32_t) +
-         (pos0_.capacity() + binPos_.capacity()) * sizeof(Vec3);
+  return offsets_.capacity() * sizeof(std::uint64_t) +
+         (neighbors_.capacity() + binStart_.capacity() + binNodes_.capacity()) * sizeof(std::uint32_t) +
+         (binX_.capacity() + binY_.capacity() + binZ_.capacity()) * sizeof(Real) + pos0_.capacity() * sizeof(Vec3);
 }
 
 namespace {
@@ -29,7 +33,8 @@ inline void keepTwoLargest(Real v, Real& m1, Real& m2) {
 }
 }  // namespace
 
-NeighborList::Staleness NeighborList::staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell) const {
+NeighborList::Staleness NeighborList::staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell,
+                                                Real* top2) const {
   if (offsets_.empty() || pos.size() != pos0_.size() || cell.hSize() != h0_) return Staleness::Reset;
   // A pair missing from the list can come closer than the cutoff only if the two nodes moved
   // by more than the skin together since the build, so the list is stale once the two
@@ -53,7 +58,10 @@ NeighborList::Staleness NeighborList::staleness(const std::vector<Vec3>& pos, co
   if (bad) return Staleness::Moved;
   Real m1 = 0, m2 = 0;
   for (Index k = 0; k < 2 * nBlocks; ++k) keepTwoLargest(blockTop2_[k], m1, m2);
-  return std::sqrt(m1) + std::sqrt(m2) > skin_ ? Staleness::Moved : Staleness::Fresh;
+  const Real sum = std::sqrt(m1) + std::sqrt(m2);
+  if (sum > skin_) return Staleness::Moved;
+  if (top2) *top2 = sum;
+  return Staleness::Fresh;
 }
 
 void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
@@ -108,97 +116,489 @@ void NeighborList::buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& 
   }
 }
 
+namespace {
+
+/// Wrapped node positions in bin order as three arrays, and the node indices. The arrays are
+/// padded with kBinPad entries, so that a vector load may run past the last range.
+struct BinArrays {
+  const Real *x, *y, *z;
+  const std::uint32_t* node;
+};
+constexpr std::size_t kBinPad = 7;
+
+/// The nodes never listed as partners of node i: i itself and its neighbours on its fiber,
+/// the interval [lo, lo + span] (from i - 1 or i to i + 1 or i), tested as one unsigned
+/// comparison j - lo <= span.
+struct Excluded {
+  std::uint32_t lo, span;
+};
+
+#if defined(__AVX512F__) && defined(__AVX512VL__) && defined(__BMI2__)
+#define YADEFIBER_NL_AVX512 1
+#elif defined(__AVX2__) && defined(__BMI2__) && defined(__POPCNT__)
+#define YADEFIBER_NL_AVX2 1
+#endif
+
+// A node's partners are listed in two steps, in one of three forms chosen at compile time
+// (AVX-512, AVX2, scalar) that list the same pairs:
+//  - CandidateScan: setShift() gives the vector added to the candidates' positions (minus
+//    the node's own); scan() appends the candidates of the range [begin, end) of the bin
+//    arrays closer than rl, in the range's order, and returns the new end. The vector forms
+//    test a register of candidates without a branch (the accept branch of the scalar loop
+//    depends on the data and mispredicts often): one lane mask from d^2 < rl^2 and the range
+//    end, the accepted indices moved to the front of a register and stored whole.
+//  - finishPartners() drops the excluded nodes (the node itself is always among the scanned
+//    ones) and sorts the rest in ascending order, so that the force sum does not depend on
+//    the bin layout; it returns the number kept. The vector forms replace the excluded
+//    entries by 2^32 - 1, which sorts last, and sort registers of 16 (AVX-512) or 8 (AVX2)
+//    lanes by a bitonic network, up to 32 entries (std::sort beyond, rare): no branch per
+//    entry, where an insertion sort mispredicts about once per entry.
+// kSlack: entries past a node's candidates that the two steps may read and write.
+#if defined(YADEFIBER_NL_AVX512)
+
+constexpr std::size_t kSlack = 8;
+
+/// Eight candidates per step; the accepted indices are compressed in a register and stored
+/// whole (the compressing store to memory is microcoded on AMD Zen 4).
+class CandidateScan {
+ public:
+  explicit CandidateScan(Real rl2) : rl2_(_mm512_set1_pd(rl2)) {}
+  void setShift(const Vec3& s) {
+    tx_ = _mm512_set1_pd(s[0]);
+    ty_ = _mm512_set1_pd(s[1]);
+    tz_ = _mm512_set1_pd(s[2]);
+  }
+  std::uint32_t* scan(BinArrays a, std::uint32_t begin, std::uint32_t end, std::uint32_t* out) const {
+    const Real *x = a.x, *y = a.y, *z = a.z;  // local copies: the stores through out may alias a
+    const std::uint32_t* node = a.node;
+    const __m512i last = _mm512_set1_epi64(end);
+    __m512i lane = _mm512_add_epi64(_mm512_set1_epi64(begin), _mm512_setr_epi64(0, 1, 2, 3, 4, 5, 6, 7));
+    for (std::uint32_t k = begin; k < end; k += 8) {
+      const __m512d dx = _mm512_add_pd(_mm512_loadu_pd(x + k), tx_);
+      const __m512d dy = _mm512_add_pd(_mm512_loadu_pd(y + k), ty_);
+      const __m512d dz = _mm512_add_pd(_mm512_loadu_pd(z + k), tz_);
+      const __m512d d2 =
+          _mm512_add_pd(_mm512_add_pd(_mm512_mul_pd(dx, dx), _mm512_mul_pd(dy, dy)), _mm512_mul_pd(dz, dz));
+      const __mmask8 accept = _mm512_mask_cmp_pd_mask(_mm512_cmplt_epu64_mask(lane, last), d2, rl2_, _CMP_LT_OQ);
+      const __m256i j = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(node + k));
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(out), _mm256_maskz_compress_epi32(accept, j));
+      out += _mm_popcnt_u32(accept);
+      lane = _mm512_add_epi64(lane, _mm512_set1_epi64(8));
+    }
+    return out;
+  }
+
+ private:
+  __m512d rl2_, tx_ = _mm512_setzero_pd(), ty_ = _mm512_setzero_pd(), tz_ = _mm512_setzero_pd();
+};
+
+/// One compare-exchange stage (k, j) of the ascending bitonic sort of 16 lanes: lane l meets
+/// lane l ^ j and keeps the larger value (bit l of keepMax) when it is the upper of its pair
+/// in an ascending block of k lanes or the lower one in a descending block.
+struct BitonicStage {
+  alignas(64) std::uint32_t partner[16];
+  std::uint16_t keepMax;
+};
+constexpr BitonicStage bitonicStage(int k, int j) {
+  BitonicStage s{};
+  for (int l = 0; l < 16; ++l) {
+    s.partner[l] = static_cast<std::uint32_t>(l ^ j);
+    if (((l & j) != 0) != ((l & k) != 0)) s.keepMax = static_cast<std::uint16_t>(s.keepMax | (1u << l));
+  }
+  return s;
+}
+// the last four stages alone merge a bitonic sequence of 16 into ascending order
+constexpr BitonicStage kSort16[10] = {bitonicStage(2, 1),  bitonicStage(4, 2),  bitonicStage(4, 1),
+                                      bitonicStage(8, 4),  bitonicStage(8, 2),  bitonicStage(8, 1),
+                                      bitonicStage(16, 8), bitonicStage(16, 4), bitonicStage(16, 2),
+                                      bitonicStage(16, 1)};
+
+/// All 16 lanes: the masked forms of the intrinsics are used because GCC 12 warns about the
+/// undefined source register of the unmasked ones.
+constexpr __mmask16 kAll16 = 0xFFFF;
+
+inline __m512i bitonic(__m512i v, const BitonicStage* first, const BitonicStage* last) {
+  for (const BitonicStage* s = first; s != last; ++s) {
+    const __m512i w = _mm512_maskz_permutexvar_epi32(kAll16, _mm512_load_si512(s->partner), v);
+    v = _mm512_mask_max_epu32(_mm512_maskz_min_epu32(kAll16, v, w), s->keepMax, v, w);
+  }
+  return v;
+}
+
+/// Up to 16 entries in one register; up to 32 as two sorted halves, merged by a min/max
+/// against the reversed upper half and a bitonic merge of each result.
+inline std::size_t finishPartners(std::uint32_t* a, std::size_t k, const Excluded& ex) {
+  const __m512i pad = _mm512_set1_epi32(-1), lo = _mm512_set1_epi32(static_cast<int>(ex.lo)),
+                span = _mm512_set1_epi32(static_cast<int>(ex.span));
+  // the first min(k, 16) entries from a + 16 h, the excluded ones and the rest replaced by pad
+  auto load = [&](int h, unsigned& dropped) {
+    const std::size_t r = k - std::min<std::size_t>(k, 16 * h);
+    const __mmask16 m = static_cast<__mmask16>(_bzhi_u32(0xFFFF, static_cast<unsigned>(std::min<std::size_t>(r, 16))));
+    const __m512i v = _mm512_mask_loadu_epi32(pad, m, a + 16 * h);
+    const __mmask16 out = _mm512_mask_cmple_epu32_mask(m, _mm512_sub_epi32(v, lo), span);
+    dropped += _mm_popcnt_u32(out);
+    return _mm512_mask_mov_epi32(v, out, pad);
+  };
+  auto store = [&](int h, std::size_t kept, __m512i v) {
+    const std::size_t r = kept - std::min<std::size_t>(kept, 16 * h);
+    _mm512_mask_storeu_epi32(
+        a + 16 * h, static_cast<__mmask16>(_bzhi_u32(0xFFFF, static_cast<unsigned>(std::min<std::size_t>(r, 16)))), v);
+  };
+  unsigned dropped = 0;
+  if (k <= 16) {
+    const __m512i v = bitonic(load(0, dropped), kSort16, kSort16 + 10);
+    store(0, k - dropped, v);
+  } else if (k <= 32) {
+    const __m512i lower = bitonic(load(0, dropped), kSort16, kSort16 + 10);
+    const __m512i upper = bitonic(load(1, dropped), kSort16, kSort16 + 10);
+    const __m512i rev = _mm512_maskz_permutexvar_epi32(
+        kAll16, _mm512_set_epi32(0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15), upper);
+    store(0, k - dropped, bitonic(_mm512_maskz_min_epu32(kAll16, lower, rev), kSort16 + 6, kSort16 + 10));
+    store(1, k - dropped, bitonic(_mm512_maskz_max_epu32(kAll16, lower, rev), kSort16 + 6, kSort16 + 10));
+  } else {
+    const std::size_t kept =
+        static_cast<std::size_t>(std::remove_if(a, a + k, [&](std::uint32_t j) { return j - ex.lo <= ex.span; }) - a);
+    std::sort(a, a + kept);
+    return kept;
+  }
+  return k - dropped;
+}
+
+#elif defined(YADEFIBER_NL_AVX2)
+
+constexpr std::size_t kSlack = 8;
+
+/// kCompress4.shuffle[m]: the byte shuffle moving the 32-bit lanes set in the 4-bit mask m
+/// to the front, in order.
+struct Compress4 {
+  alignas(16) std::uint8_t shuffle[16][16];
+};
+constexpr Compress4 compress4() {
+  Compress4 c{};
+  for (int m = 0; m < 16; ++m) {
+    int out = 0;
+    for (int l = 0; l < 4; ++l)
+      if (m & (1 << l)) {
+        for (int b = 0; b < 4; ++b) c.shuffle[m][4 * out + b] = static_cast<std::uint8_t>(4 * l + b);
+        ++out;
+      }
+    for (int b = 4 * out; b < 16; ++b) c.shuffle[m][b] = 0x80;
+  }
+  return c;
+}
+constexpr Compress4 kCompress4 = compress4();
+
+/// Four candidates per step; the accepted indices are moved to the front by one byte shuffle
+/// from a table.
+class CandidateScan {
+ public:
+  explicit CandidateScan(Real rl2) : rl2_(_mm256_set1_pd(rl2)) {}
+  void setShift(const Vec3& s) {
+    tx_ = _mm256_set1_pd(s[0]);
+    ty_ = _mm256_set1_pd(s[1]);
+    tz_ = _mm256_set1_pd(s[2]);
+  }
+  std::uint32_t* scan(BinArrays a, std::uint32_t begin, std::uint32_t end, std::uint32_t* out) const {
+    const Real *x = a.x, *y = a.y, *z = a.z;  // local copies: the stores through out may alias a
+    const std::uint32_t* node = a.node;
+    const __m256i last = _mm256_set1_epi64x(end);
+    __m256i lane = _mm256_add_epi64(_mm256_set1_epi64x(begin), _mm256_setr_epi64x(0, 1, 2, 3));
+    for (std::uint32_t k = begin; k < end; k += 4) {
+      const __m256d dx = _mm256_add_pd(_mm256_loadu_pd(x + k), tx_);
+      const __m256d dy = _mm256_add_pd(_mm256_loadu_pd(y + k), ty_);
+      const __m256d dz = _mm256_add_pd(_mm256_loadu_pd(z + k), tz_);
+      const __m256d d2 =
+          _mm256_add_pd(_mm256_add_pd(_mm256_mul_pd(dx, dx), _mm256_mul_pd(dy, dy)), _mm256_mul_pd(dz, dz));
+      const __m256d live = _mm256_castsi256_pd(_mm256_cmpgt_epi64(last, lane));
+      const unsigned accept =
+          static_cast<unsigned>(_mm256_movemask_pd(_mm256_and_pd(_mm256_cmp_pd(d2, rl2_, _CMP_LT_OQ), live)));
+      const __m128i j = _mm_loadu_si128(reinterpret_cast<const __m128i*>(node + k));
+      const __m128i pick = _mm_load_si128(reinterpret_cast<const __m128i*>(kCompress4.shuffle[accept]));
+      _mm_storeu_si128(reinterpret_cast<__m128i*>(out), _mm_shuffle_epi8(j, pick));
+      out += _mm_popcnt_u32(accept);
+      lane = _mm256_add_epi64(lane, _mm256_set1_epi64x(4));
+    }
+    return out;
+  }
+
+ private:
+  __m256d rl2_, tx_ = _mm256_setzero_pd(), ty_ = _mm256_setzero_pd(), tz_ = _mm256_setzero_pd();
+};
+
+/// Bitonic sort of up to four registers of eight lanes, in the form where every block is
+/// sorted ascending: merging two sorted blocks of k/2 lanes into k first compares each lane
+/// of the lower block with its mirror image in the upper one, then halves the distance
+/// (k/4, ..., 1); in every compare-exchange the lower lane keeps the minimum. A register
+/// past the last one in use would hold 2^32 - 1 only and would never change, so it is left
+/// out: three registers cost three quarters of four. Stage (k, j) compares lanes j apart
+/// (j = k/2: mirrored), within each register for j < 8 (lane l with l ^ x; blend immediate:
+/// the lanes keeping the maximum), across registers r and r ^ across otherwise. The stages
+/// are unrolled at compile time, so that the registers stay in registers.
+struct SortStage8 {
+  int across, x, keepMax;
+  bool flip;
+};
+constexpr SortStage8 sortStage8(int k, int j) {
+  const bool flip = j == k / 2;
+  return {j >= 8 ? (flip ? k / 8 - 1 : j / 8) : 0, flip ? (k - 1) & 7 : j & 7,
+          (j & 1 ? 0xAA : 0) | (j & 2 ? 0xCC : 0) | (j & 4 ? 0xF0 : 0), flip};
+}
+// sorting 8, 16 or 32 lanes takes the first 6, 10 or 15 stages
+constexpr SortStage8 kSort32[15] = {sortStage8(2, 1),  sortStage8(4, 2),  sortStage8(4, 1),   sortStage8(8, 4),
+                                    sortStage8(8, 2),  sortStage8(8, 1),  sortStage8(16, 8),  sortStage8(16, 4),
+                                    sortStage8(16, 2), sortStage8(16, 1), sortStage8(32, 16), sortStage8(32, 8),
+                                    sortStage8(32, 4), sortStage8(32, 2), sortStage8(32, 1)};
+
+/// Lane l of the result is lane l ^ X of v.
+template <int X>
+inline __m256i lanesXor(__m256i v) {
+  if constexpr (X == 1) return _mm256_shuffle_epi32(v, 0xB1);
+  if constexpr (X == 2) return _mm256_shuffle_epi32(v, 0x4E);
+  if constexpr (X == 3) return _mm256_shuffle_epi32(v, 0x1B);
+  if constexpr (X == 4) return _mm256_permute2x128_si256(v, v, 1);
+  if constexpr (X == 7)
+    return _mm256_permute2x128_si256(_mm256_shuffle_epi32(v, 0x1B), _mm256_shuffle_epi32(v, 0x1B), 1);
+}
+
+template <int R, int St, int r>
+inline void sortStep(__m256i (&v)[R]) {
+  constexpr SortStage8 s = kSort32[St];
+  if constexpr (s.across == 0) {
+    const __m256i w = lanesXor<s.x>(v[r]);
+    v[r] = _mm256_blend_epi32(_mm256_min_epu32(v[r], w), _mm256_max_epu32(v[r], w), s.keepMax);
+  } else {
+    constexpr int p = r ^ s.across;
+    if constexpr (p > r && p < R) {
+      const __m256i w = s.flip ? lanesXor<7>(v[p]) : v[p];
+      const __m256i mx = _mm256_max_epu32(v[r], w);
+      v[r] = _mm256_min_epu32(v[r], w);
+      v[p] = s.flip ? lanesXor<7>(mx) : mx;
+    }
+  }
+}
+template <int R, int St, int... Rs>
+inline void sortStage(__m256i (&v)[R], std::integer_sequence<int, Rs...>) {
+  (sortStep<R, St, Rs>(v), ...);
+}
+template <int R, int... St>
+inline void bitonicSort(__m256i (&v)[R], std::integer_sequence<int, St...>) {
+  (sortStage<R, St>(v, std::make_integer_sequence<int, R>{}), ...);
+}
+
+/// R registers of eight: the whole registers are loaded and stored back (the lanes past k
+/// read and write the slack).
+template <int R>
+inline std::size_t finishPartnersIn(std::uint32_t* a, std::size_t k, const Excluded& ex) {
+  const __m256i lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7), lo = _mm256_set1_epi32(static_cast<int>(ex.lo)),
+                span = _mm256_set1_epi32(static_cast<int>(ex.span)),
+                lastLane = _mm256_set1_epi32(static_cast<int>(k) - 1);
+  __m256i v[R];
+  unsigned dropped = 0;
+  for (int r = 0; r < R; ++r) {
+    const __m256i x = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(a + 8 * r));
+    const __m256i past = _mm256_cmpgt_epi32(_mm256_add_epi32(lane, _mm256_set1_epi32(8 * r)), lastLane);
+    const __m256i rel = _mm256_sub_epi32(x, lo);
+    const __m256i out = _mm256_andnot_si256(past, _mm256_cmpeq_epi32(_mm256_min_epu32(rel, span), rel));
+    dropped += _mm_popcnt_u32(static_cast<unsigned>(_mm256_movemask_ps(_mm256_castsi256_ps(out))));
+    v[r] = _mm256_or_si256(x, _mm256_or_si256(past, out));
+  }
+  constexpr int nStages = R == 1 ? 6 : (R == 2 ? 10 : 15);
+  bitonicSort<R>(v, std::make_integer_sequence<int, nStages>{});
+  for (int r = 0; r < R; ++r) _mm256_storeu_si256(reinterpret_cast<__m256i*>(a + 8 * r), v[r]);
+  return k - dropped;
+}
+inline std::size_t finishPartners(std::uint32_t* a, std::size_t k, const Excluded& ex) {
+  if (k <= 8) return finishPartnersIn<1>(a, k, ex);
+  if (k <= 16) return finishPartnersIn<2>(a, k, ex);
+  if (k <= 24) return finishPartnersIn<3>(a, k, ex);
+  if (k <= 32) return finishPartnersIn<4>(a, k, ex);
+  const std::size_t kept =
+      static_cast<std::size_t>(std::remove_if(a, a + k, [&](std::uint32_t j) { return j - ex.lo <= ex.span; }) - a);
+  std::sort(a, a + kept);
+  return kept;
+}
+
+#else
+
+constexpr std::size_t kSlack = 0;
+
+/// One candidate at a time.
+class CandidateScan {
+ public:
+  explicit CandidateScan(Real rl2) : rl2_(rl2) {}
+  void setShift(const Vec3& s) { t_ = s; }
+  std::uint32_t* scan(BinArrays a, std::uint32_t begin, std::uint32_t end, std::uint32_t* out) const {
+    for (std::uint32_t k = begin; k < end; ++k) {
+      const Real dx = a.x[k] + t_[0], dy = a.y[k] + t_[1], dz = a.z[k] + t_[2];
+      if (dx * dx + dy * dy + dz * dz < rl2_) *out++ = a.node[k];
+    }
+    return out;
+  }
+
+ private:
+  Real rl2_;
+  Vec3 t_ = Vec3::Zero();
+};
+
+/// Insertion sort for the usual handful, std::sort beyond.
+inline std::size_t finishPartners(std::uint32_t* a, std::size_t k, const Excluded& ex) {
+  k = static_cast<std::size_t>(std::remove_if(a, a + k, [&](std::uint32_t j) { return j - ex.lo <= ex.span; }) - a);
+  if (k > 24) {
+    std::sort(a, a + k);
+    return k;
+  }
+  for (std::size_t p = 1; p < k; ++p) {
+    const std::uint32_t v = a[p];
+    std::size_t q = p;
+    for (; q > 0 && a[q - 1] > v; --q) a[q] = a[q - 1];
+    a[q] = v;
+  }
+  return k;
+}
+
+#endif
+
+/// Scans the 27 bins around bin b for node i (test holds its position): nine ranges, one per
+/// row of bins along the first cell vector (the bins x-1, x, x+1 of a row are contiguous in
+/// bin order), rows row and layers layer bins apart. All arguments by value, so that the
+/// stores of the scan, which may alias anything, do not force them to be reloaded.
+inline std::uint32_t* scanBins(BinArrays a, const std::uint32_t* start, std::size_t b, std::ptrdiff_t row,
+                               std::ptrdiff_t layer, const CandidateScan& test, std::uint32_t* out) {
+  const std::ptrdiff_t offset[9] = {-layer - row, -layer, -layer + row, -row, 0, row, layer - row, layer, layer + row};
+  for (const std::ptrdiff_t o : offset) out = test.scan(a, start[b + o - 1], start[b + o + 2], out);
+  return out;
+}
+
+}  // namespace
+
 void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& cell,
                               const std::vector<std::uint8_t>& links, Real rl,
                               const Eigen::Vector3i& nb) {
   const Index n = static_cast<Index>(pos.size());
-  const std::size_t nBins = static_cast<std::size_t>(nb[0]) * nb[1] * nb[2];
-  const Real rl2 = rl * rl;
   const bool parallel = n >= kParallelMinNodes;
-  nodeBin_.resize(n);
-  nodeRank_.resize(n);
-  // wrapped fractional coordinates of node i, in [0, 1) (NaN positions are rejected before)
-  auto fractional = [&](Index i) {
-    Vec3 s = cell.fractional(pos[i]);
-    for (int k = 0; k < 3; ++k) s[k] -= std::floor(s[k]);
-    return s;
-  };
-  // 1. bin every node by its wrapped fractional coordinates
+  const Mat3& h = cell.hSize();
+  // The bins form a grid of nb[0] x nb[1] x nb[2] inside the cell, padded by one layer of
+  // ghost bins on every side: a ghost bin holds copies of the nodes of the bin at its wrapped
+  // index, their positions shifted by the cell vectors h (sx, sy, sz) it wrapped by. With
+  // nb >= 3 bins of width >= rl, that image is the only one closer than rl, hence the minimum
+  // image (no rounding per candidate), and every node's 27 surrounding bins are at fixed
+  // offsets from its own bin. The copies add about 6/nb of the nodes (30 % at nb = 20).
+  const Eigen::Vector3i np = nb + Eigen::Vector3i::Constant(2);
+  const std::size_t nPadded = static_cast<std::size_t>(np[0]) * np[1] * np[2];
+  auto padded = [&](int x, int y, int z) { return (static_cast<std::size_t>(z) * np[1] + y) * np[0] + x; };
+  // Per-node scratch until the list is written: offsets_[i + 1] holds the bin of node i
+  // (lower 32 bits) and its rank in the bin (upper 32 bits), pos0_[i] its wrapped position
+  // (build() overwrites pos0_ next).
+  offsets_.resize(n + 1);
+  offsets_[0] = 0;
+  pos0_.resize(n);
+  constexpr std::uint64_t kBinBits = 0xFFFFFFFFu;
+  // 1. bin every node by its wrapped fractional coordinates s in [0, 1) (NaN positions are
+  //    rejected before)
 #pragma omp parallel for schedule(static) if (parallel)
   for (Index i = 0; i < n; ++i) {
-    const Vec3 s = fractional(i);
+    Vec3 s = cell.fractional(pos[i]);
     int b[3];
-    for (int k = 0; k < 3; ++k) b[k] = std::max(0, std::min(static_cast<int>(s[k] * nb[k]), nb[k] - 1));
-    nodeBin_[i] = static_cast<std::uint32_t>((b[2] * nb[1] + b[1]) * nb[0] + b[0]);
-  }
-  // 2. counting sort: nodes of a bin in ascending index order (deterministic); their wrapped
-  //    positions are stored in bin order, so that a bin's candidates are read contiguously
-  binStart_.assign(nBins + 1, 0);
-  for (Index i = 0; i < n; ++i) ++binStart_[nodeBin_[i] + 1];
-  for (std::size_t b = 0; b < nBins; ++b) binStart_[b + 1] += binStart_[b];
-  binNodes_.resize(n);
-  binPos_.resize(n);
-  {
-    std::vector<std::uint32_t> fill(binStart_.begin(), binStart_.end() - 1);
-    for (Index i = 0; i < n; ++i) {
-      const std::uint32_t k = fill[nodeBin_[i]]++;
-      binNodes_[k] = static_cast<std::uint32_t>(i);
-      nodeRank_[i] = k;
+    for (int k = 0; k < 3; ++k) {
+      s[k] -= std::floor(s[k]);
+      b[k] = std::max(0, std::min(static_cast<int>(s[k] * nb[k]), nb[k] - 1));
     }
+    offsets_[i + 1] = padded(b[0] + 1, b[1] + 1, b[2] + 1);
+    pos0_[i] = h * s;
   }
-#pragma omp parallel for schedule(static) if (parallel)
-  for (Index k = 0; k < n; ++k) binPos_[k] = cell.hSize() * fractional(binNodes_[k]);
-  // 3. for each node, scan the 27 surrounding bins. A bin index that wraps around the cell
-  //    carries the image shift h * (sx, sy, sz): with nb >= 3 bins of width >= rl, that image is
-  //    the only one closer than rl, hence the minimum image (no rounding per candidate).
-  const Mat3& h = cell.hSize();
-  auto wrapBin = [](int v, int m, int& shift) {
-    shift = v < 0 ? -1 : (v >= m ? 1 : 0);
-    return v - shift * m;
-  };
-  auto scan = [&](Index i, std::vector<std::uint32_t>& out) {
-    const std::uint32_t bi = nodeBin_[i];
-    const int bx = bi % nb[0], by = (bi / nb[0]) % nb[1], bz = bi / (nb[0] * nb[1]);
-    const Vec3 pi = binPos_[nodeRank_[i]];
-    for (int dz = -1; dz <= 1; ++dz) {
-      int sz;
-      const int z = wrapBin(bz + dz, nb[2], sz);
-      for (int dy = -1; dy <= 1; ++dy) {
-        int sy;
-        const int y = wrapBin(by + dy, nb[1], sy);
-        const Vec3 shiftYZ = static_cast<Real>(sy) * h.col(1) + static_cast<Real>(sz) * h.col(2) - pi;
-        const std::size_t row = (static_cast<std::size_t>(z) * nb[1] + y) * nb[0];
-        auto candidates = [&](std::uint32_t k0, std::uint32_t k1, const Vec3& shift) {
-          for (std::uint32_t k = k0; k < k1; ++k) {
-            if ((binPos_[k] + shift).squaredNorm() >= rl2) continue;
-            const Index j = binNodes_[k];
-            if (j == i || consecutive(i, j, links)) continue;
-            out.push_back(static_cast<std::uint32_t>(j));
-          }
-        };
-        if (bx >= 1 && bx + 1 < nb[0]) {
-          // the three bins x-1, x, x+1 of the row are contiguous in bin order: one range
-          candidates(binStart_[row + bx - 1], binStart_[row + bx + 2], shiftYZ);
-        } else {
-          for (int dx = -1; dx <= 1; ++dx) {
-            int sx;
-            const int x = wrapBin(bx + dx, nb[0], sx);
-            candidates(binStart_[row + x], binStart_[row + x + 1], shiftYZ + static_cast<Real>(sx) * h.col(0));
-          }
-        }
+  // The ghost bins as blocks of consecutive bins, in an order where the source of a block
+  // is complete when the block is copied: the two ghost bins of every row (x), then the two
+  // ghost rows of every layer (y; their ghost bins included), then the two ghost layers (z).
+  // f(dst, src, count, axis, sign): the count bins from dst copy those from src, shifted by
+  // sign h_axis.
+  auto forEachGhostBlock = [&](auto&& f) {
+    for (int z = 1; z <= nb[2]; ++z)
+      for (int y = 1; y <= nb[1]; ++y) {
+        f(padded(0, y, z), padded(nb[0], y, z), 1, 0, -1);
+        f(padded(np[0] - 1, y, z), padded(1, y, z), 1, 0, 1);
       }
+    for (int z = 1; z <= nb[2]; ++z) {
+      f(padded(0, 0, z), padded(0, nb[1], z), np[0], 1, -1);
+      f(padded(0, np[1] - 1, z), padded(0, 1, z), np[0], 1, 1);
     }
+    const std::size_t layer = static_cast<std::size_t>(np[0]) * np[1];
+    f(padded(0, 0, 0), padded(0, 0, nb[2]), layer, 2, -1);
+    f(padded(0, 0, np[2] - 1), padded(0, 0, 1), layer, 2, 1);
   };
-  // one pass: each thread lists a contiguous range of nodes into its own buffer (reserved
-  // from the previous list's size), then copies it into place once the offsets are known and
-  // frees it (the list is held once); identical lists for any thread count
-  offsets_.assign(n + 1, 0);
+  // 2. counting sort: binStart_[b + 1] counts the nodes of bin b, each node's rank in its bin
+  //    is the count before it (nodes of a bin in ascending index order: deterministic); ghost
+  //    bins count as their sources; running sums then give the start of every bin. The
+  //    wrapped positions are stored in bin order, so that a bin's candidates are read
+  //    contiguously, as three arrays x, y, z for the vector loop; ghost bins copy theirs.
+  binStart_.assign(nPadded + 1, 0);
+  for (Index i = 0; i < n; ++i) offsets_[i + 1] |= static_cast<std::uint64_t>(binStart_[offsets_[i + 1] + 1]++) << 32;
+  forEachGhostBlock([&](std::size_t dst, std::size_t src, std::size_t count, int, int) {
+    std::copy_n(binStart_.begin() + src + 1, count, binStart_.begin() + dst + 1);
+  });
+  std::uint32_t maxBin = 0;  // the fullest bin
+  std::uint64_t nEntries = 0;
+  for (std::size_t b = 0; b < nPadded; ++b) {
+    maxBin = std::max(maxBin, binStart_[b + 1]);
+    nEntries += binStart_[b + 1];
+    binStart_[b + 1] = static_cast<std::uint32_t>(nEntries);
+  }
+  if (nEntries + kBinPad >= std::numeric_limits<std::uint32_t>::max()) {
+    offsets_.clear();  // no list
+    throwBadParameter(
+        "number of nodes", std::to_string(n),
+        "with the periodic copies of the cell list (" + std::to_string(nEntries) + ") must be below 2^32 - 8");
+  }
+  binNodes_.resize(nEntries + kBinPad);
+  binX_.resize(nEntries + kBinPad);
+  binY_.resize(nEntries + kBinPad);
+  binZ_.resize(nEntries + kBinPad);
+#pragma omp parallel for schedule(static) if (parallel)
+  for (Index i = 0; i < n; ++i) {
+    const std::uint64_t b = offsets_[i + 1] & kBinBits;
+    const std::uint32_t k = binStart_[b] + static_cast<std::uint32_t>(offsets_[i + 1] >> 32);
+    offsets_[i + 1] = b;
+    binNodes_[k] = static_cast<std::uint32_t>(i);
+    binX_[k] = pos0_[i][0];
+    binY_[k] = pos0_[i][1];
+    binZ_[k] = pos0_[i][2];
+  }
+  forEachGhostBlock([&](std::size_t dst, std::size_t src, std::size_t count, int axis, int sign) {
+    const Vec3 shift = static_cast<Real>(sign) * h.col(axis);
+    for (std::uint32_t k = binStart_[dst], j = binStart_[src]; j < binStart_[src + count]; ++k, ++j) {
+      binNodes_[k] = binNodes_[j];
+      binX_[k] = binX_[j] + shift[0];
+      binY_[k] = binY_[j] + shift[1];
+      binZ_[k] = binZ_[j] + shift[2];
+    }
+  });
+  const BinArrays bins{binX_.data(), binY_.data(), binZ_.data(), binNodes_.data()};
+  // 3. the candidates of node i: the nodes of the 27 bins around its own (scanBins), their
+  //    separation from i their position minus x_i.
+  const std::uint32_t* const start = binStart_.data();
+  const std::ptrdiff_t row = np[0], layer = static_cast<std::ptrdiff_t>(np[0]) * np[1];
+  // room the two steps need for node i: its candidates (a bound on its partners) and kSlack
+  auto room = [&](Index i) {
+    std::size_t c = kSlack;
+    for (std::ptrdiff_t dz = -layer; dz <= layer; dz += layer)
+      for (std::ptrdiff_t dy = -row; dy <= row; dy += row) {
+        const std::size_t b = offsets_[i + 1] + dz + dy;
+        c += start[b + 2] - start[b - 1];
+      }
+    return c;
+  };
+  const std::size_t maxRoom = 27 * static_cast<std::size_t>(maxBin) + kSlack;
+  // 4. one pass: each thread lists a contiguous range of nodes into its own buffer (scan,
+  //    then finishPartners). The buffer is kept as large as its storage and grown when a
+  //    node's candidates might not fit; thread 0 reuses the previous list's storage and so
+  //    writes its part in place, the others copy theirs into place once the offsets are known
+  //    and free it (the list is held once); identical lists for any thread count.
   const std::size_t lastPairs = neighbors_.size();
   int nThreads = 1;
 #ifdef _OPENMP
   if (parallel) nThreads = omp_get_max_threads();
 #endif
   std::vector<std::vector<std::uint32_t>> lists(nThreads);
+  lists[0].swap(neighbors_);
   int used = 1;
 #pragma omp parallel num_threads(nThreads) if (parallel)
   {
@@ -209,32 +609,51 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
 #endif
     const Index lo = n * t / nt, hi = n * (t + 1) / nt;
     std::vector<std::uint32_t>& buf = lists[t];
-    buf.reserve(static_cast<std::size_t>(1.1 * static_cast<double>(lastPairs) * static_cast<double>(hi - lo) /
-                                          static_cast<double>(std::max<Index>(n, 1))) + 64);
+    auto grow = [&buf](std::size_t need) {
+      if (need > buf.capacity()) buf.reserve(need + need / 4);
+      buf.resize(buf.capacity());
+    };
+    grow(static_cast<std::size_t>(1.1 * static_cast<double>(lastPairs) * static_cast<double>(hi - lo) /
+                                  static_cast<double>(std::max<Index>(n, 1))) + 64);
+    std::size_t fill = 0;
+    CandidateScan test(rl * rl);
     for (Index i = lo; i < hi; ++i) {
-      const std::size_t first = buf.size();
-      scan(i, buf);
-      // ascending order: the force sum then does not depend on the bin layout
-      std::sort(buf.begin() + first, buf.end());
-      offsets_[i + 1] = buf.size() - first;
+      // 27 times the fullest bin bounds every node's room; the exact room only near the end
+      if (fill + maxRoom > buf.size() && fill + room(i) > buf.size()) grow(fill + room(i));
+      std::uint32_t* const first = buf.data() + fill;
+      const std::uint8_t l = links[i];
+      const Excluded ex{static_cast<std::uint32_t>(i) - (l & 1), static_cast<std::uint32_t>((l & 1) + ((l >> 1) & 1))};
+      test.setShift(-pos0_[i]);
+      std::uint32_t* const last = scanBins(bins, start, offsets_[i + 1], row, layer, test, first);
+      const std::size_t k = finishPartners(first, static_cast<std::size_t>(last - first), ex);
+      offsets_[i + 1] = k;
+      fill += k;
     }
+    buf.resize(fill);
 #pragma omp barrier
 #pragma omp single
     {
       used = nt;
       for (Index i = 0; i < n; ++i) offsets_[i + 1] += offsets_[i];
       if (nt > 1) {
-        neighbors_.clear();
-        neighbors_.shrink_to_fit();
+        neighbors_.swap(lists[0]);
         neighbors_.resize(offsets_[n]);
       }
     }
-    if (nt > 1) {
+    if (nt > 1 && t > 0) {
       std::copy(buf.begin(), buf.end(), neighbors_.begin() + offsets_[lo]);
       std::vector<std::uint32_t>().swap(buf);
     }
   }
   if (used == 1) neighbors_.swap(lists[0]);  // a single range is the list itself
+  // the storage is reused by the next build, which asks for 1.1 times this list: trimmed to
+  // that when it grew beyond
+  if (neighbors_.capacity() > neighbors_.size() + neighbors_.size() / 8 + 2048) {
+    std::vector<std::uint32_t> trimmed;
+    trimmed.reserve(neighbors_.size() + neighbors_.size() / 10 + 1024);
+    trimmed.assign(neighbors_.begin(), neighbors_.end());
+    neighbors_.swap(trimmed);
+  }
 }
 
 }  // namespace yadefiber

@@ -11,9 +11,13 @@ namespace yadefiber {
 ///
 /// Built by binning wrapped fractional coordinates into nb_k >= 3 bins along each cell
 /// vector, bin width >= cutoff + skin measured perpendicular to the faces, so the 27-bin
-/// stencil holds every partner even in a sheared cell. Cells too small for three bins fall
-/// back to the O(N^2) loop (same result). The list is stale once the two largest node
-/// displacements since the build add up to more than the skin, or the cell matrix changed.
+/// stencil holds every partner even in a sheared cell. The grid is padded by a layer of ghost
+/// bins holding the periodic images of the bins on the opposite faces, so that every node's
+/// 27 bins are nine contiguous ranges at fixed offsets; the candidates are tested by SIMD
+/// code when the build targets AVX-512 or AVX2, by a scalar loop otherwise (same list).
+/// Cells too small for three bins fall back to the O(N^2) loop (same result). The list is
+/// stale once the two largest node displacements since the build add up to more than the
+/// skin, or the cell matrix changed.
 class NeighborList {
  public:
   /// links[i]: bit 0 set when node i has a predecessor on its fiber, bit 1 a successor.
@@ -21,7 +25,9 @@ class NeighborList {
              const std::vector<std::uint8_t>& links, Real cutoff, Real skin);
   /// Fresh: usable. Moved: nodes moved too far. Reset: never built, other nodes or a new cell.
   enum class Staleness { Fresh, Moved, Reset };
-  Staleness staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell) const;
+  /// top2, when given and the list is Fresh, receives the sum of the two largest
+  /// displacements since the build (at most skin()).
+  Staleness staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell, Real* top2 = nullptr) const;
   bool needsRebuild(const std::vector<Vec3>& pos, const PeriodicCell& cell) const {
     return staleness(pos, cell) != Staleness::Fresh;
   }
@@ -45,10 +51,12 @@ class NeighborList {
 
   std::vector<std::uint64_t> offsets_;
   std::vector<std::uint32_t> neighbors_;
-  std::vector<std::uint32_t> binStart_, binNodes_, nodeBin_;
-  std::vector<std::uint32_t> nodeRank_;  // position of node i in bin order
-  std::vector<Vec3> pos0_, binPos_;        // binPos_: wrapped positions in bin order
-  static constexpr Index kRebuildBlock = 4096;
+  // build scratch, kept to avoid reallocating it: the start of every bin of the padded grid,
+  // the nodes and their wrapped positions (structure of arrays) in bin order, ghosts included
+  std::vector<std::uint32_t> binStart_, binNodes_;
+  std::vector<Real> binX_, binY_, binZ_;
+  std::vector<Vec3> pos0_;  // positions at the build (during buildCells: the wrapped ones)
+  static constexpr Index kRebuildBlock = 512;  // nodes per block of staleness()
   mutable std::vector<Real> blockTop2_;  // scratch of needsRebuild: two largest d^2 per block
   Mat3 h0_ = Mat3::Zero();
   Real cutoff_ = 0, skin_ = 0;
