@@ -177,7 +177,9 @@ TEST(SortFibers, MortonOrderOfCentresWithTheNodesAndTheirDataFollowing) {
       EXPECT_EQ(net.pos[i], before.pos[j]);
       EXPECT_EQ(net.vel[i], before.vel[j]);
     }
-    if (f > 0) EXPECT_LE(key(net.fiberCentre(f - 1)), key(net.fiberCentre(f))) << "fiber " << f;
+    if (f > 0) {
+      EXPECT_LE(key(net.fiberCentre(f - 1)), key(net.fiberCentre(f))) << "fiber " << f;
+    }
   }
   // the data of old nodes 4, 17 and 9 moved with them
   auto newIndex = [&](Index j) {

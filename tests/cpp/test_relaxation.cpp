@@ -402,3 +402,31 @@ TEST(Relaxation, FireRefusedDriftRestoresTheLastGoodPositions) {
     }
   }
 }
+
+// During a run the integrators report bounds on their drifts, and the neighbour list skips its
+// staleness pass while they prove it fresh. A skipped check that should have rebuilt the list
+// would lose pairs and change the forces: the same fast, unrelaxed network run in one call
+// (bounds used) and in one-step calls (every step checks) must give the same bits, and the
+// one call must actually have skipped checks.
+TEST(Relaxation, DriftBoundsSkipNeighbourChecksWithoutChangingTrajectories) {
+  for (Engine engine : {Engine::Fire, Engine::QuenchedVerlet}) {
+    SCOPED_TRACE(engineName(engine));
+    auto a = randomNetwork(60, 10, 0.3, 17, FiberParams());
+    auto b = randomNetwork(60, 10, 0.3, 17, FiberParams());
+    const Index steps = 300;
+    const Index checks0 = a->numNeighborChecks(), builds0 = a->neighbors().numBuilds();
+    if (engine == Engine::Fire) {
+      FireIntegrator fa, fb;
+      fa.tolerance = fb.tolerance = 1e-300;
+      fa.run(*a, steps);
+      for (Index k = 0; k < steps; ++k) fb.run(*b, 1);
+    } else {
+      QuenchedVerletIntegrator q;
+      q.run(*a, steps);
+      for (Index k = 0; k < steps; ++k) q.run(*b, 1);
+    }
+    EXPECT_GT(a->neighbors().numBuilds() - builds0, 3) << "the lists did not go stale: nothing tested";
+    EXPECT_LT(a->numNeighborChecks() - checks0, steps / 2) << "the drift bounds skipped no check";
+    for (Index i = 0; i < a->numNodes(); ++i) ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
+  }
+}

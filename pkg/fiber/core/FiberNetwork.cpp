@@ -116,9 +116,18 @@ Real FiberNetwork::kineticEnergy() const {
 
 void FiberNetwork::updateNeighbors(bool forceRebuild) {
   ++checksSinceBuild_;
+  // (slack 1e-9: the bound is exact arithmetic, positions are rounded at every step)
+  if (!forceRebuild && boundKnown_ && checkedTop2_ + 2 * moved_ <= (1 - 1e-9) * nlist_.skin()) return;
+  Real top2 = 0;
+  if (!forceRebuild) ++numChecks_;
   const NeighborList::Staleness st =
-      forceRebuild ? NeighborList::Staleness::Reset : nlist_.staleness(pos, cell_);
-  if (st == NeighborList::Staleness::Fresh) return;
+      forceRebuild ? NeighborList::Staleness::Reset : nlist_.staleness(pos, cell_, &top2);
+  if (st == NeighborList::Staleness::Fresh) {
+    checkedTop2_ = top2;
+    moved_ = 0;
+    boundKnown_ = tracking_;
+    return;
+  }
   requireFiniteState();
   // adaptive skin: widen the list when fast nodes made it stale within a few evaluations,
   // narrow it back towards the set skin when it lasted long (forces do not depend on the
@@ -132,6 +141,14 @@ void FiberNetwork::updateNeighbors(bool forceRebuild) {
   }
   nlist_.build(pos, cell_, links_, params_.D, listSkin_);
   checksSinceBuild_ = 0;
+  checkedTop2_ = moved_ = 0;
+  boundKnown_ = tracking_;
+}
+
+void FiberNetwork::trackDisplacements(bool on) {
+  tracking_ = on;
+  boundKnown_ = false;
+  checkedTop2_ = moved_ = 0;
 }
 
 void FiberNetwork::setAdaptiveSkin(bool on) {

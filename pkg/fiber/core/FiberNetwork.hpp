@@ -70,6 +70,17 @@ class FiberNetwork {
   static constexpr Real kSkinGrowth = 1.25, kMaxAdaptiveSkin = 1.0;
   /// Rebuild the neighbour list if it is stale (or always when force is true).
   void updateNeighbors(bool force = false);
+  /// Displacement bound, for an integrator that alone moves the nodes during its run: while
+  /// tracking is on, it reports after every move the largest distance any node moved
+  /// (addDisplacement; infinity when unknown). Every node then moved at most the sum of the
+  /// reports since the last staleness check, so the two largest displacements since the build
+  /// are at most the exact sum found by that check plus twice the reports: while that stays
+  /// within the skin, updateNeighbors skips its pass over the nodes. Switching tracking on or
+  /// off forgets the bound (the next update checks).
+  void trackDisplacements(bool on);
+  void addDisplacement(Real maxMove) { moved_ += maxMove; }
+  /// Staleness passes over the nodes made by updateNeighbors (those the bound skipped excluded).
+  Index numNeighborChecks() const { return numChecks_; }
   const NeighborList& neighbors() const { return nlist_; }
 
   /// Relative density rho = pi D^3 (3 alpha - 1)/12 N_F / V generalised to any lengths:
@@ -121,10 +132,25 @@ class FiberNetwork {
   Real skin_, listSkin_;
   bool adaptiveSkin_ = true;
   Index checksSinceBuild_ = 0;
+  bool tracking_ = false, boundKnown_ = false;
+  Index numChecks_ = 0;
+  Real checkedTop2_ = 0, moved_ = 0;  // top-two displacement sum at the last check; reports since
   std::vector<Real> scratch_;
   std::vector<Index> fixed_;
   std::vector<std::pair<Index, Vec3>> external_;
   void applyConstraints();
+};
+
+/// Displacement tracking for the lifetime of an integrator's run (also when it throws).
+class DisplacementTracking {
+ public:
+  explicit DisplacementTracking(FiberNetwork& net) : net_(net) { net_.trackDisplacements(true); }
+  ~DisplacementTracking() { net_.trackDisplacements(false); }
+  DisplacementTracking(const DisplacementTracking&) = delete;
+  DisplacementTracking& operator=(const DisplacementTracking&) = delete;
+
+ private:
+  FiberNetwork& net_;
 };
 
 /// Sum f(b) for blocks b = 0..nBlocks-1 computed in parallel and added in block order, so

@@ -178,6 +178,10 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   };
 
   net.requireFiniteState();
+  // only this run moves the nodes: each step reports its drift bound hx * vmax (a back-off,
+  // unbounded here, makes the next update check), so that the neighbour list's staleness
+  // pass is skipped while the drifts provably left it fresh
+  DisplacementTracking tracking(net);
   net.computeForces();
   afterForces(0, dt0, downhillDt(start.dt, start.nPos));
   state_ = start;
@@ -270,6 +274,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       }
       throwInstability(net, step, bad, "has a non-finite velocity", h);
     }
+    net.addDisplacement(backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax);
     net.computeForces();
     ++res.steps;
     ++state_.steps;

@@ -52,12 +52,18 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   RelaxResult res;
 
   net.requireFiniteState();
+  // only this run moves the nodes: the fused pass reports its largest drift, so that the
+  // neighbour list's staleness pass is skipped while the drifts provably left it fresh
+  DisplacementTracking tracking(net);
   net.computeForces();
   // Node i may take the coming drift h (v + h/(2m) F): its length is at most D/2 (false for
   // a non-finite force or velocity: NaN and infinity fail the comparison).
-  auto driftOkFor = [=](Real vx, Real vy, Real vz, Real fx, Real fy, Real fz) {
+  auto drift2For = [=](Real vx, Real vy, Real vz, Real fx, Real fy, Real fz) {
     const Real dx = h * (vx + half * fx), dy = h * (vy + half * fy), dz = h * (vz + half * fz);
-    return dx * dx + dy * dy + dz * dz <= jump2;
+    return dx * dx + dy * dy + dz * dz;
+  };
+  auto driftOkFor = [=](Real vx, Real vy, Real vz, Real fx, Real fy, Real fz) {
+    return drift2For(vx, vy, vz, fx, fy, fz) <= jump2;
   };
   auto driftOk = [=](Index i) {
     return driftOkFor(V[3 * i], V[3 * i + 1], V[3 * i + 2], F[3 * i], F[3 * i + 1], F[3 * i + 2]);
@@ -96,6 +102,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
       for (Index b = 0; b < nBlocks; ++b)
         kickDrift(X, V, F, 3 * b * kUpdateBlock, 3 * std::min(n, (b + 1) * kUpdateBlock), half, h);
+      net.addDisplacement(std::numeric_limits<Real>::infinity());  // not measured: check
     }
     net.computeForces();
     const bool next = fused && res.steps + 1 < maxSteps;
@@ -105,13 +112,13 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     // the next step's half kick + drift of the block (node by node, skipping the nodes that
     // may not drift, in a block that has any).
     Index nBad = 0;
-    Real maxF2 = 0;
-#pragma omp parallel for schedule(static) reduction(+ : nBad) reduction(max : maxF2) if (n >= kParallelMinNodes)
+    Real maxF2 = 0, maxD2 = 0;  // max |F|^2; max squared drift of the coming step
+#pragma omp parallel for schedule(static) reduction(+ : nBad) reduction(max : maxF2, maxD2) if (n >= kParallelMinNodes)
     for (Index b = 0; b < nBlocks; ++b) {
       const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
       Index blockBad = 0;
-      Real m2 = 0;
-#pragma omp simd reduction(+ : blockBad) reduction(max : m2)
+      Real m2 = 0, d2max = 0;
+#pragma omp simd reduction(+ : blockBad) reduction(max : m2, d2max)
       for (Index i = lo; i < hi; ++i) {
         const Real fx = F[3 * i], fy = F[3 * i + 1], fz = F[3 * i + 2];
         const Real vx = V[3 * i] + half * fx, vy = V[3 * i + 1] + half * fy, vz = V[3 * i + 2] + half * fz;
@@ -120,11 +127,14 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         V[3 * i] = qx;
         V[3 * i + 1] = qy;
         V[3 * i + 2] = qz;
-        blockBad += driftOkFor(qx, qy, qz, fx, fy, fz) ? 0 : 1;
+        const Real d2 = drift2For(qx, qy, qz, fx, fy, fz);
+        blockBad += d2 <= jump2 ? 0 : 1;
+        d2max = std::max(d2max, d2);
         m2 = std::max(m2, fx * fx + fy * fy + fz * fz);
       }
       nBad += blockBad;
       maxF2 = std::max(maxF2, m2);
+      maxD2 = std::max(maxD2, d2max);
       if (!next) continue;
       if (blockBad == 0) {
         kickDrift(X, V, F, 3 * lo, 3 * hi, half, h);
@@ -140,6 +150,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       }
     }
     drifted = next;
+    if (next) net.addDisplacement(std::sqrt(maxD2));
     lastMaxF2 = maxF2;
     ++res.steps;
     if (nBad > 0) {
