@@ -131,12 +131,16 @@ def main(argv):
             "%.3f" % row["z_lmp"] if a.lammps else "-", row.get("conv_lmp", "-"), row.get("steps_lmp", "-"),
             "%.2f" % row["s_lmp"] if a.lammps else "-", "%.1e" % row["residual_lmp"] if a.lammps else "-", refEst),
             flush=True)
-    print("totals: ours %.1f s (%d FIRE steps); LAMMPS FIRE %.1f s (%d steps, %d of %d increments converged); "
-          "reference protocol (2e6 QV steps per increment) estimated %.0f s; ratios LAMMPS/ours %.1f, reference/ours %.0f"
-          % (tot["ours_s"], tot["ours_steps"], tot["lammps_s"], tot["lammps_steps"],
-             sum(1 for r in rows if r.get("conv_lmp")), len(rows), tot["reference_est_s"],
-             tot["lammps_s"] / tot["ours_s"] if tot["ours_s"] else float("nan"),
-             tot["reference_est_s"] / tot["ours_s"] if tot["ours_s"] else float("nan")), flush=True)
+    ours = "totals: ours %.1f s (%d FIRE steps, %d of %d increments converged); " % (
+        tot["ours_s"], tot["ours_steps"], sum(1 for r in rows if r["conv_ours"]), len(rows))
+    lmp = ("LAMMPS FIRE %.1f s (%d steps, %d of %d increments converged); " % (
+        tot["lammps_s"], tot["lammps_steps"], sum(1 for r in rows if r.get("conv_lmp")), len(rows))
+           if a.lammps else "LAMMPS not run (--no-lammps); ")
+    ratios = "ratios %sreference/ours %.0f" % (
+        "LAMMPS/ours %.1f, " % (tot["lammps_s"] / tot["ours_s"]) if a.lammps and tot["ours_s"] else "",
+        tot["reference_est_s"] / tot["ours_s"] if tot["ours_s"] else float("nan"))
+    print(ours + lmp + "reference protocol (2e6 QV steps per increment) estimated %.0f s; " % tot["reference_est_s"]
+          + ratios, flush=True)
     shutil.rmtree(work, ignore_errors=True)
     return 0
 
