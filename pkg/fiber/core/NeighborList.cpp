@@ -133,6 +133,18 @@ struct Excluded {
   std::uint32_t lo, span;
 };
 
+/// Drops the excluded nodes of a[0 .. k), keeping the order of the others; returns how many.
+inline std::size_t dropExcluded(std::uint32_t* a, std::size_t k, const Excluded& ex) {
+  return static_cast<std::size_t>(std::remove_if(a, a + k, [&](std::uint32_t j) { return j - ex.lo <= ex.span; }) - a);
+}
+
+/// finishPartners (below) of a list too long for the sorting networks: drop, then std::sort.
+inline std::size_t finishLongPartners(std::uint32_t* a, std::size_t k, const Excluded& ex) {
+  const std::size_t kept = dropExcluded(a, k, ex);
+  std::sort(a, a + kept);
+  return kept;
+}
+
 #if defined(__AVX512F__) && defined(__AVX512VL__) && defined(__BMI2__)
 #define YADEFIBER_NL_AVX512 1
 #elif defined(__AVX2__) && defined(__BMI2__) && defined(__POPCNT__)
@@ -256,10 +268,7 @@ inline std::size_t finishPartners(std::uint32_t* a, std::size_t k, const Exclude
     store(0, k - dropped, bitonic(_mm512_maskz_min_epu32(kAll16, lower, rev), kSort16 + 6, kSort16 + 10));
     store(1, k - dropped, bitonic(_mm512_maskz_max_epu32(kAll16, lower, rev), kSort16 + 6, kSort16 + 10));
   } else {
-    const std::size_t kept =
-        static_cast<std::size_t>(std::remove_if(a, a + k, [&](std::uint32_t j) { return j - ex.lo <= ex.span; }) - a);
-    std::sort(a, a + kept);
-    return kept;
+    return finishLongPartners(a, k, ex);
   }
   return k - dropped;
 }
@@ -412,10 +421,7 @@ inline std::size_t finishPartners(std::uint32_t* a, std::size_t k, const Exclude
   if (k <= 16) return finishPartnersIn<2>(a, k, ex);
   if (k <= 24) return finishPartnersIn<3>(a, k, ex);
   if (k <= 32) return finishPartnersIn<4>(a, k, ex);
-  const std::size_t kept =
-      static_cast<std::size_t>(std::remove_if(a, a + k, [&](std::uint32_t j) { return j - ex.lo <= ex.span; }) - a);
-  std::sort(a, a + kept);
-  return kept;
+  return finishLongPartners(a, k, ex);
 }
 
 #else
@@ -442,11 +448,8 @@ class CandidateScan {
 
 /// Insertion sort for the usual handful, std::sort beyond.
 inline std::size_t finishPartners(std::uint32_t* a, std::size_t k, const Excluded& ex) {
-  k = static_cast<std::size_t>(std::remove_if(a, a + k, [&](std::uint32_t j) { return j - ex.lo <= ex.span; }) - a);
-  if (k > 24) {
-    std::sort(a, a + k);
-    return k;
-  }
+  if (k > 24) return finishLongPartners(a, k, ex);
+  k = dropExcluded(a, k, ex);
   for (std::size_t p = 1; p < k; ++p) {
     const std::uint32_t v = a[p];
     std::size_t q = p;
