@@ -62,11 +62,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     const Real dx = h * (vx + half * fx), dy = h * (vy + half * fy), dz = h * (vz + half * fz);
     return dx * dx + dy * dy + dz * dz;
   };
-  auto driftOkFor = [=](Real vx, Real vy, Real vz, Real fx, Real fy, Real fz) {
-    return drift2For(vx, vy, vz, fx, fy, fz) <= jump2;
-  };
   auto driftOk = [=](Index i) {
-    return driftOkFor(V[3 * i], V[3 * i + 1], V[3 * i + 2], F[3 * i], F[3 * i + 1], F[3 * i + 2]);
+    return drift2For(V[3 * i], V[3 * i + 1], V[3 * i + 2], F[3 * i], F[3 * i + 1], F[3 * i + 2]) <= jump2;
   };
   // The first node that may not (the offending node), or -1.
   auto check = [&]() -> Index {
@@ -88,6 +85,10 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   if (tolerance > 0 && res.residual <= tolerance) res.converged = true;
 
   const Real scale = net.params().D / net.params().forceScaleK();
+  // the residual after a step whose pass found max |F|^2 = maxF2 (the max norm needs no pass)
+  auto residualAfter = [&](Real maxF2) {
+    return residualNorm == ResidualNorm::Max ? std::sqrt(maxF2) * scale : forceResidual(net, residualNorm);
+  };
   // With a fixed budget (tolerance 0) nothing but an instability stops the loop early, so the
   // second half kick of a step and the first half kick and drift of the next one are fused,
   // block by block, while the block is in L1 (the arithmetic, hence every bit of the
@@ -96,7 +97,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   const bool fused = tolerance <= 0;
   bool drifted = false;  // fused: x and v already advanced by the next step's kick and drift
   std::vector<Index> stuck;  // fused: the nodes that did not drift (instability only)
-  Real lastMaxF2 = -1;       // max |F|^2 after the last step
+  Real lastMaxF2 = 0;        // max |F|^2 after the last step
   while (!res.converged && res.steps < maxSteps) {
     if (!drifted) {
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
@@ -168,13 +169,11 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       failIfBad(res.steps);
     }
     if (tolerance > 0) {
-      res.residual = residualNorm == ResidualNorm::Max ? std::sqrt(maxF2) * scale : forceResidual(net, residualNorm);
+      res.residual = residualAfter(maxF2);
       res.converged = res.residual <= tolerance;
     }
   }
-  if (tolerance <= 0)
-    res.residual = residualNorm == ResidualNorm::Max && lastMaxF2 >= 0 ? std::sqrt(lastMaxF2) * scale
-                                                                        : forceResidual(net, residualNorm);
+  if (tolerance <= 0 && res.steps > 0) res.residual = residualAfter(lastMaxF2);
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }
