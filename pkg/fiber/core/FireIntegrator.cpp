@@ -49,6 +49,15 @@ constexpr Index kLanes = 8;
 /// update, the mixing and the drift.
 struct NodeSums {
   Real P = 0, F2 = 0, W2 = 0, maxF2 = 0, maxW2 = 0;
+  /// Add the sums of other nodes (lanes, blocks: always combined in a fixed order).
+  NodeSums& operator+=(const NodeSums& o) {
+    P += o.P;
+    F2 += o.F2;
+    W2 += o.W2;
+    maxF2 = std::max(maxF2, o.maxF2);
+    maxW2 = std::max(maxW2, o.maxW2);
+    return *this;
+  }
 };
 
 /// The terms of NodeSums of node i (flat arrays: node i at 3i .. 3i+2) added to lane j.
@@ -78,13 +87,7 @@ NodeSums nodeSums(const Real* V, const Real* F, Real c, Index lo, Index hi) {
   }
   for (Index i = full; i < hi; ++i) s.add(i - full, V, F, c, i);
   NodeSums r;
-  for (Index j = 0; j < kLanes; ++j) {
-    r.P += s.p[j];
-    r.F2 += s.f2[j];
-    r.W2 += s.w2[j];
-    r.maxF2 = std::max(r.maxF2, s.mF[j]);
-    r.maxW2 = std::max(r.maxW2, s.mW[j]);
-  }
+  for (Index j = 0; j < kLanes; ++j) r += NodeSums{s.p[j], s.f2[j], s.w2[j], s.mF[j], s.mW[j]};
   return r;
 }
 
@@ -153,13 +156,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
 #pragma omp parallel for schedule(static) if (parallel)
     for (Index b = 0; b < nBlocks; ++b) blocks[b] = nodeSums(V, F, c, b * kBlock, std::min(n, (b + 1) * kBlock));
     NodeSums s;
-    for (const NodeSums& t : blocks) {
-      s.P += t.P;
-      s.F2 += t.F2;
-      s.W2 += t.W2;
-      s.maxF2 = std::max(s.maxF2, t.maxF2);
-      s.maxW2 = std::max(s.maxW2, t.maxW2);
-    }
+    for (const NodeSums& t : blocks) s += t;
     return s;
   };
   NodeSums sums;
