@@ -50,8 +50,6 @@ struct MinImage {
 /// prologues and epilogues, scheduling) are about 500 instructions: 64 nodes per block cost
 /// 5 % more instructions per node, 256 save 2.5 % but no longer fit a 32 KB L1.
 constexpr Index kBlock = 128;
-/// How many neighbour-list entries ahead the Hertz loop prefetches partner positions.
-constexpr std::uint64_t kPrefetch = 12;
 
 /// Scratch of one block of nodes lo .. hi-1 (hi - lo <= kBlock), structure of arrays.
 /// Bond slot k holds bond j = lo - 2 + k (nodes j, j+1), k = 0 .. kBlock + 2; triple slot k
@@ -61,17 +59,17 @@ struct BlockScratch {
   static constexpr Index kBonds = kBlock + 3, kTriples = kBlock + 2;
   // positions of the nodes lo - 2 .. hi + 1 (node slot k: node lo - 2 + k)
   alignas(64) Real xs[kBonds + 1], ys[kBonds + 1], zs[kBonds + 1];
-  // bond vector p = x_{j+1} - x_j, its length r and 1/r^2, the stretch force on node j+1
-  // (-s on node j)
-  alignas(64) Real px[kBonds], py[kBonds], pz[kBonds], r[kBonds], ir2[kBonds];
+  // bond vector p = x_{j+1} - x_j, 1/|p|^2, the stretch force on node j+1 (-s on node j)
+  alignas(64) Real px[kBonds], py[kBonds], pz[kBonds], ir2[kBonds];
   alignas(64) Real sx[kBonds], sy[kBonds], sz[kBonds];
   // 1 where the bond slot joins two nodes of one fiber (links bit 2 of node j: it has a
   // successor), else 0; triple slot k is bent where both its bonds k, k+1 are. 64-bit, not
   // the network's bytes: mixed with doubles, bytes make the vectorizer unpack 32 lanes at once.
   alignas(64) std::int64_t bonded[kBonds];
-  // |p x q| and p.q of the triple's bonds p, q; its deflection angle phi = pi - theta; the
-  // forces on its first (fa) and last (fb) node (-(fa + fb) on the middle one)
-  alignas(64) Real y[kTriples], xd[kTriples], phi[kTriples];
+  // |p x q|^2 and p.q of the triple's bonds p, q; K_B phi / |p x q| with its deflection
+  // angle phi = pi - theta; the forces on its first (fa) and last (fb) node (-(fa + fb) on
+  // the middle one)
+  alignas(64) Real y2[kTriples], xd[kTriples], c[kTriples];
   alignas(64) Real fax[kTriples], fay[kTriples], faz[kTriples], fbx[kTriples], fby[kTriples], fbz[kTriples];
   // bonded force on node lo + k
   alignas(64) Real gx[kBlock], gy[kBlock], gz[kBlock];
@@ -90,7 +88,7 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
   const Index kb = std::max<Index>(lo - 2, 0) - (lo - 2);
   const Index ke = std::min<Index>(hi, n - 2) + 1 - (lo - 2);
   auto clearBond = [&s](Index k) {
-    s.px[k] = s.py[k] = s.pz[k] = s.r[k] = s.ir2[k] = s.sx[k] = s.sy[k] = s.sz[k] = 0;
+    s.px[k] = s.py[k] = s.pz[k] = s.ir2[k] = s.sx[k] = s.sy[k] = s.sz[k] = 0;
     s.bonded[k] = 0;
   };
   for (Index k = 0; k < kb; ++k) clearBond(k);
@@ -113,13 +111,13 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
 #pragma omp simd
   for (Index k = kb; k < ke; ++k) {
     const Real px = s.xs[k + 1] - s.xs[k], py = s.ys[k + 1] - s.ys[k], pz = s.zs[k + 1] - s.zs[k];
-    const Real r = std::sqrt(px * px + py * py + pz * pz);
-    const Real ir = 1 / r, g = kS2 * (D - r) * ir;
+    const Real r2 = px * px + py * py + pz * pz;
+    const Real r = std::sqrt(r2), ir2 = 1 / r2;  // 1/r = r/r^2: one division, not two
+    const Real g = kS2 * (D - r) * (r * ir2);
     s.px[k] = px;
     s.py[k] = py;
     s.pz[k] = pz;
-    s.r[k] = r;
-    s.ir2[k] = ir * ir;
+    s.ir2[k] = ir2;
     const bool bonded = s.bonded[k] != 0, along = bonded & (r > 0);
     s.sx[k] = along ? g * px : (bonded ? kS : 0);
     s.sy[k] = along ? g * py : 0;
@@ -134,32 +132,37 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
   for (Index k = te; k < BlockScratch::kTriples; ++k) clearTriple(k);
 
   // Bending, E = K_B/2 phi^2 with phi = pi - theta = atan2(|p x q|, p.q) for the bonds
-  // p = x_c - x_{c-1}, q = x_{c+1} - x_c (law::bend with a = -p, b = q). First |p x q|, p.q and
-  // phi by law::deflectionAngle's Taylor series of atan(y/x), valid for the nearly straight
-  // triples (0 <= y <= x/8: nearly all of them in a network near equilibrium), in every slot;
-  // triples that are not bent (fiber ends) get phi = 0, the others beyond the series phi = -1,
-  // and only blocks that have any of those take the scalar atan2 pass.
+  // p = x_c - x_{c-1}, q = x_{c+1} - x_c (law::bend with a = -p, b = q). The force needs
+  // phi/|p x q| only. For the nearly straight triples (0 <= y <= x/8 with y = |p x q|,
+  // x = p.q: nearly all of them in a network near equilibrium) law::atanSeries gives
+  // phi = t + t^3 P(t^2), t = y/x, hence phi/y = (1 + t^2 P(t^2))/x with t^2 = y^2/x^2: one
+  // division, no square root. Triples beyond the series get c = -1 and, only in blocks that
+  // have any, the scalar atan2 pass; triples that are not bent (fiber ends) get c = 0.
   Index nSlow = 0;
 #pragma omp simd reduction(+ : nSlow)
   for (Index k = tb; k < te; ++k) {
     const Real mx = s.py[k] * s.pz[k + 1] - s.pz[k] * s.py[k + 1];
     const Real my = s.pz[k] * s.px[k + 1] - s.px[k] * s.pz[k + 1];
     const Real mz = s.px[k] * s.py[k + 1] - s.py[k] * s.px[k + 1];
-    const Real y = std::sqrt(mx * mx + my * my + mz * mz);
+    const Real y2 = mx * mx + my * my + mz * mz;
     const Real xd = s.px[k] * s.px[k + 1] + s.py[k] * s.py[k + 1] + s.pz[k] * s.pz[k + 1];
-    s.y[k] = y;
+    const Real ix = 1 / xd, t2 = y2 * (ix * ix);
+    s.y2[k] = y2;
     s.xd[k] = xd;
     const bool bent = (s.bonded[k] & s.bonded[k + 1]) != 0;
-    const bool straight = (xd > 0) & (y <= 0.125 * xd);
-    s.phi[k] = !bent ? 0 : (straight ? law::atanSeries(y / xd) : -1);
+    const bool straight = (xd > 0) & (t2 <= 1.0 / 64);
+    s.c[k] = !bent ? 0 : (straight ? KB * (1 + t2 * law::atanSeriesTail(t2)) * ix : -1);
     nSlow += bent & !straight;
   }
   if (nSlow > 0)
     for (Index k = tb; k < te; ++k)
-      if (s.phi[k] < 0) s.phi[k] = std::atan2(s.y[k], s.xd[k]);
+      if (s.c[k] < 0) {
+        const Real y = std::sqrt(s.y2[k]);
+        s.c[k] = KB * std::atan2(y, s.xd[k]) / y;  // y > 0 where used (below)
+      }
 
-  // With m = p x q (= -(a x b)): fa = K_B phi/(|m| |p|^2) p x m on node c-1 and
-  // fb = K_B phi/(|m| |q|^2) q x m on node c+1, i.e. law::bend's -K_B phi/|a| (n x a^) and
+  // With m = p x q (= -(a x b)): fa = c/|p|^2 p x m on node c-1 and fb = c/|q|^2 q x m on
+  // node c+1 (c = K_B phi/|m|), i.e. law::bend's -K_B phi/|a| (n x a^) and
   // -K_B phi/|b| (b^ x n); zero for triples that are not bent and those with m = 0 (exactly
   // straight or folded), as the law has it (|m| > 0 implies p, q != 0).
 #pragma omp simd
@@ -167,9 +170,8 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
     const Real ax = s.px[k], ay = s.py[k], az = s.pz[k];
     const Real bx = s.px[k + 1], by = s.py[k + 1], bz = s.pz[k + 1];
     const Real mx = ay * bz - az * by, my = az * bx - ax * bz, mz = ax * by - ay * bx;
-    const bool use = ((s.bonded[k] & s.bonded[k + 1]) != 0) & (s.y[k] > 0);
-    const Real c = KB * s.phi[k] / s.y[k];
-    const Real ga = use ? c * s.ir2[k] : 0, gb = use ? c * s.ir2[k + 1] : 0;
+    const bool use = ((s.bonded[k] & s.bonded[k + 1]) != 0) & (s.y2[k] > 0);
+    const Real ga = use ? s.c[k] * s.ir2[k] : 0, gb = use ? s.c[k] * s.ir2[k + 1] : 0;
     s.fax[k] = ga * (ay * mz - az * my);
     s.fay[k] = ga * (az * mx - ax * mz);
     s.faz[k] = ga * (ax * my - ay * mx);
@@ -189,85 +191,99 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
   }
 }
 
-/// Touching pairs per chunk of the Hertz pass: the chunk's scratch (6 arrays, 12 KB) stays in
+/// List entries per chunk of the Hertz pass: the chunk's scratch (8 arrays, 16 KB) stays in
 /// L1 beside the block's.
 constexpr Index kPairChunk = 256;
 
-/// Scratch of one chunk of touching pairs (r < D), structure of arrays: the pair vector
-/// d = minImage(x_j - x_i) (overwritten by the force on j), r^2, the sign
-/// the law's fixed +x direction takes for coincident nodes (-1 when j < i), and the node i
-/// (its place in the block).
+/// Scratch of one chunk of consecutive list entries, structure of arrays: the pair vector
+/// d = minImage(x_j - x_i) and r^2 of every entry; the entries that touch (r < D), as their
+/// place in the chunk, and the force on j of each.
 struct PairScratch {
   alignas(64) Real dx[kPairChunk], dy[kPairChunk], dz[kPairChunk], r2[kPairChunk];
-  alignas(64) Real sign[kPairChunk];
-  alignas(64) std::int32_t owner[kPairChunk];
+  alignas(64) std::int32_t sel[kPairChunk];
+  alignas(64) Real fx[kPairChunk], fy[kPairChunk], fz[kPairChunk];
 };
 
 /// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of every
 /// listed (non-consecutive) pair of the full list, in list order. The full list lets each
 /// node write only its own force.
 ///
-/// Three passes per chunk: (a) node by node, the pair vectors of the listed pairs and r^2;
-/// the touching ones (r < D) are kept, compacted without a branch (whether a listed pair
-/// touches is a coin toss near the transition: a branch on it would be mispredicted often);
-/// partners are scattered over the node array, so their positions are prefetched kPrefetch
-/// entries ahead (in large networks the loads set the cost); (b) the law for the kept pairs,
-/// vectorized; (c) each node subtracts its pairs' forces, in list order (so the forces do not
-/// depend on the chunking; they agree with law::hertz to the last bits). The chunk is
-/// processed whenever it is full and at the end of the block.
+/// The block's entries are taken in chunks of consecutive entries (the owner of each from
+/// the list: no loop per node, whose few and varying trips would be mispredicted), in four
+/// passes: (a) the pair vectors and r^2 of all entries, vectorized (the partner positions
+/// are gathered); (b) the touching entries (r < D) compacted without a branch (whether a
+/// listed pair touches is a coin toss near the transition: a branch on it would be
+/// mispredicted often); (c) the law for them, vectorized; (d) each node subtracts its pairs'
+/// forces, in list order (so the forces do not depend on the chunking; they agree with
+/// law::hertz to the last bits).
 template <bool Ortho>
 void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, Index lo, Index hi, BlockScratch& s,
                  PairScratch& c) {
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
   const std::uint32_t* nb = net.neighbors().neighbors().data();
+  const std::uint32_t* own = net.neighbors().owners().data();
   const Real D = net.params().D, D2 = D * D, invD = 1 / D, coef = 1.25 * net.params().KI / D;
+  const Real* X = net.pos.data()->data();
   const Vec3* x = net.pos.data();
   Vec3* F = net.force.data();
-  const std::uint64_t kEnd = nbOff[hi];
-  Index m = 0;  // pairs kept in the chunk
-  auto flush = [&]() {
-    // (b) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
+  const Real L0 = minImage.L[0], L1 = minImage.L[1], L2 = minImage.L[2];
+  const Real iL0 = minImage.invL[0], iL1 = minImage.invL[1], iL2 = minImage.invL[2];
+  for (std::uint64_t k0 = nbOff[lo], kEnd = nbOff[hi]; k0 < kEnd; k0 += kPairChunk) {
+    const std::uint32_t* const cn = nb + k0;
+    const std::uint32_t* const co = own + k0;
+    const Index ne = static_cast<Index>(std::min<std::uint64_t>(kPairChunk, kEnd - k0));
+    // (a)
+    if constexpr (Ortho) {
+#pragma omp simd
+      for (Index e = 0; e < ne; ++e) {
+        const std::int64_t i = co[e], j = cn[e];
+        Real dx = X[3 * j] - X[3 * i], dy = X[3 * j + 1] - X[3 * i + 1], dz = X[3 * j + 2] - X[3 * i + 2];
+        dx -= L0 * std::nearbyint(dx * iL0);
+        dy -= L1 * std::nearbyint(dy * iL1);
+        dz -= L2 * std::nearbyint(dz * iL2);
+        c.dx[e] = dx;
+        c.dy[e] = dy;
+        c.dz[e] = dz;
+        c.r2[e] = dx * dx + dy * dy + dz * dz;
+      }
+    } else {
+      for (Index e = 0; e < ne; ++e) {
+        const Vec3 d = minImage(x[cn[e]] - x[co[e]]);
+        c.dx[e] = d[0];
+        c.dy[e] = d[1];
+        c.dz[e] = d[2];
+        c.r2[e] = d.squaredNorm();
+      }
+    }
+    // (b)
+    Index m = 0;
+    for (Index e = 0; e < ne; ++e) {
+      c.sel[m] = static_cast<std::int32_t>(e);
+      m += c.r2[e] < D2;
+    }
+    // (c) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
     //     pushed along +x, the direction flipping with the pair's order, or both nodes (each
     //     visiting the pair in the full list) would get the same push
 #pragma omp simd
     for (Index q = 0; q < m; ++q) {
-      const Real r = std::sqrt(c.r2[q]), delta = 1 - r * invD;  // delta >= 0: r <= D
+      const Index e = c.sel[q];
+      const Real r = std::sqrt(c.r2[e]), delta = 1 - r * invD;  // delta >= 0: r <= D
       const Real g = coef * delta * std::sqrt(delta);
       const bool apart = r > 0;
       const Real ir = apart ? 1 / r : 0;
-      c.dx[q] = apart ? g * (c.dx[q] * ir) : g * c.sign[q];
-      c.dy[q] = g * (c.dy[q] * ir);
-      c.dz[q] = g * (c.dz[q] * ir);
+      const Real sign = cn[e] < co[e] ? -1 : 1;
+      c.fx[q] = apart ? g * (c.dx[e] * ir) : g * sign;
+      c.fy[q] = g * (c.dy[e] * ir);
+      c.fz[q] = g * (c.dz[e] * ir);
     }
-    // (c) in list order
+    // (d) in list order
     for (Index q = 0; q < m; ++q) {
-      const Index a = c.owner[q];
-      s.gx[a] -= c.dx[q];
-      s.gy[a] -= c.dy[q];
-      s.gz[a] -= c.dz[q];
-    }
-    m = 0;
-  };
-  // (a)
-  for (Index i = lo; i < hi; ++i) {
-    const Vec3 xi = x[i];
-    const std::int32_t a = static_cast<std::int32_t>(i - lo);
-    for (std::uint64_t k = nbOff[i], ke = nbOff[i + 1]; k < ke; ++k) {
-      if (m == kPairChunk) flush();
-      if (k + kPrefetch < kEnd) __builtin_prefetch(&x[nb[k + kPrefetch]]);
-      const Index j = nb[k];
-      const Vec3 d = minImage(x[j] - xi);
-      const Real r2 = d.squaredNorm();
-      c.dx[m] = d[0];
-      c.dy[m] = d[1];
-      c.dz[m] = d[2];
-      c.r2[m] = r2;
-      c.sign[m] = j < i ? -1 : 1;
-      c.owner[m] = a;
-      m += r2 < D2;
+      const Index a = co[c.sel[q]] - lo;
+      s.gx[a] -= c.fx[q];
+      s.gy[a] -= c.fy[q];
+      s.gz[a] -= c.fz[q];
     }
   }
-  if (m > 0) flush();
   for (Index i = lo; i < hi; ++i) F[i] = Vec3(s.gx[i - lo], s.gy[i - lo], s.gz[i - lo]);
 }
 

@@ -48,8 +48,8 @@ inline Real stretch(const Vec3& d, Real D, Real KS, Vec3& fj) {
 /// t^21/21 < 2^-63 t is below double round-off, and it costs a division and ten fused
 /// multiply-adds instead of a libm call (a third of the force evaluation otherwise).
 /// The series alone (|t| <= 1/8), branch-free so that loops over many triples vectorize.
-inline Real atanSeries(Real t) {
-  const Real t2 = t * t;
+/// atanSeries(t) = t + t^3 P(t^2): P(t^2) alone (for phi/t without a division by t).
+inline Real atanSeriesTail(Real t2) {
   Real p = -1.0 / 19;
   p = p * t2 + 1.0 / 17;
   p = p * t2 - 1.0 / 15;
@@ -59,7 +59,12 @@ inline Real atanSeries(Real t) {
   p = p * t2 - 1.0 / 7;
   p = p * t2 + 1.0 / 5;
   p = p * t2 - 1.0 / 3;
-  return t + t * t2 * p;
+  return p;
+}
+
+inline Real atanSeries(Real t) {
+  const Real t2 = t * t;
+  return t + t * t2 * atanSeriesTail(t2);
 }
 
 inline Real deflectionAngle(Real y, Real x) {

@@ -35,6 +35,8 @@ class NeighborList {
   /// Neighbours of node i are neighbors()[offsets()[i] .. offsets()[i+1]-1].
   const std::vector<std::uint64_t>& offsets() const { return offsets_; }
   const std::vector<std::uint32_t>& neighbors() const { return neighbors_; }
+  /// owners()[k] = i for every entry k of node i's neighbours.
+  const std::vector<std::uint32_t>& owners() const { return owners_; }
   Real listCutoff() const { return cutoff_ + skin_; }
   Real skin() const { return skin_; }
   Index numBuilds() const { return numBuilds_; }
@@ -50,7 +52,7 @@ class NeighborList {
                   const std::vector<std::uint8_t>& links, Real rl, const Eigen::Vector3i& nb);
 
   std::vector<std::uint64_t> offsets_;
-  std::vector<std::uint32_t> neighbors_;
+  std::vector<std::uint32_t> neighbors_, owners_;
   // build scratch, kept to avoid reallocating it: the start of every bin of the padded grid,
   // the nodes and their wrapped positions (structure of arrays) in bin order, ghosts included
   std::vector<std::uint32_t> binStart_, binNodes_;
