@@ -39,6 +39,7 @@ add_library(fibercore STATIC
   pkg/fiber/core/NeighborList.cpp
   pkg/fiber/core/FiberNetwork.cpp
   pkg/fiber/core/ForceField.cpp
+  pkg/fiber/core/ThreadDomains.cpp
   pkg/fiber/core/NetworkGenerator.cpp
   pkg/fiber/core/Contacts.cpp
   pkg/fiber/core/Relaxation.cpp

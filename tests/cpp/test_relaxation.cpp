@@ -9,6 +9,8 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <omp.h>
+#include <string>
 
 using namespace yadefiber;
 
@@ -428,5 +430,86 @@ TEST(Relaxation, DriftBoundsSkipNeighbourChecksWithoutChangingTrajectories) {
     EXPECT_GT(a->neighbors().numBuilds() - builds0, 3) << "the lists did not go stale: nothing tested";
     EXPECT_LT(a->numNeighborChecks() - checks0, steps / 2) << "the drift bounds skipped no check";
     for (Index i = 0; i < a->numNodes(); ++i) ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
+  }
+}
+
+// With a fixed budget on several threads, quenched Verlet runs the steps between list checks
+// in one parallel region on a split of the nodes with private position copies, the threads
+// exchanging their boundary nodes after every step (ThreadDomains). Any slip there (a ghost
+// not refreshed, a boundary node read from the old step, a staleness pass that misses nodes,
+// a step counted twice) changes the trajectory: the split run must give the bits of the same
+// run on the shared arrays and of the one-thread run, with the same list builds and checks,
+// on a fast unrelaxed network whose list goes stale many times (rebuilds, and checks made by
+// the threads inside the split run).
+namespace {
+
+struct QvRun {
+  std::vector<Vec3> pos, vel;
+  Real residual;
+  Index builds, checks;
+  std::string error;
+};
+
+QvRun runQv(int threads, bool split, Index steps, Real dtFactor, bool quench, Index fireFirst = 0) {
+  const int before = omp_get_max_threads();
+  omp_set_num_threads(threads);
+  auto net = randomNetwork(160, 20, 0.3, 5, FiberParams());
+  if (fireFirst > 0) FireIntegrator().run(*net, fireFirst);
+  QuenchedVerletIntegrator q;
+  q.splitSteps = split;
+  q.dtFactor = dtFactor;
+  q.quench = quench;
+  const Index builds0 = net->neighbors().numBuilds(), checks0 = net->numNeighborChecks();
+  QvRun r;
+  r.residual = -1;
+  try {
+    r.residual = q.run(*net, steps).residual;
+  } catch (const InstabilityError& e) {
+    r.error = e.what();
+  }
+  omp_set_num_threads(before);
+  r.pos = net->pos;
+  r.vel = net->vel;
+  r.builds = net->neighbors().numBuilds() - builds0;
+  r.checks = net->numNeighborChecks() - checks0;
+  return r;
+}
+
+void expectSameRun(const QvRun& a, const QvRun& b) {
+  EXPECT_EQ(a.residual, b.residual);
+  EXPECT_EQ(a.error, b.error);
+  EXPECT_EQ(a.builds, b.builds);
+  EXPECT_EQ(a.checks, b.checks);
+  for (std::size_t i = 0; i < a.pos.size(); ++i) {
+    ASSERT_EQ(a.pos[i], b.pos[i]) << "node " << i;
+    ASSERT_EQ(a.vel[i], b.vel[i]) << "node " << i;
+  }
+}
+
+}  // namespace
+
+TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
+  const QvRun one = runQv(1, true, 600, 0.16, true);
+  ASSERT_GE(one.pos.size(), static_cast<std::size_t>(3 * kParallelMinNodes / 2));
+  EXPECT_GT(one.builds, 3) << "the list did not go stale: the rebuilds are not tested";
+  EXPECT_GT(one.checks, one.builds + 10) << "no check found the list fresh: those are not tested";
+  for (int threads : {2, 3}) {
+    SCOPED_TRACE(std::to_string(threads) + " threads");
+    expectSameRun(one, runQv(threads, false, 600, 0.16, true));
+    expectSameRun(one, runQv(threads, true, 600, 0.16, true));
+  }
+}
+
+// An instability found inside the split run (plain Verlet from a partly relaxed network with a
+// step just beyond the stability limit, dtFactor 0.25: an oscillation grows for about 160
+// steps until a node would jump) is reported at the same step, for the same node, with the
+// state left as the shared arrays leave it.
+TEST(Relaxation, SplitThreadRunsReportAnInstabilityAsTheSharedArraysDo) {
+  const QvRun one = runQv(1, true, 3000, 0.25, false, 300);
+  ASSERT_NE(one.error.find("instability at step"), std::string::npos) << "the run was stable: nothing tested";
+  ASSERT_EQ(one.error.find("at step 0:"), std::string::npos) << "unstable at once: the split run is not tested";
+  for (int threads : {2, 3}) {
+    SCOPED_TRACE(std::to_string(threads) + " threads");
+    expectSameRun(one, runQv(threads, true, 3000, 0.25, false, 300));
   }
 }

@@ -65,3 +65,20 @@ def test_different_seed_differs():
     b = yf.FiberNetwork.random(10, 5, 0.1, seed=2).pos
     assert a.tobytes() != b.tobytes()
     assert yf.FiberNetwork.random(10, 5, 0.1, seed=1).pos.tobytes() == a.tobytes()
+
+
+def test_split_steps_same_bits_as_shared_arrays(threads):
+    # fixed budget on two threads: the split run (private position copies per thread) and the
+    # shared arrays give the same trajectory; the network is large enough for the split
+    def run(split):
+        yf.setNumThreads(2)
+        net = yf.FiberNetwork.random(200, 20, 0.2, seed=7)
+        q = yf.QuenchedVerletIntegrator(tolerance=0.0)
+        q.splitSteps = split
+        r = q.run(net, 400)
+        return net.pos.copy(), net.vel.copy(), r.residual, net.numNeighborBuilds
+
+    a, b = run(True), run(False)
+    assert a[3] > 1  # the list was rebuilt during the run
+    assert a[0].tobytes() == b[0].tobytes() and a[1].tobytes() == b[1].tobytes()
+    assert a[2] == b[2] and a[3] == b[3]

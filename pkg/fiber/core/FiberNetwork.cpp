@@ -116,8 +116,7 @@ Real FiberNetwork::kineticEnergy() const {
 
 void FiberNetwork::updateNeighbors(bool forceRebuild) {
   ++checksSinceBuild_;
-  // (slack 1e-9: the bound is exact arithmetic, positions are rounded at every step)
-  if (!forceRebuild && boundKnown_ && checkedTop2_ + 2 * moved_ <= (1 - 1e-9) * nlist_.skin()) return;
+  if (!forceRebuild && listFreshWithin(checkedTop2_, moved_)) return;
   Real top2 = 0;
   if (!forceRebuild) ++numChecks_;
   const NeighborList::Staleness st =

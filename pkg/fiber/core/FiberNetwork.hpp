@@ -79,6 +79,25 @@ class FiberNetwork {
   /// off forgets the bound (the next update checks).
   void trackDisplacements(bool on);
   void addDisplacement(Real maxMove) { moved_ += maxMove; }
+  /// The sum of the reports since the last staleness check, and that check's top-two sum.
+  Real movedSinceCheck() const { return moved_; }
+  Real checkedTop2() const { return checkedTop2_; }
+  /// Whether updateNeighbors would skip its pass over the nodes, were the last check's top-two
+  /// sum `top2` and the reports since it to sum to `moved` (the bound alone: no node is read).
+  bool listFreshWithin(Real top2, Real moved) const { return boundKnown_ && top2 + 2 * moved <= freshLimit(); }
+  /// The largest top2 + 2 moved that listFreshWithin accepts (slack 1e-9: the bound is exact
+  /// arithmetic, positions are rounded at every step).
+  Real freshLimit() const { return (1 - 1e-9) * nlist_.skin(); }
+  /// For an integrator whose threads hold the positions (ThreadDomains): record the call of
+  /// updateNeighbors whose pass over the nodes they made themselves and found the list fresh,
+  /// with the top-two sum `top2` (what updateNeighbors records).
+  void recordFreshCheck(Real top2) {
+    ++checksSinceBuild_;
+    ++numChecks_;
+    checkedTop2_ = top2;
+    moved_ = 0;
+    boundKnown_ = tracking_;
+  }
   /// Staleness passes over the nodes made by updateNeighbors (those the bound skipped excluded).
   Index numNeighborChecks() const { return numChecks_; }
   const NeighborList& neighbors() const { return nlist_; }
@@ -140,6 +159,26 @@ class FiberNetwork {
   std::vector<std::pair<Index, Vec3>> external_;
   void applyConstraints();
 };
+
+/// Nodes per block of the force pass (its block boundaries do not depend on the thread count).
+constexpr Index kForceBlock = 128;
+
+/// Where the force pass of a range of blocks reads positions: node j at X[3 (j - base)] for
+/// the nodes of the blocks and the two on either side, and the partner of list entry k at
+/// X[3 partners[k - firstEntry]]. The network's own view is X = pos, base 0, partners = the
+/// list's; a thread of a domain split (ThreadDomains) reads a private copy instead.
+struct PositionView {
+  const Real* X;
+  Index base;
+  const std::uint32_t* partners;
+  std::uint64_t firstEntry;
+};
+
+/// Forces (bonded and Hertz, as computeForces, without the constraints) on the nodes of the
+/// blocks b0 .. b1-1 (blocks of kForceBlock nodes), positions read through view. For a thread
+/// that owns those blocks, inside a parallel region: no parallelism of its own, the
+/// neighbour list must be fresh. Bitwise the forces of computeForces.
+void computeForcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view);
 
 /// Displacement tracking for the lifetime of an integrator's run (also when it throws).
 class DisplacementTracking {

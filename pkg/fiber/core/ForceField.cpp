@@ -24,6 +24,10 @@
 
 #include <algorithm>
 
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
 namespace yadefiber {
 
 namespace {
@@ -49,7 +53,7 @@ struct MinImage {
 /// 25 KB) lives on the stack of the thread and stays in L1. The per-block costs (loop
 /// prologues and epilogues, scheduling) are about 500 instructions: 64 nodes per block cost
 /// 5 % more instructions per node, 256 save 2.5 % but no longer fit a 32 KB L1.
-constexpr Index kBlock = 128;
+constexpr Index kBlock = kForceBlock;
 
 /// Scratch of one block of nodes lo .. hi-1 (hi - lo <= kBlock), structure of arrays.
 /// Bond slot k holds bond j = lo - 2 + k (nodes j, j+1), k = 0 .. kBlock + 2; triple slot k
@@ -76,10 +80,11 @@ struct BlockScratch {
 };
 
 /// Bonded (stretch and bending) forces on the nodes lo .. hi-1 into s.gx, s.gy, s.gz.
-void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) {
+void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, Index hi, BlockScratch& s) {
   const FiberParams& p = net.params();
   const Index n = net.numNodes();
-  const Real* X = net.pos.data()->data();  // x_i = X[3i .. 3i+2]
+  const Real* X = view.X;  // x_j = X[3 (j - base) .. 3 (j - base) + 2]
+  const Index base = view.base;
   const std::uint8_t* links = net.links().data();
   const Real D = p.D, kS = p.KS / D, kS2 = p.KS / (D * D), KB = p.KB;
 
@@ -103,7 +108,7 @@ void bondedForces(const FiberNetwork& net, Index lo, Index hi, BlockScratch& s) 
   // operations under the default -ftrapping-math.)
 #pragma omp simd
   for (Index k = kb; k <= ke; ++k) {
-    const Index j = lo - 2 + k;
+    const Index j = lo - 2 + k - base;
     s.xs[k] = X[3 * j];
     s.ys[k] = X[3 * j + 1];
     s.zs[k] = X[3 * j + 2];
@@ -217,26 +222,27 @@ struct PairScratch {
 /// forces, in list order (so the forces do not depend on the chunking; they agree with
 /// law::hertz to the last bits).
 template <bool Ortho>
-void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, Index lo, Index hi, BlockScratch& s,
-                 PairScratch& c) {
+void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const PositionView& view, Index lo, Index hi,
+                 BlockScratch& s, PairScratch& c) {
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
   const std::uint32_t* nb = net.neighbors().neighbors().data();
   const std::uint32_t* own = net.neighbors().owners().data();
   const Real D = net.params().D, D2 = D * D, invD = 1 / D, coef = 1.25 * net.params().KI / D;
-  const Real* X = net.pos.data()->data();
-  const Vec3* x = net.pos.data();
+  const Real* X = view.X;  // node j at X[3 (j - base)], the partner of entry k at X[3 partners[k - firstEntry]]
+  const Index base = view.base;
   Vec3* F = net.force.data();
   const Real L0 = minImage.L[0], L1 = minImage.L[1], L2 = minImage.L[2];
   const Real iL0 = minImage.invL[0], iL1 = minImage.invL[1], iL2 = minImage.invL[2];
   for (std::uint64_t k0 = nbOff[lo], kEnd = nbOff[hi]; k0 < kEnd; k0 += kPairChunk) {
-    const std::uint32_t* const cn = nb + k0;
+    const std::uint32_t* const cn = nb + k0;  // global indices
     const std::uint32_t* const co = own + k0;
+    const std::uint32_t* const cp = view.partners + (k0 - view.firstEntry);  // partner's place in X
     const Index ne = static_cast<Index>(std::min<std::uint64_t>(kPairChunk, kEnd - k0));
     // (a)
     if constexpr (Ortho) {
 #pragma omp simd
       for (Index e = 0; e < ne; ++e) {
-        const std::int64_t i = co[e], j = cn[e];
+        const std::int64_t i = co[e] - base, j = cp[e];
         Real dx = X[3 * j] - X[3 * i], dy = X[3 * j + 1] - X[3 * i + 1], dz = X[3 * j + 2] - X[3 * i + 2];
         dx -= L0 * std::nearbyint(dx * iL0);
         dy -= L1 * std::nearbyint(dy * iL1);
@@ -248,7 +254,9 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, Index lo, I
       }
     } else {
       for (Index e = 0; e < ne; ++e) {
-        const Vec3 d = minImage(x[cn[e]] - x[co[e]]);
+        const Real* xi = X + 3 * (co[e] - base);
+        const Real* xj = X + 3 * static_cast<std::int64_t>(cp[e]);
+        const Vec3 d = minImage(Vec3(xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]));
         c.dx[e] = d[0];
         c.dy[e] = d[1];
         c.dz[e] = d[2];
@@ -287,26 +295,39 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, Index lo, I
   for (Index i = lo; i < hi; ++i) F[i] = Vec3(s.gx[i - lo], s.gy[i - lo], s.gz[i - lo]);
 }
 
-/// Forces on all nodes, parallel over blocks (each thread keeps one BlockScratch).
+/// Forces on the nodes of blocks b0 .. b1-1 (the calling thread's share).
+template <bool Ortho>
+void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view) {
+  const MinImage<Ortho> minImage(net.cell());
+  const Index n = net.numNodes();
+  BlockScratch s;
+  PairScratch c;
+  for (Index b = b0; b < b1; ++b) {
+    const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
+    bondedForces(net, view, lo, hi, s);
+    hertzForces(net, minImage, view, lo, hi, s, c);
+  }
+}
+
+/// Forces on all nodes, parallel over blocks: each thread takes a contiguous range of blocks,
+/// the same at every step and the same as the integrators' static passes over the nodes, so
+/// the positions it reads for the bonded terms and the forces it writes stay in its core's
+/// cache (with a dynamic schedule half of them crossed over); with the fibers in spatial
+/// order (FiberNetwork::sortFibers) about 78 % of the Hertz partners are its own too
+/// (alpha = 20, two threads).
 template <bool Ortho>
 void evaluateForces(FiberNetwork& net) {
-  const MinImage<Ortho> minImage(net.cell());
   const Index n = net.numNodes(), nBlocks = (n + kBlock - 1) / kBlock;
+  const PositionView view{net.pos.data()->data(), 0, net.neighbors().neighbors().data(), 0};
 #pragma omp parallel if (n >= kParallelMinNodes)
   {
-    BlockScratch s;
-    PairScratch c;
-    // static: a thread gets the same contiguous nodes at every step, as in the integrators'
-    // static passes, so the positions it reads for the bonded terms and the forces it writes
-    // stay in its core's cache (with a dynamic schedule half of them crossed over); with the
-    // fibers in spatial order (FiberNetwork::sortFibers) about 78 % of the Hertz partners are
-    // its own too (alpha = 20, two threads)
-#pragma omp for schedule(static)
-    for (Index b = 0; b < nBlocks; ++b) {
-      const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
-      bondedForces(net, lo, hi, s);
-      hertzForces(net, minImage, lo, hi, s, c);
-    }
+    Index b0 = 0, b1 = nBlocks;
+#ifdef _OPENMP
+    const Index t = omp_get_thread_num(), nt = omp_get_num_threads();
+    b0 = nBlocks * t / nt;
+    b1 = nBlocks * (t + 1) / nt;
+#endif
+    forcesOnBlocks<Ortho>(net, b0, b1, view);
   }
 }
 
@@ -364,6 +385,11 @@ void evaluateEnergiesAndVirial(FiberNetwork& net, std::vector<Real>& acc) {
 }
 
 }  // namespace
+
+void computeForcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view) {
+  if (net.cell().isOrthorhombic()) forcesOnBlocks<true>(net, b0, b1, view);
+  else forcesOnBlocks<false>(net, b0, b1, view);
+}
 
 void FiberNetwork::computeForces(Energies* energies, Mat3* virial, std::vector<Energies>* perFiber) {
   updateNeighbors();

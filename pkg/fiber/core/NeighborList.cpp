@@ -36,29 +36,47 @@ inline void keepTwoLargest(Real v, Real& m1, Real& m2) {
 NeighborList::Staleness NeighborList::staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell,
                                                 Real* top2) const {
   if (offsets_.empty() || pos.size() != pos0_.size() || cell.hSize() != h0_) return Staleness::Reset;
+  const Index n = static_cast<Index>(pos.size());
+  const Index nBlocks = (n + kRebuildBlock - 1) / kRebuildBlock;
+  if (static_cast<Index>(blockTop2_.size()) < 3 * nBlocks) blockTop2_.resize(3 * nBlocks);
+  const Real* X = pos.data()->data();
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
+  for (Index b = 0; b < nBlocks; ++b) {
+    Displacements d;
+    displacements(X, 0, b * kRebuildBlock, std::min(n, (b + 1) * kRebuildBlock), d);
+    blockTop2_[3 * b] = d.m1;
+    blockTop2_[3 * b + 1] = d.m2;
+    blockTop2_[3 * b + 2] = d.far ? 1 : 0;
+  }
+  Displacements all;
+  for (Index b = 0; b < nBlocks; ++b) all.add(Displacements{blockTop2_[3 * b], blockTop2_[3 * b + 1], blockTop2_[3 * b + 2] != 0});
+  return judge(all, top2);
+}
+
+void NeighborList::displacements(const Real* X, Index base, Index lo, Index hi, Displacements& d) const {
+  const Real s2 = skin_ * skin_;
+  for (Index i = lo; i < hi; ++i) {
+    const Real* x = X + 3 * (i - base);
+    const Real dx = x[0] - pos0_[i][0], dy = x[1] - pos0_[i][1], dz = x[2] - pos0_[i][2];
+    const Real d2 = dx * dx + dy * dy + dz * dz;
+    if (!(d2 <= s2)) d.far = true;  // also catches NaN positions
+    keepTwoLargest(d2, d.m1, d.m2);
+  }
+}
+
+void NeighborList::Displacements::add(const Displacements& o) {
+  keepTwoLargest(o.m1, m1, m2);
+  keepTwoLargest(o.m2, m1, m2);
+  far = far || o.far;
+}
+
+NeighborList::Staleness NeighborList::judge(const Displacements& d, Real* top2) const {
   // A pair missing from the list can come closer than the cutoff only if the two nodes moved
   // by more than the skin together since the build, so the list is stale once the two
   // largest displacements add up to more than the skin (one fast node alone may move a
   // whole skin, not only half of it).
-  const Index n = static_cast<Index>(pos.size());
-  const Index nBlocks = (n + kRebuildBlock - 1) / kRebuildBlock;
-  if (static_cast<Index>(blockTop2_.size()) < 2 * nBlocks) blockTop2_.resize(2 * nBlocks);
-  int bad = 0;
-#pragma omp parallel for schedule(static) reduction(| : bad) if (n >= kParallelMinNodes)
-  for (Index b = 0; b < nBlocks; ++b) {
-    Real m1 = 0, m2 = 0;
-    for (Index i = b * kRebuildBlock; i < std::min(n, (b + 1) * kRebuildBlock); ++i) {
-      const Real d2 = (pos[i] - pos0_[i]).squaredNorm();
-      if (!(d2 <= skin_ * skin_)) bad = 1;  // also catches NaN positions
-      keepTwoLargest(d2, m1, m2);
-    }
-    blockTop2_[2 * b] = m1;
-    blockTop2_[2 * b + 1] = m2;
-  }
-  if (bad) return Staleness::Moved;
-  Real m1 = 0, m2 = 0;
-  for (Index k = 0; k < 2 * nBlocks; ++k) keepTwoLargest(blockTop2_[k], m1, m2);
-  const Real sum = std::sqrt(m1) + std::sqrt(m2);
+  if (d.far) return Staleness::Moved;
+  const Real sum = std::sqrt(d.m1) + std::sqrt(d.m2);
   if (sum > skin_) return Staleness::Moved;
   if (top2) *top2 = sum;
   return Staleness::Fresh;

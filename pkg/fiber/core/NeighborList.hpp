@@ -31,6 +31,17 @@ class NeighborList {
   bool needsRebuild(const std::vector<Vec3>& pos, const PeriodicCell& cell) const {
     return staleness(pos, cell) != Staleness::Fresh;
   }
+  /// The staleness pass in parts (for threads that each hold some of the positions): the two
+  /// largest squared displacements since the build and whether any exceeds the skin, of the
+  /// nodes lo .. hi-1 with positions X[3 (i - base) ..]; parts combine with add() in any
+  /// order, and judge() gives staleness()'s answer for a list that is not Reset.
+  struct Displacements {
+    Real m1 = 0, m2 = 0;
+    bool far = false;
+    void add(const Displacements& o);
+  };
+  void displacements(const Real* X, Index base, Index lo, Index hi, Displacements& d) const;
+  Staleness judge(const Displacements& d, Real* top2 = nullptr) const;
 
   /// Neighbours of node i are neighbors()[offsets()[i] .. offsets()[i+1]-1].
   const std::vector<std::uint64_t>& offsets() const { return offsets_; }
@@ -59,7 +70,7 @@ class NeighborList {
   std::vector<Real> binX_, binY_, binZ_;
   std::vector<Vec3> pos0_;  // positions at the build (during buildCells: the wrapped ones)
   static constexpr Index kRebuildBlock = 512;  // nodes per block of staleness()
-  mutable std::vector<Real> blockTop2_;  // scratch of needsRebuild: two largest d^2 per block
+  mutable std::vector<Real> blockTop2_;  // scratch of staleness: two largest d^2 and far, per block
   Mat3 h0_ = Mat3::Zero();
   Real cutoff_ = 0, skin_ = 0;
   Index numBuilds_ = 0;

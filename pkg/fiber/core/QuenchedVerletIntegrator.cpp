@@ -1,9 +1,15 @@
 #include "QuenchedVerletIntegrator.hpp"
 
+#include "ThreadDomains.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 namespace yadefiber {
 
@@ -33,6 +39,56 @@ inline void kickDrift(Real* X, Real* V, const Real* F, Index b, Index e, Real ha
     X[k] += h * V[k];
   }
 }
+
+/// What the update pass of a block found: nodes whose coming drift is not ok, max |F|^2, the
+/// max squared drift of the coming step. Combined by max and integer sums: in any order, the
+/// same result.
+struct UpdateStats {
+  Index bad = 0;
+  Real maxF2 = 0, maxD2 = 0;
+  void add(const UpdateStats& o) {
+    bad += o.bad;
+    maxF2 = std::max(maxF2, o.maxF2);
+    maxD2 = std::max(maxD2, o.maxD2);
+  }
+};
+
+/// Second half kick + quench of the m nodes of a block (V, F at its first node's), with its
+/// stats; h the time step, half = h/(2 mass), jump2 the largest squared drift allowed.
+/// Branch-free, so that it vectorizes and no unpredictable quench branch stalls it.
+UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Real half, Real h, Real jump2,
+                       bool quench) {
+  Index bad = 0;
+  Real m2 = 0, d2max = 0;
+#pragma omp simd reduction(+ : bad) reduction(max : m2, d2max)
+  for (Index i = 0; i < m; ++i) {
+    const Real fx = F[3 * i], fy = F[3 * i + 1], fz = F[3 * i + 2];
+    const Real vx = V[3 * i] + half * fx, vy = V[3 * i + 1] + half * fy, vz = V[3 * i + 2] + half * fz;
+    const bool stop = quench & (fx * vx + fy * vy + fz * vz < 0);
+    const Real qx = stop ? 0 : vx, qy = stop ? 0 : vy, qz = stop ? 0 : vz;
+    V[3 * i] = qx;
+    V[3 * i + 1] = qy;
+    V[3 * i + 2] = qz;
+    // the coming drift h (v + h/(2m) F)
+    const Real dx = h * (qx + half * fx), dy = h * (qy + half * fy), dz = h * (qz + half * fz);
+    const Real d2 = dx * dx + dy * dy + dz * dz;
+    bad += d2 <= jump2 ? 0 : 1;
+    d2max = std::max(d2max, d2);
+    m2 = std::max(m2, fx * fx + fy * fy + fz * fz);
+  }
+  UpdateStats st;
+  st.bad = bad;
+  st.maxF2 = m2;
+  st.maxD2 = d2max;
+  return st;
+}
+
+/// Per thread of a split run, the stats of its nodes and its part of a staleness pass, on a
+/// cache line of its own.
+struct alignas(64) StatsSlot {
+  UpdateStats s;
+  NeighborList::Displacements d;
+};
 
 }  // namespace
 
@@ -98,7 +154,140 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   bool drifted = false;  // fused: x and v already advanced by the next step's kick and drift
   std::vector<Index> stuck;  // fused: the nodes that did not drift (instability only)
   Real lastMaxF2 = 0;        // max |F|^2 after the last step
+
+  // The update of the nodes lo .. hi-1 (a block), their positions at Xb (node lo's first):
+  // half kick + quench, and the stats; then, when `next`, the next step's half kick + drift
+  // (node by node, skipping the nodes that may not drift, in a block that has any).
+  auto updateBlock = [&](Index lo, Index hi, Real* Xb, bool next) {
+    const UpdateStats st = kickQuench(V + 3 * lo, F + 3 * lo, hi - lo, half, h, jump2, quenchOn);
+    const Index blockBad = st.bad;
+    if (!next) return st;
+    Real* Vb = V + 3 * lo;
+    const Real* Fb = F + 3 * lo;
+    if (blockBad == 0) {
+      kickDrift(Xb, Vb, Fb, 0, 3 * (hi - lo), half, h);
+      return st;
+    }
+    for (Index i = lo; i < hi; ++i) {
+      if (driftOk(i)) {
+        kickDrift(Xb, Vb, Fb, 3 * (i - lo), 3 * (i - lo) + 3, half, h);
+      } else {
+#pragma omp critical(qvStuck)
+        stuck.push_back(i);
+      }
+    }
+    return st;
+  };
+  // After a step whose update found nBad > 0: the drifts already made are undone (to
+  // round-off), then the instability is reported.
+  auto undoAndFail = [&](bool next) {
+    if (next) {
+      std::sort(stuck.begin(), stuck.end());
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
+      for (Index i = 0; i < n; ++i) {
+        if (std::binary_search(stuck.begin(), stuck.end(), i)) continue;
+        for (int c = 0; c < 3; ++c) {
+          X[3 * i + c] -= h * V[3 * i + c];
+          V[3 * i + c] -= half * F[3 * i + c];
+        }
+      }
+    }
+    failIfBad(res.steps);
+  };
+
+  // With a fixed budget on several threads, runs of steps during which the neighbour list
+  // provably stays fresh are taken inside one parallel region, each thread on its own nodes
+  // with private position copies (ThreadDomains: no position line shared between cores), one
+  // barrier per step. Not with fixed nodes or external forces (they are applied per step by
+  // computeForces). Same arithmetic, same bits.
+  int numThreads = 1;
+#ifdef _OPENMP
+  numThreads = omp_get_max_threads();
+#endif
+  const bool split = fused && numThreads > 1 && n >= kParallelMinNodes && splitSteps &&
+                     (n + kForceBlock - 1) / kForceBlock >= numThreads && net.fixedNodes().empty() &&
+                     net.externalForces().empty();
+  ThreadDomains domains;
+  std::vector<StatsSlot> slots(split ? 2 * numThreads : 0);
   while (!res.converged && res.steps < maxSteps) {
+    if (split && drifted && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
+      if (!domains.matches(net, numThreads)) domains.plan(net, numThreads);
+      const Real moved0 = net.movedSinceCheck(), checked0 = net.checkedTop2(), limit = net.freshLimit();
+      const NeighborList& list = net.neighbors();
+      const Index steps0 = res.steps;
+      Index stepsDone = steps0;
+      bool lastNext = true, started = false;
+      UpdateStats last;
+#pragma omp parallel num_threads(numThreads)
+      {
+        int t = 0, nt = 1;
+#ifdef _OPENMP
+        t = omp_get_thread_num();
+        nt = omp_get_num_threads();
+#endif
+        if (nt == numThreads) {  // (else nobody steps: the loop below goes on without the split)
+          if (t == 0) started = true;
+          domains.load(t, net);
+          const Index lo = domains.firstNode(t), hi = domains.endNode(t);
+          const PositionView view = domains.view(t);
+          Real* Xo = domains.ownPositions(t);  // node i at Xo[3 (i - lo)]
+          Real moved = moved0, checked = checked0;  // the network's bound, as updateNeighbors keeps it
+          Index steps = steps0;
+          int parity = 0;
+          for (;;) {
+            // this step's updateNeighbors: while the bound holds it only counts the call; else
+            // the threads make its staleness pass over their nodes, and a stale list ends the
+            // split run before the step (the loop below rebuilds it)
+            if (checked + 2 * moved <= limit) {
+              if (t == 0) net.updateNeighbors();
+            } else {
+              NeighborList::Displacements d;
+              list.displacements(view.X, view.base, lo, hi, d);
+              slots[t].d = d;
+#pragma omp barrier
+              NeighborList::Displacements all;
+              for (int u = 0; u < numThreads; ++u) all.add(slots[u].d);
+              Real top2 = 0;
+              if (list.judge(all, &top2) != NeighborList::Staleness::Fresh) break;
+              if (t == 0) net.recordFreshCheck(top2);
+              checked = top2;
+              moved = 0;
+            }
+            computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), view);
+            const bool next = steps + 1 < maxSteps;
+            UpdateStats mine;
+            for (Index b = lo; b < hi; b += kUpdateBlock)
+              mine.add(updateBlock(b, std::min(hi, b + kUpdateBlock), Xo + 3 * (b - lo), next));
+            if (next) domains.publish(t, parity);
+            slots[parity * numThreads + t].s = mine;
+#pragma omp barrier
+            UpdateStats all;
+            for (int u = 0; u < numThreads; ++u) all.add(slots[parity * numThreads + u].s);
+            ++steps;
+            if (next) {
+              moved += std::sqrt(all.maxD2);
+              if (t == 0) net.addDisplacement(std::sqrt(all.maxD2));
+            }
+            if (t == 0) {
+              stepsDone = steps;
+              lastNext = next;
+              last = all;
+            }
+            if (all.bad > 0 || !next || steps == maxSteps) break;
+            domains.refresh(t, parity);
+            parity ^= 1;
+          }
+          domains.store(t, net);
+        }
+      }
+      if (started && stepsDone > steps0) {  // (else the list went stale before the first step)
+        res.steps = stepsDone;
+        drifted = lastNext;
+        lastMaxF2 = last.maxF2;
+        if (last.bad > 0) undoAndFail(lastNext);
+        continue;
+      }
+    }
     if (!drifted) {
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
       for (Index b = 0; b < nBlocks; ++b)
@@ -107,67 +296,23 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     }
     net.computeForces();
     const bool next = fused && res.steps + 1 < maxSteps;
-    // Per block: half kick + quench, with the count of nodes whose coming drift is not ok and
-    // the max-norm residual (max is exact in any order: deterministic); branch-free, so that
-    // it vectorizes and no unpredictable quench branch stalls it. Then, with a fixed budget,
-    // the next step's half kick + drift of the block (node by node, skipping the nodes that
-    // may not drift, in a block that has any).
+    // per block: half kick + quench with the stats (the max-norm residual: max is exact in
+    // any order, deterministic), and with a fixed budget the next step's kick and drift
     Index nBad = 0;
     Real maxF2 = 0, maxD2 = 0;  // max |F|^2; max squared drift of the coming step
 #pragma omp parallel for schedule(static) reduction(+ : nBad) reduction(max : maxF2, maxD2) if (n >= kParallelMinNodes)
     for (Index b = 0; b < nBlocks; ++b) {
       const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
-      Index blockBad = 0;
-      Real m2 = 0, d2max = 0;
-#pragma omp simd reduction(+ : blockBad) reduction(max : m2, d2max)
-      for (Index i = lo; i < hi; ++i) {
-        const Real fx = F[3 * i], fy = F[3 * i + 1], fz = F[3 * i + 2];
-        const Real vx = V[3 * i] + half * fx, vy = V[3 * i + 1] + half * fy, vz = V[3 * i + 2] + half * fz;
-        const bool stop = quenchOn & (fx * vx + fy * vy + fz * vz < 0);
-        const Real qx = stop ? 0 : vx, qy = stop ? 0 : vy, qz = stop ? 0 : vz;
-        V[3 * i] = qx;
-        V[3 * i + 1] = qy;
-        V[3 * i + 2] = qz;
-        const Real d2 = drift2For(qx, qy, qz, fx, fy, fz);
-        blockBad += d2 <= jump2 ? 0 : 1;
-        d2max = std::max(d2max, d2);
-        m2 = std::max(m2, fx * fx + fy * fy + fz * fz);
-      }
-      nBad += blockBad;
-      maxF2 = std::max(maxF2, m2);
-      maxD2 = std::max(maxD2, d2max);
-      if (!next) continue;
-      if (blockBad == 0) {
-        kickDrift(X, V, F, 3 * lo, 3 * hi, half, h);
-        continue;
-      }
-      for (Index i = lo; i < hi; ++i) {
-        if (driftOk(i)) {
-          kickDrift(X, V, F, 3 * i, 3 * i + 3, half, h);
-        } else {
-#pragma omp critical(qvStuck)
-          stuck.push_back(i);
-        }
-      }
+      const UpdateStats st = updateBlock(lo, hi, X + 3 * lo, next);
+      nBad += st.bad;
+      maxF2 = std::max(maxF2, st.maxF2);
+      maxD2 = std::max(maxD2, st.maxD2);
     }
     drifted = next;
     if (next) net.addDisplacement(std::sqrt(maxD2));
     lastMaxF2 = maxF2;
     ++res.steps;
-    if (nBad > 0) {
-      if (next) {
-        std::sort(stuck.begin(), stuck.end());
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-        for (Index i = 0; i < n; ++i) {
-          if (std::binary_search(stuck.begin(), stuck.end(), i)) continue;
-          for (int c = 0; c < 3; ++c) {
-            X[3 * i + c] -= h * V[3 * i + c];
-            V[3 * i + c] -= half * F[3 * i + c];
-          }
-        }
-      }
-      failIfBad(res.steps);
-    }
+    if (nBad > 0) undoAndFail(next);
     if (tolerance > 0) {
       res.residual = residualAfter(maxF2);
       res.converged = res.residual <= tolerance;

@@ -18,6 +18,10 @@ class QuenchedVerletIntegrator {
   bool quench = true;
   Real tolerance = 0;    ///< stop when the residual <= tolerance; 0 = run the whole budget
   ResidualNorm residualNorm = ResidualNorm::Max;
+  /// With a fixed budget on several threads, take the steps between neighbour-list checks in
+  /// one parallel region on a split of the nodes (ThreadDomains); false: the shared arrays.
+  /// The trajectory is the same bits either way.
+  bool splitSteps = true;
 
   void validate() const;
   Real timeStep(const FiberNetwork& net) const;

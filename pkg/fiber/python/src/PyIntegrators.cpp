@@ -128,6 +128,10 @@ void exportIntegrators() {
                     "Explicit time step (time, >= 0); 0 (default) = derived from dtFactor.")
       .def_readwrite("quench", &QuenchedVerletIntegrator::quench,
                      "Zero a node's velocity when F.v < 0 (default True); False = plain velocity Verlet.")
+      .def_readwrite("splitSteps", &QuenchedVerletIntegrator::splitSteps,
+                     "With a fixed budget (tolerance 0) on several threads, run the steps between neighbour-list\n"
+                     "checks in one parallel region, each thread on its own nodes with private position copies\n"
+                     "(default True). The trajectory is the same bits either way; False is slower on 2+ threads.")
       .add_property("tolerance", &get_QuenchedVerletIntegrator_tolerance, &set_QuenchedVerletIntegrator_tolerance,
                     "Stop when residual <= tolerance (dimensionless, >= 0); 0 (default) runs the whole budget\n"
                     "as the reference's fixed 2e6 steps per increment.")

@@ -1,0 +1,76 @@
+// yade-fiber: a split of the nodes over threads with private position copies, for steps run
+// inside one parallel region.
+#pragma once
+
+#include "FiberNetwork.hpp"
+
+namespace yadefiber {
+
+/// Each of T threads owns a contiguous range of whole force blocks and keeps a private copy
+/// of the positions its force pass reads: its own nodes, the two nodes on either side (bonded
+/// terms) and its Hertz partners owned by other threads (ghosts). After its update a thread
+/// publishes the nodes other threads read to an export buffer, with streaming stores; after a
+/// barrier every thread copies its ghosts from those buffers.
+///
+/// Why: on a machine where a cache line takes hundreds of nanoseconds to pass between cores,
+/// the shared position array made each step pay twice for every line one thread wrote and the
+/// other read (its invalidation, then its transfer), scattered over the array. The exports are
+/// a few contiguous kilobytes instead, and no line of the private copies is ever shared.
+///
+/// The copies hold the same bits as the network's positions, the force pass takes the same
+/// blocks and the same list order: forces and trajectories are those of the shared arrays.
+class ThreadDomains {
+ public:
+  /// Plan for numThreads threads from the network's current neighbour list.
+  void plan(const FiberNetwork& net, int numThreads);
+  /// Whether the plan was made for this list build and thread count.
+  bool matches(const FiberNetwork& net, int numThreads) const {
+    return numThreads == numThreads_ && net.neighbors().numBuilds() == build_ && net.numNodes() == n_ &&
+           !net.neighbors().empty();
+  }
+  int numThreads() const { return numThreads_; }
+
+  /// For thread t: its blocks [b0, b1) and nodes [lo, hi).
+  Index firstBlock(int t) const { return d_[t].b0; }
+  Index endBlock(int t) const { return d_[t].b1; }
+  Index firstNode(int t) const { return d_[t].lo; }
+  Index endNode(int t) const { return d_[t].hi; }
+  /// Thread t's view of its private copy; its own node i is at copy(t) + 3 (i - base(t)).
+  PositionView view(int t) const;
+  Real* ownPositions(int t) { return d_[t].P.data() + 3 * (d_[t].lo - d_[t].base); }
+
+  /// Thread t: fill its copy from the network's positions (all of it: own nodes and ghosts).
+  void load(int t, const FiberNetwork& net);
+  /// Thread t: write its own nodes back to the network's positions.
+  void store(int t, FiberNetwork& net) const;
+  /// Thread t: publish its exported nodes to buffer `parity` (0 or 1).
+  void publish(int t, int parity);
+  /// Thread t, after a barrier that follows every thread's publish(parity): refresh its ghosts.
+  void refresh(int t, int parity);
+
+  /// Bytes held (for memory accounting).
+  std::size_t bytes() const;
+
+ private:
+  struct Ghost {
+    std::uint32_t slot;    // place in the private copy (node index units)
+    std::uint32_t source;  // place in the exports of the owning thread, over both parities
+    int owner;
+  };
+  struct Domain {
+    Index b0 = 0, b1 = 0, lo = 0, hi = 0, base = 0;
+    std::uint64_t first = 0;               // the list entry where the entries of node lo start
+    std::vector<Real> P;                   // private positions, 3 per slot
+    std::vector<std::uint32_t> partners;   // the entries' partner slots, entries of lo .. hi-1
+    std::vector<Ghost> ghosts;
+    std::vector<std::uint32_t> exported;   // own nodes other threads read, ascending
+    std::vector<Real> exportStore;         // 2 parities x 4 doubles per exported node, padded to align
+    Real* exports = nullptr;               // 64-byte aligned start in exportStore
+  };
+  std::vector<Domain> d_;
+  std::vector<std::int32_t> exportSlot_;  // per node: its place in its owner's exports, or -1
+  int numThreads_ = 0;
+  Index build_ = -1, n_ = 0;
+};
+
+}  // namespace yadefiber
