@@ -201,11 +201,11 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
 constexpr Index kPairChunk = 256;
 
 /// Scratch of one chunk of consecutive list entries, structure of arrays: the pair vector
-/// d = minImage(x_j - x_i) and r^2 of every entry; the entries that touch (r < D), as their
+/// d = minImage(x_j - x_i), r^2 and the owner i (its place in the block) of every entry; the entries that touch (r < D), as their
 /// place in the chunk, and the force on j of each.
 struct PairScratch {
   alignas(64) Real dx[kPairChunk], dy[kPairChunk], dz[kPairChunk], r2[kPairChunk];
-  alignas(64) std::int32_t sel[kPairChunk];
+  alignas(64) std::int32_t owner[kPairChunk], sel[kPairChunk];
   alignas(64) Real fx[kPairChunk], fy[kPairChunk], fz[kPairChunk];
 };
 
@@ -226,23 +226,27 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
                  BlockScratch& s, PairScratch& c) {
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
   const std::uint32_t* nb = net.neighbors().neighbors().data();
-  const std::uint32_t* own = net.neighbors().owners().data();
+  const std::uint8_t* own = net.neighbors().owners().data();  // owner i = lo + (own - lo) mod 256
   const Real D = net.params().D, D2 = D * D, invD = 1 / D, coef = 1.25 * net.params().KI / D;
   const Real* X = view.X;  // node j at X[3 (j - base)], the partner of entry k at X[3 partners[k - firstEntry]]
   const Index base = view.base;
   Vec3* F = net.force.data();
+  const std::uint8_t lo8 = static_cast<std::uint8_t>(lo);
+  static_assert(kBlock <= 256, "owners are found from their low 8 bits");
   const Real L0 = minImage.L[0], L1 = minImage.L[1], L2 = minImage.L[2];
   const Real iL0 = minImage.invL[0], iL1 = minImage.invL[1], iL2 = minImage.invL[2];
   for (std::uint64_t k0 = nbOff[lo], kEnd = nbOff[hi]; k0 < kEnd; k0 += kPairChunk) {
     const std::uint32_t* const cn = nb + k0;  // global indices
-    const std::uint32_t* const co = own + k0;
+    const std::uint8_t* const co = own + k0;
     const std::uint32_t* const cp = view.partners + (k0 - view.firstEntry);  // partner's place in X
     const Index ne = static_cast<Index>(std::min<std::uint64_t>(kPairChunk, kEnd - k0));
     // (a)
+#pragma omp simd
+    for (Index e = 0; e < ne; ++e) c.owner[e] = static_cast<std::uint8_t>(co[e] - lo8);
     if constexpr (Ortho) {
 #pragma omp simd
       for (Index e = 0; e < ne; ++e) {
-        const std::int64_t i = co[e] - base, j = cp[e];
+        const std::int64_t i = lo - base + c.owner[e], j = cp[e];
         Real dx = X[3 * j] - X[3 * i], dy = X[3 * j + 1] - X[3 * i + 1], dz = X[3 * j + 2] - X[3 * i + 2];
         dx -= L0 * std::nearbyint(dx * iL0);
         dy -= L1 * std::nearbyint(dy * iL1);
@@ -254,7 +258,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       }
     } else {
       for (Index e = 0; e < ne; ++e) {
-        const Real* xi = X + 3 * (co[e] - base);
+        const Real* xi = X + 3 * (lo - base + c.owner[e]);
         const Real* xj = X + 3 * static_cast<std::int64_t>(cp[e]);
         const Vec3 d = minImage(Vec3(xj[0] - xi[0], xj[1] - xi[1], xj[2] - xi[2]));
         c.dx[e] = d[0];
@@ -279,14 +283,14 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       const Real g = coef * delta * std::sqrt(delta);
       const bool apart = r > 0;
       const Real ir = apart ? 1 / r : 0;
-      const Real sign = cn[e] < co[e] ? -1 : 1;
+      const Real sign = cn[e] < lo + c.owner[e] ? -1 : 1;
       c.fx[q] = apart ? g * (c.dx[e] * ir) : g * sign;
       c.fy[q] = g * (c.dy[e] * ir);
       c.fz[q] = g * (c.dz[e] * ir);
     }
     // (d) in list order
     for (Index q = 0; q < m; ++q) {
-      const Index a = co[c.sel[q]] - lo;
+      const Index a = c.owner[c.sel[q]];
       s.gx[a] -= c.fx[q];
       s.gy[a] -= c.fy[q];
       s.gz[a] -= c.fz[q];

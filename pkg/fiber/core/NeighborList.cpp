@@ -17,7 +17,7 @@ namespace yadefiber {
 
 std::size_t NeighborList::bytes() const {
   return offsets_.capacity() * sizeof(std::uint64_t) +
-         (neighbors_.capacity() + owners_.capacity() + binStart_.capacity() + binNodes_.capacity()) * sizeof(std::uint32_t) +
+         (neighbors_.capacity() + binStart_.capacity() + binNodes_.capacity()) * sizeof(std::uint32_t) + owners_.capacity() +
          (binX_.capacity() + binY_.capacity() + binZ_.capacity()) * sizeof(Real) + pos0_.capacity() * sizeof(Vec3);
 }
 
@@ -109,7 +109,7 @@ void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
   owners_.resize(neighbors_.size());
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i)
-    std::fill(owners_.begin() + offsets_[i], owners_.begin() + offsets_[i + 1], static_cast<std::uint32_t>(i));
+    std::fill(owners_.begin() + offsets_[i], owners_.begin() + offsets_[i + 1], static_cast<std::uint8_t>(i));
   pos0_ = pos;
   h0_ = cell.hSize();
   ++numBuilds_;

@@ -46,8 +46,10 @@ class NeighborList {
   /// Neighbours of node i are neighbors()[offsets()[i] .. offsets()[i+1]-1].
   const std::vector<std::uint64_t>& offsets() const { return offsets_; }
   const std::vector<std::uint32_t>& neighbors() const { return neighbors_; }
-  /// owners()[k] = i for every entry k of node i's neighbours.
-  const std::vector<std::uint32_t>& owners() const { return owners_; }
+  /// The low 8 bits of the owner i of every entry k (offsets()[i] <= k < offsets()[i+1]): a
+  /// loop over the entries of at most 256 nodes lo, lo+1, ... finds the owner of entry k as
+  /// lo + (owners()[k] - lo) mod 256, at one byte per entry.
+  const std::vector<std::uint8_t>& owners() const { return owners_; }
   Real listCutoff() const { return cutoff_ + skin_; }
   Real skin() const { return skin_; }
   Index numBuilds() const { return numBuilds_; }
@@ -63,7 +65,8 @@ class NeighborList {
                   const std::vector<std::uint8_t>& links, Real rl, const Eigen::Vector3i& nb);
 
   std::vector<std::uint64_t> offsets_;
-  std::vector<std::uint32_t> neighbors_, owners_;
+  std::vector<std::uint32_t> neighbors_;
+  std::vector<std::uint8_t> owners_;
   // build scratch, kept to avoid reallocating it: the start of every bin of the padded grid,
   // the nodes and their wrapped positions (structure of arrays) in bin order, ghosts included
   std::vector<std::uint32_t> binStart_, binNodes_;
