@@ -2,6 +2,10 @@
 
 #include <algorithm>
 
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -12,11 +16,27 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads) {
   const Index n = net.numNodes(), T = numThreads, nBlocks = (n + kForceBlock - 1) / kForceBlock;
   const std::uint64_t* off = net.neighbors().offsets().data();
   const std::uint32_t* nb = net.neighbors().neighbors().data();
+  // Ranges of whole blocks of about equal cost: a node costs about as much as three list
+  // entries (bonded terms and update against the Hertz pass, from the one-thread times at
+  // alpha = 20, rho_c/2 and 2 rho_c). (Weights 1 and 3 and the node count alone gave the same
+  // two-thread times within the noise of this machine.)
+  auto cost = [&](Index b) {  // of blocks 0 .. b-1, in units of a third of a node
+    const Index hi = std::min(n, b * kForceBlock);
+    return static_cast<double>(3 * hi) + static_cast<double>(off[hi]);
+  };
   d_.assign(T, Domain());
+  const double total = cost(nBlocks);
+  Index b = 0;
   for (Index t = 0; t < T; ++t) {
     Domain& d = d_[t];
-    d.b0 = nBlocks * t / T;
-    d.b1 = nBlocks * (t + 1) / T;
+    d.b0 = b;
+    // at least one block each, and one left for every later thread
+    const Index latest = nBlocks - (T - 1 - t);
+    const double target = total * static_cast<double>(t + 1) / static_cast<double>(T);
+    ++b;
+    while (b < latest && cost(b) < target) ++b;
+    if (t == T - 1) b = nBlocks;
+    d.b1 = b;
     d.lo = std::min(n, d.b0 * kForceBlock);
     d.hi = std::min(n, d.b1 * kForceBlock);
     d.base = d.lo - 2;
@@ -26,60 +46,74 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads) {
     while (j >= d_[t].hi) ++t;
     return t;
   };
-  // the ghosts of every thread, and which nodes every thread must export
-  exportSlot_.assign(n, -1);
-  std::vector<std::int32_t> slotOf(n, -1);
-  std::vector<Index> ghostNodes;
-  for (Index t = 0; t < T; ++t) {
-    Domain& d = d_[t];
-    if (d.lo == d.hi) continue;
-    const Index halo = d.hi + 2 - d.base;  // slots of the own nodes and the two on either side
-    ghostNodes.clear();
-    Index extra = 0;  // ghosts beyond the two nodes on either side
-    auto need = [&](Index j) {
-      if (slotOf[j] >= 0) return;
-      const bool near = j >= d.base && j < d.hi + 2;
-      slotOf[j] = static_cast<std::int32_t>(near ? j - d.base : halo + extra++);
-      ghostNodes.push_back(j);
-    };
-    for (Index j = std::max<Index>(0, d.base); j < d.lo; ++j) need(j);
-    for (Index j = d.hi; j < std::min(n, d.hi + 2); ++j) need(j);
-    d.partners.resize(off[d.hi] - off[d.lo]);
-    for (std::uint64_t k = off[d.lo]; k < off[d.hi]; ++k) {
-      const Index j = nb[k];
-      if (j >= d.lo && j < d.hi) {
-        d.partners[k - off[d.lo]] = static_cast<std::uint32_t>(j - d.base);
-      } else {
-        need(j);
-        d.partners[k - off[d.lo]] = static_cast<std::uint32_t>(slotOf[j]);
+  exportSlot_.resize(n);
+  if (static_cast<Index>(slotScratch_.size()) < T) slotScratch_.resize(T);
+  // In parallel, one thread per domain (the phases are separated by barriers): (1) the partner
+  // slots and the ghost nodes of each domain; (2) each owner lists, in ascending order, the
+  // nodes of its range that other domains read (its exports); (3) each domain finds its
+  // ghosts in their owners' exports.
+#pragma omp parallel num_threads(numThreads)
+  {
+    int t = 0, nt = 1;
+#ifdef _OPENMP
+    t = omp_get_thread_num();
+    nt = omp_get_num_threads();
+#endif
+    for (int u = t; u < T; u += nt) {
+      Domain& d = d_[u];
+      std::vector<std::int32_t>& slotOf = slotScratch_[u];
+      if (static_cast<Index>(slotOf.size()) != n) slotOf.assign(n, -1);
+      d.ghosts.clear();
+      d.partners.resize(off[d.hi] - off[d.lo]);
+      d.first = off[d.lo];
+      if (d.lo == d.hi) continue;
+      const Index halo = d.hi + 2 - d.base;  // slots of the own nodes and the two on either side
+      Index extra = 0;                       // ghosts beyond those
+      auto need = [&](Index j) {
+        if (slotOf[j] >= 0) return;
+        const bool near = j >= d.base && j < d.hi + 2;
+        slotOf[j] = static_cast<std::int32_t>(near ? j - d.base : halo + extra++);
+        d.ghosts.push_back(Ghost{static_cast<std::uint32_t>(slotOf[j]), static_cast<std::uint32_t>(j), ownerOf(j)});
+      };
+      for (Index j = std::max<Index>(0, d.base); j < d.lo; ++j) need(j);
+      for (Index j = d.hi; j < std::min(n, d.hi + 2); ++j) need(j);
+      for (std::uint64_t k = off[d.lo]; k < off[d.hi]; ++k) {
+        const Index j = nb[k];
+        if (j >= d.lo && j < d.hi) {
+          d.partners[k - off[d.lo]] = static_cast<std::uint32_t>(j - d.base);
+        } else {
+          need(j);
+          d.partners[k - off[d.lo]] = static_cast<std::uint32_t>(slotOf[j]);
+        }
       }
+      for (const Ghost& g : d.ghosts) slotOf[g.source] = -1;  // (source holds the node for now)
+      d.P.assign(3 * (halo + extra), 0);
+      // by owner and node: the exports are ascending in the node, so their buffers are read in order
+      std::sort(d.ghosts.begin(), d.ghosts.end(), [](const Ghost& a, const Ghost& b) {
+        return a.owner != b.owner ? a.owner < b.owner : a.source < b.source;
+      });
     }
-    d.first = off[d.lo];
-    d.P.assign(3 * (halo + extra), 0);
-    d.ghosts.clear();
-    for (Index j : ghostNodes) {
-      d.ghosts.push_back(Ghost{static_cast<std::uint32_t>(slotOf[j]), static_cast<std::uint32_t>(j), ownerOf(j)});
-      exportSlot_[j] = 0;  // exported (its place below)
-      slotOf[j] = -1;
+#pragma omp barrier
+    for (int u = t; u < T; u += nt) {
+      Domain& d = d_[u];
+      for (Index i = d.lo; i < d.hi; ++i) exportSlot_[i] = -1;
+      for (int v = 0; v < T; ++v)
+        if (v != u)
+          for (const Ghost& g : d_[v].ghosts)
+            if (g.owner == u) exportSlot_[g.source] = 0;
+      d.exported.clear();
+      for (Index i = d.lo; i < d.hi; ++i)
+        if (exportSlot_[i] >= 0) {
+          exportSlot_[i] = static_cast<std::int32_t>(d.exported.size());
+          d.exported.push_back(static_cast<std::uint32_t>(i));
+        }
+      d.exportStore.assign(8 * d.exported.size() + 8, 0);
+      const auto at = reinterpret_cast<std::uintptr_t>(d.exportStore.data());
+      d.exports = d.exportStore.data() + ((64 - at % 64) % 64) / sizeof(Real);
     }
-  }
-  for (Index t = 0; t < T; ++t) d_[t].exported.clear();
-  for (Index j = 0; j < n; ++j)
-    if (exportSlot_[j] >= 0) {
-      Domain& o = d_[ownerOf(j)];
-      exportSlot_[j] = static_cast<std::int32_t>(o.exported.size());
-      o.exported.push_back(static_cast<std::uint32_t>(j));
-    }
-  for (Index t = 0; t < T; ++t) {
-    Domain& d = d_[t];
-    // ghosts by owner and place in its exports: the buffers are read in order
-    for (Ghost& g : d.ghosts) g.source = static_cast<std::uint32_t>(exportSlot_[g.source]);
-    std::sort(d.ghosts.begin(), d.ghosts.end(), [](const Ghost& a, const Ghost& b) {
-      return a.owner != b.owner ? a.owner < b.owner : a.source < b.source;
-    });
-    d.exportStore.assign(8 * d.exported.size() + 8, 0);
-    const auto at = reinterpret_cast<std::uintptr_t>(d.exportStore.data());
-    d.exports = d.exportStore.data() + ((64 - at % 64) % 64) / sizeof(Real);
+#pragma omp barrier
+    for (int u = t; u < T; u += nt)
+      for (Ghost& g : d_[u].ghosts) g.source = static_cast<std::uint32_t>(exportSlot_[g.source]);
   }
   numThreads_ = numThreads;
   build_ = net.neighbors().numBuilds();
@@ -144,6 +178,7 @@ void ThreadDomains::refresh(int t, int parity) {
 
 std::size_t ThreadDomains::bytes() const {
   std::size_t b = exportSlot_.capacity() * sizeof(std::int32_t);
+  for (const auto& v : slotScratch_) b += v.capacity() * sizeof(std::int32_t);
   for (const Domain& d : d_)
     b += d.P.capacity() * sizeof(Real) + d.partners.capacity() * sizeof(std::uint32_t) +
          d.ghosts.capacity() * sizeof(Ghost) + d.exported.capacity() * sizeof(std::uint32_t) +

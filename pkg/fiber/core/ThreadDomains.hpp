@@ -6,7 +6,7 @@
 
 namespace yadefiber {
 
-/// Each of T threads owns a contiguous range of whole force blocks and keeps a private copy
+/// Each of T threads owns a contiguous range of whole force blocks (of about equal cost) and keeps a private copy
 /// of the positions its force pass reads: its own nodes, the two nodes on either side (bonded
 /// terms) and its Hertz partners owned by other threads (ghosts). After its update a thread
 /// publishes the nodes other threads read to an export buffer, with streaming stores; after a
@@ -69,6 +69,7 @@ class ThreadDomains {
   };
   std::vector<Domain> d_;
   std::vector<std::int32_t> exportSlot_;  // per node: its place in its owner's exports, or -1
+  std::vector<std::vector<std::int32_t>> slotScratch_;  // per domain, per node: its slot, or -1 (plan)
   int numThreads_ = 0;
   Index build_ = -1, n_ = 0;
 };
