@@ -164,14 +164,15 @@ class FiberNetwork {
 constexpr Index kForceBlock = 128;
 
 /// Where the force pass of a range of blocks reads positions: node j at X[3 (j - base)] for
-/// the nodes of the blocks and the two on either side, and the partner of list entry k at
-/// X[3 partners[k - firstEntry]]. The network's own view is X = pos, base 0, partners = the
-/// list's; a thread of a domain split (ThreadDomains) reads a private copy instead.
+/// the nodes of the blocks and the two on either side, and the partner of list entry k
+/// (firstEntry <= k < endEntry) at X[3 partners[k - firstEntry]]. The network's own view is
+/// X = pos, base 0, partners = the list's; a thread of a domain split (ThreadDomains) reads a
+/// private copy instead.
 struct PositionView {
   const Real* X;
   Index base;
   const std::uint32_t* partners;
-  std::uint64_t firstEntry;
+  std::uint64_t firstEntry, endEntry;
 };
 
 /// Forces (bonded and Hertz, as computeForces, without the constraints) on the nodes of the

@@ -240,6 +240,13 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
     const std::uint8_t* const co = own + k0;
     const std::uint32_t* const cp = view.partners + (k0 - view.firstEntry);  // partner's place in X
     const Index ne = static_cast<Index>(std::min<std::uint64_t>(kPairChunk, kEnd - k0));
+    // partners are scattered over the node array (in large networks their loads set the
+    // cost): the next chunk's (maybe the next block's) are prefetched while this one is computed
+    {
+      const std::uint64_t n1 = std::min<std::uint64_t>(view.endEntry, k0 + 2 * kPairChunk);
+      for (std::uint64_t k = k0 + kPairChunk; k < n1; ++k)
+        __builtin_prefetch(X + 3 * static_cast<std::int64_t>(view.partners[k - view.firstEntry]));
+    }
     // (a)
 #pragma omp simd
     for (Index e = 0; e < ne; ++e) c.owner[e] = static_cast<std::uint8_t>(co[e] - lo8);
@@ -322,7 +329,8 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
 template <bool Ortho>
 void evaluateForces(FiberNetwork& net) {
   const Index n = net.numNodes(), nBlocks = (n + kBlock - 1) / kBlock;
-  const PositionView view{net.pos.data()->data(), 0, net.neighbors().neighbors().data(), 0};
+  const PositionView view{net.pos.data()->data(), 0, net.neighbors().neighbors().data(), 0,
+                          net.neighbors().neighbors().size()};
 #pragma omp parallel if (n >= kParallelMinNodes)
   {
     Index b0 = 0, b1 = nBlocks;

@@ -122,7 +122,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads) {
 
 PositionView ThreadDomains::view(int t) const {
   const Domain& d = d_[t];
-  return PositionView{d.P.data(), d.base, d.partners.data(), d.first};
+  return PositionView{d.P.data(), d.base, d.partners.data(), d.first, d.first + d.partners.size()};
 }
 
 void ThreadDomains::load(int t, const FiberNetwork& net) {
