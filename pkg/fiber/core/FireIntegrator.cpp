@@ -1,9 +1,15 @@
 #include "FireIntegrator.hpp"
 
+#include "ThreadDomains.hpp"
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
+
+#ifdef _OPENMP
+#include <omp.h>
+#endif
 
 namespace yadefiber {
 
@@ -95,8 +101,8 @@ NodeSums nodeSums(const Real* V, const Real* F, Real c, Index lo, Index hi) {
 /// NaN and infinity).
 inline bool driftOk(Real dx, Real dy, Real dz, Real jump2) { return dx * dx + dy * dy + dz * dz <= jump2; }
 
-/// The FIRE 2.0 update of the doubles [b, e) of the flat arrays, semi-implicit Euler with
-/// mixing:
+/// The FIRE 2.0 update of the m doubles of a block (X, V, F at its first), semi-implicit
+/// Euler with mixing:
 ///   v <- v + c F                       velocity update, c = dt/m
 ///   v <- (1 - alpha) v + mixF F        mixing, mixF = alpha |v| / |F| with the global norms
 ///   x <- x + hx v                      drift, hx <= dt (dmax cap)
@@ -106,11 +112,11 @@ inline bool driftOk(Real dx, Real dy, Real dz, Real jump2) { return dx * dx + dy
 /// |d|^2 <= 3 (0.28 D)^2 < (D/2)^2. A component beyond `guard` (= D > D/2 >= any component of
 /// an allowed drift) or not finite is not added, so that the caller can undo the drifts
 /// exactly as they were added if some node must not move.
-Index kickMixDrift(Real* X, Real* V, const Real* F, Index b, Index e, Real c, Real keep, Real mixF, Real hx,
-                   Real safe, Real guard) {
+Index kickMixDrift(Real* X, Real* V, const Real* F, Index m, Real c, Real keep, Real mixF, Real hx, Real safe,
+                   Real guard) {
   Index beyondSafe = 0;
 #pragma omp simd reduction(+ : beyondSafe)
-  for (Index k = b; k < e; ++k) {
+  for (Index k = 0; k < m; ++k) {
     const Real f = F[k];
     const Real v = keep * (V[k] + c * f) + mixF * f;
     const Real d = hx * v;
@@ -120,6 +126,26 @@ Index kickMixDrift(Real* X, Real* V, const Real* F, Index b, Index e, Real c, Re
   }
   return beyondSafe;
 }
+
+/// Undo kickMixDrift on the m doubles of a block as its drifts were added (and the back-off
+/// x -= back vBack, when vBack is given), and zero the velocities.
+void undoDrift(Real* X, Real* V, const Real* vBack, Index m, Real hx, Real back, Real guard) {
+#pragma omp simd
+  for (Index k = 0; k < m; ++k) {
+    const Real d = hx * V[k];
+    X[k] -= std::abs(d) <= guard ? d : 0;
+    if (vBack) X[k] += back * vBack[k];
+    V[k] = 0;
+  }
+}
+
+/// Per thread of a split run: its first bad node (or -1) with that node's drift, and its part of
+/// a staleness pass, on a cache line of its own.
+struct alignas(64) FireSlot {
+  Index bad = -1;
+  Vec3 dBad = Vec3::Zero();
+  NeighborList::Displacements d;
+};
 
 }  // namespace
 
@@ -174,6 +200,19 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
     res.converged = res.residual <= tolerance;
   };
 
+  // A node must not take its drift dBad (step `step`, time step hNow): the error naming it.
+  auto reportBadDrift = [&](Index step, Index bad, const Vec3& dBad, Real hNow) {
+    if (dBad.allFinite())
+      throwInstability(net, step, bad, "would move " + formatReal(dBad.norm() / D) + " D in one time step (limit 0.5 D)", hNow);
+    // overflowing global norms poison every velocity: name the node with the largest force
+    if (!(std::isfinite(sums.F2) && std::isfinite(sums.W2))) {
+      Real fmax = -1;
+      for (Index i = 0; i < n; ++i)
+        if (net.force[i].lpNorm<Eigen::Infinity>() > fmax) fmax = net.force[(bad = i)].lpNorm<Eigen::Infinity>();
+    }
+    throwInstability(net, step, bad, "has a non-finite velocity", hNow);
+  };
+
   net.requireFiniteState();
   // only this run moves the nodes: each step reports its drift bound hx * vmax (a back-off,
   // unbounded here, makes the next update check), so that the neighbour list's staleness
@@ -190,7 +229,205 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   std::vector<Real> vBack;
   Real back = 0;  // the back-off moved x by -back * vBack
   std::vector<Index> beyondSafe(nBlocks);
+
+  // On several threads, runs of steps are taken inside one parallel region on a split of the
+  // nodes with private position copies (ThreadDomains, as quenched Verlet: no position line
+  // shared between cores), two barriers per step (after the drift, after the node sums) and
+  // one more for a back-off or a list check. Every thread makes the same scalar decisions from
+  // the same sums; thread 0 keeps the run's state. A stale list, an instability or a
+  // non-finite force ends the split run; the loop below carries on from where it stopped.
+  // Not with fixed nodes or external forces (applied by computeForces). Same bits.
+  int numThreads = 1;
+#ifdef _OPENMP
+  numThreads = omp_get_max_threads();
+#endif
+  const Index granule = kBlock / kForceBlock;  // domains of whole node-sum blocks
+  const bool split = splitSteps && numThreads > 1 && parallel && nBlocks >= numThreads &&
+                     net.fixedNodes().empty() && net.externalForces().empty();
+  ThreadDomains domains;
+  std::vector<FireSlot> slots(split ? numThreads : 0);
+  // block sums of a back-off (its own array: the step's sums may still be read when the next
+  // step backs off)
+  std::vector<NodeSums> restBlocks(split ? nBlocks : 0);
+  bool pendingForces = false;  // a split run stopped after a drift, before its force evaluation
+  Index failBad = -1;          // and the node an instability named, with its drift
+  Vec3 failDrift = Vec3::Zero();
+  bool failForces = false;     // or a non-finite sum after a force evaluation
   while (!res.converged && res.steps < maxSteps) {
+    if (pendingForces) {
+      pendingForces = false;
+      net.computeForces();
+      ++res.steps;
+      ++state_.steps;
+      afterForces(res.steps, h, downhillDt(h, nPos));
+      continue;
+    }
+    if (split && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
+      if (!domains.matches(net, numThreads, granule)) domains.plan(net, numThreads, granule);
+      if (vBack.empty()) vBack.resize(3 * n);
+      const State s0 = state_;
+      const NodeSums sums0 = sums;
+      const Index steps0 = res.steps;
+      const Real moved0 = net.movedSinceCheck(), checked0 = net.checkedTop2(), limit = net.freshLimit();
+      const NeighborList& list = net.neighbors();
+      bool started = false;
+#pragma omp parallel num_threads(numThreads)
+      {
+        int t = 0, nt = 1;
+#ifdef _OPENMP
+        t = omp_get_thread_num();
+        nt = omp_get_num_threads();
+#endif
+        if (nt == numThreads) {
+          if (t == 0) started = true;
+          domains.load(t, net);
+          const Index lo = domains.firstNode(t), hi = domains.endNode(t);
+          const Index b0 = lo / kBlock, b1 = (hi + kBlock - 1) / kBlock;  // its node-sum blocks
+          const PositionView view = domains.view(t);
+          Real* Xo = domains.ownPositions(t);  // node i at Xo[3 (i - lo)]
+          auto blockLen = [&](Index b) { return 3 * (std::min(n, (b + 1) * kBlock) - b * kBlock); };
+          Real hL = s0.dt, alphaL = s0.alpha, lastDrift = s0.lastDrift;
+          Index nPosL = s0.nPos, stepsL = s0.steps, done = steps0;
+          NodeSums sumsL = sums0;
+          Real moved = moved0, checked = checked0;
+          for (;;) {
+            const Index stepNow = done;
+            bool backedOff = false;
+            Real back = 0;
+            if (sumsL.P > 0) {
+              hL = downhillDt(hL, nPosL);
+              if (++nPosL > nDelay) alphaL *= fAlpha;
+            } else {
+              nPosL = 0;
+              if (!(initialDelay && stepsL < nDelay)) {
+                if (hL * fDec >= dtMin) hL *= fDec;
+                alphaL = alphaStart;
+              }
+              backedOff = true;
+              back = 0.5 * lastDrift;
+              for (Index b = b0; b < b1; ++b) {
+                Real* xb = Xo + 3 * (b * kBlock - lo);
+#pragma omp simd
+                for (Index k = 0; k < blockLen(b); ++k) {
+                  const Index g = 3 * b * kBlock + k;
+                  vBack[g] = V[g];
+                  xb[k] -= back * V[g];
+                  V[g] = 0;
+                }
+                restBlocks[b] = nodeSums(V, F, hL * invM, b * kBlock, std::min(n, (b + 1) * kBlock));
+              }
+#pragma omp barrier
+              NodeSums rest;
+              for (const NodeSums& u : restBlocks) rest += u;
+              sumsL.W2 = rest.W2;
+              sumsL.maxW2 = rest.maxW2;
+            }
+            const Real Fn = std::sqrt(sumsL.F2), vn = std::sqrt(sumsL.W2);
+            const Real mixF = (Fn > 0) ? alphaL * vn / Fn : 0;
+            const Real vmax = std::sqrt(sumsL.maxW2) * (1 - alphaL) + alphaL * vn;
+            Real hx = hL;
+            if (vmax * hx > stepCap) hx = stepCap / vmax;
+            lastDrift = hx;
+            const Real c = hL * invM, keep = 1 - alphaL, safe = 0.28 * D, guard = D;
+            FireSlot& mine = slots[t];
+            mine.bad = -1;
+            for (Index b = b0; b < b1; ++b) {
+              const Index i0 = b * kBlock, i1 = std::min(n, (b + 1) * kBlock);
+              const Index beyond = kickMixDrift(Xo + 3 * (i0 - lo), V + 3 * i0, F + 3 * i0, 3 * (i1 - i0), c, keep, mixF,
+                                                hx, safe, guard);
+              for (Index i = i0; beyond > 0 && i < i1 && mine.bad < 0; ++i)
+                if (!driftOk(hx * V[3 * i], hx * V[3 * i + 1], hx * V[3 * i + 2], jump2)) {
+                  mine.bad = i;
+                  mine.dBad = hx * net.vel[i];
+                }
+            }
+            domains.publish(t, 0);
+#pragma omp barrier
+            Index bad = -1;
+            Vec3 dBad = Vec3::Zero();
+            for (int u = 0; u < numThreads && bad < 0; ++u)
+              if (slots[u].bad >= 0) {
+                bad = slots[u].bad;
+                dBad = slots[u].dBad;
+              }
+            if (t == 0) {  // the state after this step's decisions
+              state_.dt = hL;
+              state_.alpha = alphaL;
+              state_.nPos = nPosL;
+              state_.lastDrift = lastDrift;
+              sums = sumsL;
+            }
+            if (bad >= 0) {
+              for (Index b = b0; b < b1; ++b)
+                undoDrift(Xo + 3 * (b * kBlock - lo), V + 3 * b * kBlock,
+                          backedOff ? vBack.data() + 3 * b * kBlock : nullptr, blockLen(b), hx, back, guard);
+              if (t == 0) {
+                failBad = bad;
+                failDrift = dBad;
+                res.steps = stepNow;
+              }
+              break;
+            }
+            const Real report = backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax;
+            moved += report;
+            if (t == 0) net.addDisplacement(report);
+            domains.refresh(t, 0);
+            // the force evaluation's updateNeighbors (see quenched Verlet)
+            if (checked + 2 * moved <= limit) {
+              if (t == 0) net.updateNeighbors();
+            } else {
+              NeighborList::Displacements d;
+              list.displacements(view.X, view.base, lo, hi, d);
+              mine.d = d;
+#pragma omp barrier
+              NeighborList::Displacements all;
+              for (int u = 0; u < numThreads; ++u) all.add(slots[u].d);
+              Real top2 = 0;
+              if (list.judge(all, &top2) != NeighborList::Staleness::Fresh) {
+                if (t == 0) {
+                  pendingForces = true;
+                  res.steps = done;
+                  state_.steps = stepsL;
+                }
+                break;
+              }
+              if (t == 0) net.recordFreshCheck(top2);
+              checked = top2;
+              moved = 0;
+            }
+            computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), view);
+            ++done;
+            ++stepsL;
+            const Real cNext = downhillDt(hL, nPosL) * invM;
+            for (Index b = b0; b < b1; ++b) blocks[b] = nodeSums(V, F, cNext, b * kBlock, std::min(n, (b + 1) * kBlock));
+#pragma omp barrier
+            sumsL = NodeSums();
+            for (const NodeSums& u : blocks) sumsL += u;
+            const bool finite = sumsL.F2 <= std::numeric_limits<Real>::max();
+            const Real residual = residualNorm == ResidualNorm::Max ? std::sqrt(sumsL.maxF2) * scale
+                                                                    : std::sqrt(sumsL.F2 / n) * scale;
+            if (t == 0) {
+              res.steps = done;
+              state_.steps = stepsL;
+              sums = sumsL;
+              res.residual = residual;
+              res.converged = residual <= tolerance;
+              failForces = !finite;
+            }
+            if (!finite || residual <= tolerance || done == maxSteps) break;
+          }
+          domains.store(t, net);
+        }
+      }
+      if (started) {
+        if (failBad >= 0) reportBadDrift(res.steps, failBad, failDrift, h);
+        if (failForces) {
+          failForces = false;
+          afterForces(res.steps, h, downhillDt(h, nPos));  // throws for a non-finite force
+        }
+        continue;
+      }
+    }
     const Index step = res.steps;
     bool backedOff = false;
     if (sums.P > 0) {
@@ -239,8 +476,8 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
     const Real c = h * invM, keep = 1 - alpha, safe = 0.28 * D, guard = D;
 #pragma omp parallel for schedule(static) if (parallel)
     for (Index b = 0; b < nBlocks; ++b)
-      beyondSafe[b] = kickMixDrift(X, V, F, 3 * b * kBlock, 3 * std::min(n, (b + 1) * kBlock), c, keep, mixF, hx,
-                                   safe, guard);
+      beyondSafe[b] = kickMixDrift(X + 3 * b * kBlock, V + 3 * b * kBlock, F + 3 * b * kBlock,
+                                   3 * (std::min(n, (b + 1) * kBlock) - b * kBlock), c, keep, mixF, hx, safe, guard);
     Index bad = -1;
     for (Index b = 0; b < nBlocks && bad < 0; ++b) {
       if (beyondSafe[b] == 0) continue;
@@ -252,24 +489,10 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       // last good positions remain (to round-off)
       const Vec3 dBad = hx * net.vel[bad];
 #pragma omp parallel for schedule(static) if (parallel)
-      for (Index b = 0; b < nBlocks; ++b) {
-#pragma omp simd
-        for (Index k = 3 * b * kBlock; k < 3 * std::min(n, (b + 1) * kBlock); ++k) {
-          const Real d = hx * V[k];
-          X[k] -= std::abs(d) <= guard ? d : 0;
-          if (backedOff) X[k] += back * vBack[k];
-          V[k] = 0;
-        }
-      }
-      if (dBad.allFinite())
-        throwInstability(net, step, bad, "would move " + formatReal(dBad.norm() / D) + " D in one time step (limit 0.5 D)", h);
-      // overflowing global norms poison every velocity: name the node with the largest force
-      if (!(std::isfinite(sums.F2) && std::isfinite(sums.W2))) {
-        Real fmax = -1;
-        for (Index i = 0; i < n; ++i)
-          if (net.force[i].lpNorm<Eigen::Infinity>() > fmax) fmax = net.force[(bad = i)].lpNorm<Eigen::Infinity>();
-      }
-      throwInstability(net, step, bad, "has a non-finite velocity", h);
+      for (Index b = 0; b < nBlocks; ++b)
+        undoDrift(X + 3 * b * kBlock, V + 3 * b * kBlock, backedOff ? vBack.data() + 3 * b * kBlock : nullptr,
+                  3 * (std::min(n, (b + 1) * kBlock) - b * kBlock), hx, back, guard);
+      reportBadDrift(step, bad, dBad, h);
     }
     net.addDisplacement(backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax);
     net.computeForces();

@@ -24,6 +24,9 @@ class FireIntegrator {
   Real dmax = 0.1;       ///< largest displacement of a node in one step, in units of D
   Real tolerance = 1e-4; ///< stop when the residual <= tolerance
   ResidualNorm residualNorm = ResidualNorm::Max;
+  /// On several threads, take runs of steps in one parallel region on a split of the nodes
+  /// (ThreadDomains); false: the shared arrays. The minimisation is the same bits either way.
+  bool splitSteps = true;
 
   void validate() const;
   Real initialTimeStep(const FiberNetwork& net) const;

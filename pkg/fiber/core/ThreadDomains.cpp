@@ -12,8 +12,9 @@
 
 namespace yadefiber {
 
-void ThreadDomains::plan(const FiberNetwork& net, int numThreads) {
+void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule) {
   const Index n = net.numNodes(), T = numThreads, nBlocks = (n + kForceBlock - 1) / kForceBlock;
+  const Index g = granule, nGroups = (nBlocks + g - 1) / g;
   const std::uint64_t* off = net.neighbors().offsets().data();
   const std::uint32_t* nb = net.neighbors().neighbors().data();
   // Ranges of whole blocks of about equal cost: a node costs about as much as three list
@@ -26,17 +27,17 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads) {
   };
   d_.assign(T, Domain());
   const double total = cost(nBlocks);
-  Index b = 0;
+  Index q = 0;  // in groups of `granule` blocks
   for (Index t = 0; t < T; ++t) {
     Domain& d = d_[t];
-    d.b0 = b;
-    // at least one block each, and one left for every later thread
-    const Index latest = nBlocks - (T - 1 - t);
+    d.b0 = std::min(nBlocks, q * g);
+    // at least one group each, and one left for every later thread
+    const Index latest = nGroups - (T - 1 - t);
     const double target = total * static_cast<double>(t + 1) / static_cast<double>(T);
-    ++b;
-    while (b < latest && cost(b) < target) ++b;
-    if (t == T - 1) b = nBlocks;
-    d.b1 = b;
+    ++q;
+    while (q < latest && cost(std::min(nBlocks, q * g)) < target) ++q;
+    if (t == T - 1) q = nGroups;
+    d.b1 = std::min(nBlocks, q * g);
     d.lo = std::min(n, d.b0 * kForceBlock);
     d.hi = std::min(n, d.b1 * kForceBlock);
     d.base = d.lo - 2;
@@ -116,6 +117,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads) {
       for (Ghost& g : d_[u].ghosts) g.source = static_cast<std::uint32_t>(exportSlot_[g.source]);
   }
   numThreads_ = numThreads;
+  granule_ = granule;
   build_ = net.neighbors().numBuilds();
   n_ = n;
 }

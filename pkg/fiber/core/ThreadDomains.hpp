@@ -21,12 +21,14 @@ namespace yadefiber {
 /// blocks and the same list order: forces and trajectories are those of the shared arrays.
 class ThreadDomains {
  public:
-  /// Plan for numThreads threads from the network's current neighbour list.
-  void plan(const FiberNetwork& net, int numThreads);
-  /// Whether the plan was made for this list build and thread count.
-  bool matches(const FiberNetwork& net, int numThreads) const {
-    return numThreads == numThreads_ && net.neighbors().numBuilds() == build_ && net.numNodes() == n_ &&
-           !net.neighbors().empty();
+  /// Plan for numThreads threads from the network's current neighbour list; every domain
+  /// boundary is a multiple of `granule` blocks (for passes over larger blocks), and there must
+  /// be at least numThreads such groups.
+  void plan(const FiberNetwork& net, int numThreads, Index granule = 1);
+  /// Whether the plan was made for this list build, thread count and granule.
+  bool matches(const FiberNetwork& net, int numThreads, Index granule = 1) const {
+    return numThreads == numThreads_ && granule == granule_ && net.neighbors().numBuilds() == build_ &&
+           net.numNodes() == n_ && !net.neighbors().empty();
   }
   int numThreads() const { return numThreads_; }
 
@@ -71,6 +73,7 @@ class ThreadDomains {
   std::vector<std::int32_t> exportSlot_;  // per node: its place in its owner's exports, or -1
   std::vector<std::vector<std::int32_t>> slotScratch_;  // per domain, per node: its slot, or -1 (plan)
   int numThreads_ = 0;
+  Index granule_ = 1;
   Index build_ = -1, n_ = 0;
 };
 

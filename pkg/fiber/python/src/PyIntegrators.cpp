@@ -168,6 +168,10 @@ void exportIntegrators() {
       .def_readwrite("initialDelay", &FireIntegrator::initialDelay, "No dt reduction in the first nDelay steps (default True).")
       .add_property("dmax", &get_FireIntegrator_dmax, &set_FireIntegrator_dmax,
                     "Largest node displacement per step, in units of D (> 0; default 0.1).")
+      .def_readwrite("splitSteps", &FireIntegrator::splitSteps,
+                     "On several threads, run the steps between neighbour-list rebuilds in one parallel region,\n"
+                     "each thread on its own nodes with private position copies (default True). The minimisation\n"
+                     "is the same bits either way; False is slower on 2+ threads.")
       .add_property("tolerance", &get_FireIntegrator_tolerance, &set_FireIntegrator_tolerance,
                     "Stop when residual (max |F_i| D/K_B) <= tolerance (> 0; default 1e-4).")
       .add_property("residualNorm", +[](const FireIntegrator& o) { return normName(o.residualNorm); },
