@@ -19,7 +19,8 @@ FiberNetwork.random(seed=1), relaxed briefly with FIRE (realistic overlaps), it 
   prints {"ns_per_body_step": ...}; else "YADE: not available".
 
 Then the linear-scaling rows: ns per node-step at ~1e4 and ~1e6 nodes (1e6 only without --quick),
-unrelaxed and in a compression increment, with the neighbour-list builds and the list skin.
+unrelaxed and in a compression increment, with the neighbour-list builds and the list skin; the
+small network's 100 steps (about a millisecond) are timed 21 times and the median taken.
 This is a script that prints numbers, not a test. The machine is shared: the load average is
 printed with the results, read the numbers with it.
 """
@@ -195,7 +196,7 @@ def main(argv=None):
     prep = 50 if args.quick else 200
     sizes = [(500, 100)] + ([] if args.quick else [(50000, 100)])
     print("linear scaling (alpha=20, rho=rho_c/2; unrelaxed: FIRE %d steps first; increment: FIRE to 1e-4, "
-          "then rho x 1.03):" % prep)
+          "then rho x 1.03; below 1e5 nodes the median of 21 timings):" % prep)
     print("      N | state     | ours ns/node-step 1t   2t | list builds 1t 2t | list skin/D | steps | B/node")
     for nf, nsteps in sizes:
         net, _ = buildNetwork(nf, 20, 0.5 * 4.6 / 20, prep)
@@ -206,8 +207,13 @@ def main(argv=None):
                 net.scaleCell(1.03 ** (-1.0 / 3.0), mode="fibers")
                 net.vel[:] = 0.0
             stats = {1: {}, 2: {}}
-            rec = {"N": len(net.pos), "state": state, "steps": nsteps,
-                   "ours_ns": {t: timeOurs(net, nsteps, t, stats[t]) for t in (1, 2)},
+            # 100 steps of 1e4 nodes take about a millisecond, too short to time once on a shared
+            # machine: the small network is timed `repeats` times (each on a fresh copy of the
+            # same state) and the median taken; the large one (seconds) once
+            repeats = 21 if len(net.pos) < 100000 else 1
+            rec = {"N": len(net.pos), "state": state, "steps": nsteps, "repeats": repeats,
+                   "ours_ns": {t: float(np.median([timeOurs(net, nsteps, t, stats[t]) for _ in range(repeats)]))
+                               for t in (1, 2)},
                    "rebuilds": {t: stats[t]["rebuilds"] for t in (1, 2)}, "listSkin": stats[1]["listSkin"],
                    "memoryBytes_per_node": net.memoryBytes() / len(net.pos)}
             if state == "increment":
