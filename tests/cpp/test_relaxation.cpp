@@ -443,27 +443,32 @@ TEST(Relaxation, DriftBoundsSkipNeighbourChecksWithoutChangingTrajectories) {
 // the threads inside the split run).
 namespace {
 
-struct QvRun {
+/// What a split and a shared run must agree on: positions, velocities, the residual and steps
+/// of every run() call, the instability reported, the list builds and checks.
+struct SplitRun {
   std::vector<Vec3> pos, vel;
-  Real residual;
-  Index builds, checks;
+  std::vector<Real> residuals;
+  std::vector<Index> steps;
+  Index builds = 0, checks = 0;
   std::string error;
 };
 
-QvRun runQv(int threads, bool split, Index steps, Real dtFactor, bool quench, Index fireFirst = 0) {
+/// `calls` run() calls of `integrator` on threads threads, on randomNetwork(160, 20, 0.3, seed)
+/// after fireFirst default FIRE steps.
+template <class Integrator>
+SplitRun splitRun(int threads, Integrator integrator, Index steps, int calls, unsigned seed, Index fireFirst = 0) {
   const int before = omp_get_max_threads();
   omp_set_num_threads(threads);
-  auto net = randomNetwork(160, 20, 0.3, 5, FiberParams());
+  auto net = randomNetwork(160, 20, 0.3, seed, FiberParams());
   if (fireFirst > 0) FireIntegrator().run(*net, fireFirst);
-  QuenchedVerletIntegrator q;
-  q.splitSteps = split;
-  q.dtFactor = dtFactor;
-  q.quench = quench;
   const Index builds0 = net->neighbors().numBuilds(), checks0 = net->numNeighborChecks();
-  QvRun r;
-  r.residual = -1;
+  SplitRun r;
   try {
-    r.residual = q.run(*net, steps).residual;
+    for (int call = 0; call < calls; ++call) {  // (FIRE's state carries over between calls)
+      const RelaxResult res = integrator.run(*net, steps);
+      r.residuals.push_back(res.residual);
+      r.steps.push_back(res.steps);
+    }
   } catch (const InstabilityError& e) {
     r.error = e.what();
   }
@@ -475,8 +480,9 @@ QvRun runQv(int threads, bool split, Index steps, Real dtFactor, bool quench, In
   return r;
 }
 
-void expectSameRun(const QvRun& a, const QvRun& b) {
-  EXPECT_EQ(a.residual, b.residual);
+void expectSameRun(const SplitRun& a, const SplitRun& b) {
+  EXPECT_EQ(a.residuals, b.residuals);
+  EXPECT_EQ(a.steps, b.steps);
   EXPECT_EQ(a.error, b.error);
   EXPECT_EQ(a.builds, b.builds);
   EXPECT_EQ(a.checks, b.checks);
@@ -486,10 +492,28 @@ void expectSameRun(const QvRun& a, const QvRun& b) {
   }
 }
 
+SplitRun runQv(int threads, bool split, Index steps, Real dtFactor, bool quench, Index fireFirst = 0) {
+  QuenchedVerletIntegrator q;
+  q.splitSteps = split;
+  q.dtFactor = dtFactor;
+  q.quench = quench;
+  return splitRun(threads, q, steps, 1, 5, fireFirst);
+}
+
+SplitRun runFire(int threads, bool split, Real dmax, Real tolerance, Index steps, Real dtFactor = 0.16,
+                 Index fireFirst = 0) {
+  FireIntegrator f;
+  f.splitSteps = split;
+  f.dmax = dmax;
+  f.tolerance = tolerance;
+  f.dtFactor = dtFactor;
+  return splitRun(threads, f, steps, 2, 9, fireFirst);
+}
+
 }  // namespace
 
 TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
-  const QvRun one = runQv(1, true, 600, 0.16, true);
+  const SplitRun one = runQv(1, true, 600, 0.16, true);
   ASSERT_GE(one.pos.size(), static_cast<std::size_t>(3 * kParallelMinNodes / 2));
   EXPECT_GT(one.builds, 3) << "the list did not go stale: the rebuilds are not tested";
   EXPECT_GT(one.checks, one.builds + 10) << "no check found the list fresh: those are not tested";
@@ -505,7 +529,7 @@ TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
 // steps until a node would jump) is reported at the same step, for the same node, with the
 // state left as the shared arrays leave it.
 TEST(Relaxation, SplitThreadRunsReportAnInstabilityAsTheSharedArraysDo) {
-  const QvRun one = runQv(1, true, 3000, 0.25, false, 300);
+  const SplitRun one = runQv(1, true, 3000, 0.25, false, 300);
   ASSERT_NE(one.error.find("instability at step"), std::string::npos) << "the run was stable: nothing tested";
   ASSERT_EQ(one.error.find("at step 0:"), std::string::npos) << "unstable at once: the split run is not tested";
   for (int threads : {2, 3}) {
@@ -518,62 +542,8 @@ TEST(Relaxation, SplitThreadRunsReportAnInstabilityAsTheSharedArraysDo) {
 // instabilities and convergence handled inside or by the loop around them): the same bits as
 // the shared arrays and as one thread, builds, checks, steps and the FIRE state included, on an
 // unrelaxed network (many back-offs and rebuilds) run to convergence in two calls.
-namespace {
-
-struct FireRun {
-  std::vector<Vec3> pos, vel;
-  std::vector<Real> residuals;
-  std::vector<Index> steps;
-  Index builds, checks;
-  std::string error;
-};
-
-FireRun runFire(int threads, bool split, Real dmax, Real tolerance, Index steps, Real dtFactor = 0.16,
-                Index fireFirst = 0) {
-  const int before = omp_get_max_threads();
-  omp_set_num_threads(threads);
-  auto net = randomNetwork(160, 20, 0.3, 9, FiberParams());
-  if (fireFirst > 0) FireIntegrator().run(*net, fireFirst);
-  FireIntegrator f;
-  f.dtFactor = dtFactor;
-  f.splitSteps = split;
-  f.dmax = dmax;
-  f.tolerance = tolerance;
-  const Index builds0 = net->neighbors().numBuilds(), checks0 = net->numNeighborChecks();
-  FireRun r;
-  try {
-    for (int call = 0; call < 2; ++call) {  // the FIRE state carries over between calls
-      const RelaxResult res = f.run(*net, steps);
-      r.residuals.push_back(res.residual);
-      r.steps.push_back(res.steps);
-    }
-  } catch (const InstabilityError& e) {
-    r.error = e.what();
-  }
-  omp_set_num_threads(before);
-  r.pos = net->pos;
-  r.vel = net->vel;
-  r.builds = net->neighbors().numBuilds() - builds0;
-  r.checks = net->numNeighborChecks() - checks0;
-  return r;
-}
-
-void expectSameFire(const FireRun& a, const FireRun& b) {
-  EXPECT_EQ(a.residuals, b.residuals);
-  EXPECT_EQ(a.steps, b.steps);
-  EXPECT_EQ(a.error, b.error);
-  EXPECT_EQ(a.builds, b.builds);
-  EXPECT_EQ(a.checks, b.checks);
-  for (std::size_t i = 0; i < a.pos.size(); ++i) {
-    ASSERT_EQ(a.pos[i], b.pos[i]) << "node " << i;
-    ASSERT_EQ(a.vel[i], b.vel[i]) << "node " << i;
-  }
-}
-
-}  // namespace
-
 TEST(Relaxation, SplitThreadFireGivesTheMinimisationOfTheSharedArraysBitwise) {
-  const FireRun one = runFire(1, true, 0.1, 1e-3, 1500);
+  const SplitRun one = runFire(1, true, 0.1, 1e-3, 1500);
   ASSERT_EQ(one.steps.size(), 2u);
   EXPECT_LT(one.residuals[1], 1e-3) << "not converged in the second call: convergence inside a split run untested";
   EXPECT_GT(one.steps[0] + one.steps[1], 200);
@@ -581,8 +551,8 @@ TEST(Relaxation, SplitThreadFireGivesTheMinimisationOfTheSharedArraysBitwise) {
   EXPECT_GT(one.checks, one.builds + 10) << "no check found the list fresh: those are not tested";
   for (int threads : {2, 3}) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
-    expectSameFire(one, runFire(threads, false, 0.1, 1e-3, 1500));
-    expectSameFire(one, runFire(threads, true, 0.1, 1e-3, 1500));
+    expectSameRun(one, runFire(threads, false, 0.1, 1e-3, 1500));
+    expectSameRun(one, runFire(threads, true, 0.1, 1e-3, 1500));
   }
 }
 
@@ -590,12 +560,12 @@ TEST(Relaxation, SplitThreadFireGivesTheMinimisationOfTheSharedArraysBitwise) {
 // a few steps into the run (after 300 default FIRE steps): reported at the same step for the
 // same node, the positions restored as the shared arrays restore them.
 TEST(Relaxation, SplitThreadFireReportsAnInstabilityAsTheSharedArraysDo) {
-  const FireRun one = runFire(1, true, 1.0, 1e-6, 3000, 0.5, 300);
+  const SplitRun one = runFire(1, true, 1.0, 1e-6, 3000, 0.5, 300);
   ASSERT_NE(one.error.find("instability at step"), std::string::npos) << "no instability: nothing tested";
   ASSERT_EQ(one.error.find("at step 0:"), std::string::npos) << "unstable at once: the split run is not tested";
   for (int threads : {2, 3}) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
-    expectSameFire(one, runFire(threads, false, 1.0, 1e-6, 3000, 0.5, 300));
-    expectSameFire(one, runFire(threads, true, 1.0, 1e-6, 3000, 0.5, 300));
+    expectSameRun(one, runFire(threads, false, 1.0, 1e-6, 3000, 0.5, 300));
+    expectSameRun(one, runFire(threads, true, 1.0, 1e-6, 3000, 0.5, 300));
   }
 }

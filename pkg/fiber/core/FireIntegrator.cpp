@@ -273,11 +273,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       bool started = false;
 #pragma omp parallel num_threads(numThreads)
       {
-        int t = 0, nt = 1;
-#ifdef _OPENMP
-        t = omp_get_thread_num();
-        nt = omp_get_num_threads();
-#endif
+        const auto [t, nt] = teamPlace();
         if (nt == numThreads) {
           if (t == 0) started = true;
           domains.load(t, net);

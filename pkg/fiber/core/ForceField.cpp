@@ -24,10 +24,6 @@
 
 #include <algorithm>
 
-#ifdef _OPENMP
-#include <omp.h>
-#endif
-
 namespace yadefiber {
 
 namespace {
@@ -333,13 +329,8 @@ void evaluateForces(FiberNetwork& net) {
                           net.neighbors().neighbors().size()};
 #pragma omp parallel if (n >= kParallelMinNodes)
   {
-    Index b0 = 0, b1 = nBlocks;
-#ifdef _OPENMP
-    const Index t = omp_get_thread_num(), nt = omp_get_num_threads();
-    b0 = nBlocks * t / nt;
-    b1 = nBlocks * (t + 1) / nt;
-#endif
-    forcesOnBlocks<Ortho>(net, b0, b1, view);
+    const auto [t, nt] = teamPlace();
+    forcesOnBlocks<Ortho>(net, nBlocks * t / nt, nBlocks * (t + 1) / nt, view);
   }
 }
 

@@ -220,11 +220,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       UpdateStats last;
 #pragma omp parallel num_threads(numThreads)
       {
-        int t = 0, nt = 1;
-#ifdef _OPENMP
-        t = omp_get_thread_num();
-        nt = omp_get_num_threads();
-#endif
+        const auto [t, nt] = teamPlace();
         if (nt == numThreads) {  // (else nobody steps: the loop below goes on without the split)
           if (t == 0) started = true;
           domains.load(t, net);

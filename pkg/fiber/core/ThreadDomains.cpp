@@ -2,10 +2,6 @@
 
 #include <algorithm>
 
-#ifdef _OPENMP
-#include <omp.h>
-#endif
-
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -55,11 +51,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule)
   // ghosts in their owners' exports.
 #pragma omp parallel num_threads(numThreads)
   {
-    int t = 0, nt = 1;
-#ifdef _OPENMP
-    t = omp_get_thread_num();
-    nt = omp_get_num_threads();
-#endif
+    const auto [t, nt] = teamPlace();
     for (int u = t; u < T; u += nt) {
       Domain& d = d_[u];
       std::vector<std::int32_t>& slotOf = slotScratch_[u];

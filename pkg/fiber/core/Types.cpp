@@ -3,7 +3,19 @@
 #include <cmath>
 #include <sstream>
 
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
 namespace yadefiber {
+
+TeamPlace teamPlace() {
+#ifdef _OPENMP
+  return TeamPlace{omp_get_thread_num(), omp_get_num_threads()};
+#else
+  return TeamPlace{0, 1};
+#endif
+}
 
 std::string formatReal(Real v) {
   // shortest of 15 or 17 significant digits that reads back as v (1.9, not 1.8999999999999999)

@@ -20,6 +20,13 @@ using Index = std::int64_t;
 /// depend on it (see ForceField.cpp).
 constexpr Index kParallelMinNodes = 2048;
 
+/// The calling thread's number in its OpenMP team and the team's size (0 and 1 outside a
+/// parallel region or without OpenMP).
+struct TeamPlace {
+  int thread, size;
+};
+TeamPlace teamPlace();
+
 /// Thrown when a relaxation or dynamics run becomes numerically unstable
 /// (non-finite force or position, or a node jumping more than D/2 in one step).
 /// Translated to yadefiber.InstabilityError in Python.
