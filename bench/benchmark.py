@@ -13,7 +13,8 @@ FiberNetwork.random(seed=1), relaxed briefly with FIRE (realistic overlaps), it 
   bond/angle harmonic, fix nve = plain velocity Verlet with our dt): ns per atom-step from its
   "Loop time" (excludes its setup), serial `lmp` and `mpirun -np 2 lmp`, and its reported
   per-rank memory (summed over ranks) per atom;
-- ratios LAMMPS/ours (> 1: ours faster) at equal core counts;
+- ratios LAMMPS/ours (> 1: ours faster) at equal core counts, of the medians of --repeats (3)
+  timings of ours and LAMMPS taken in turn (the machine's speed drifts within minutes);
 - YADE: validation/yade_native.py (another engineer's native-YADE model), if present, called as
   `yade -jN -n -x validation/yade_native.py --input net.npz --time-steps K` for N = 1, 2, which
   prints {"ns_per_body_step": ...}; else "YADE: not available".
@@ -133,6 +134,8 @@ def main(argv=None):
     ap.add_argument("--no-lammps", action="store_true", help="skip LAMMPS")
     ap.add_argument("--no-yade", action="store_true", help="skip native YADE")
     ap.add_argument("--table-points", type=int, default=200001, help="LAMMPS Hertz table size")
+    ap.add_argument("--repeats", type=int, default=3,
+                    help="timings of ours and LAMMPS per network, interleaved; medians compared (default 3)")
     args = ap.parse_args(argv)
     alphas = [int(a) for a in args.alphas.split(",")]
     nFibers = 40 if args.quick else 400
@@ -143,10 +146,11 @@ def main(argv=None):
     haveMpi = shutil.which("mpirun") is not None
     haveYade = os.path.exists(YADE_NATIVE) and shutil.which("yade") is not None and not args.no_yade
     tmp = tempfile.mkdtemp(prefix="fiberbench")
-    out = {"quick": args.quick, "steps": steps, "nFibers": nFibers, "loadavg_start": os.getloadavg(),
+    out = {"quick": args.quick, "steps": steps, "nFibers": nFibers, "repeats": args.repeats, "loadavg_start": os.getloadavg(),
            "version": yadefiber.__version__, "rows": [], "scaling": []}
-    print("yade-fiber %s benchmark: N_F=%d, %d timed steps, FIRE %d steps first; load average %.2f %.2f %.2f"
-          % ((yadefiber.__version__, nFibers, steps, fireSteps) + os.getloadavg()))
+    print("yade-fiber %s benchmark: N_F=%d, %d timed steps, FIRE %d steps first, medians of %d interleaved timings "
+          "of ours and LAMMPS; load average %.2f %.2f %.2f"
+          % ((yadefiber.__version__, nFibers, steps, fireSteps, args.repeats) + os.getloadavg()))
     if not haveYade:
         print("YADE: not available (%s)" % ("--no-yade" if args.no_yade else "no " + YADE_NATIVE))
     head = ("alpha rho/rc     N | ours ns/node-step 1t   2t | B/node net  RSS | LAMMPS ns/atom-step 1p   2p "
@@ -160,14 +164,24 @@ def main(argv=None):
             n = len(net.pos)
             row = {"alpha": alpha, "rho_over_rhoc": factor, "rho": rho, "N": n, "fireResidual": residual,
                    "contactsPerNode": None}
-            row["ours_ns"] = {t: timeOurs(net, steps, t) for t in (1, 2)}
-            row["memoryBytes_per_node"] = net.memoryBytes() / n
-            row["rssGrowth_per_node"] = (rssBytes() - rss0) / n
-            row["lammps_ns"], row["lammps_mem_per_atom"] = {}, {}
-            if haveLammps:
-                for p in ((1, 2) if haveMpi else (1,)):
-                    d = os.path.join(tmp, "lmp_a%d_r%g_p%d" % (alpha, factor, p))
-                    row["lammps_ns"][p], row["lammps_mem_per_atom"][p] = runLammps(net, d, steps, p, args.table_points)
+            # ours and LAMMPS interleaved, `repeats` times: the medians are compared (this machine's
+            # speed drifts by tens of percent within minutes)
+            ours, lmp = {1: [], 2: []}, {}
+            row["lammps_mem_per_atom"] = {}
+            for rep in range(args.repeats):
+                for t in (1, 2):
+                    ours[t].append(timeOurs(net, steps, t))
+                if rep == 0:
+                    row["memoryBytes_per_node"] = net.memoryBytes() / n
+                    row["rssGrowth_per_node"] = (rssBytes() - rss0) / n
+                if haveLammps:
+                    for p in ((1, 2) if haveMpi else (1,)):
+                        d = os.path.join(tmp, "lmp_a%d_r%g_p%d" % (alpha, factor, p))
+                        ns, row["lammps_mem_per_atom"][p] = runLammps(net, d, steps, p, args.table_points)
+                        lmp.setdefault(p, []).append(ns)
+            row["ours_ns"] = {t: float(np.median(v)) for t, v in ours.items()}
+            row["lammps_ns"] = {p: float(np.median(v)) for p, v in lmp.items()}
+            row["samples"] = {"ours": ours, "lammps": lmp}
             row["yade_ns"] = {}
             if haveYade:
                 for j in (1, 2):
