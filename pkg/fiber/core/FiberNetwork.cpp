@@ -115,18 +115,21 @@ Real FiberNetwork::kineticEnergy() const {
 }
 
 void FiberNetwork::updateNeighbors(bool forceRebuild) {
-  ++checksSinceBuild_;
-  if (!forceRebuild && listFreshWithin(checkedTop2_, moved_)) return;
-  Real top2 = 0;
-  if (!forceRebuild) ++numChecks_;
-  const NeighborList::Staleness st =
-      forceRebuild ? NeighborList::Staleness::Reset : nlist_.staleness(pos, cell_, &top2);
-  if (st == NeighborList::Staleness::Fresh) {
-    checkedTop2_ = top2;
-    moved_ = 0;
-    boundKnown_ = tracking_;
-    return;
+  NeighborList::Staleness st = NeighborList::Staleness::Reset;
+  if (!forceRebuild) {
+    if (listFreshWithin(checkedTop2_, moved_)) {
+      ++checksSinceBuild_;
+      return;
+    }
+    Real top2 = 0;
+    st = nlist_.staleness(pos, cell_, &top2);
+    if (st == NeighborList::Staleness::Fresh) {
+      recordFreshCheck(top2);
+      return;
+    }
+    ++numChecks_;
   }
+  ++checksSinceBuild_;
   requireFiniteState();
   // adaptive skin: widen the list when fast nodes made it stale within a few evaluations,
   // narrow it back towards the set skin when it lasted long (forces do not depend on the

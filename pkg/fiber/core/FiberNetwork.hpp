@@ -88,9 +88,9 @@ class FiberNetwork {
   /// The largest top2 + 2 moved that listFreshWithin accepts (slack 1e-9: the bound is exact
   /// arithmetic, positions are rounded at every step).
   Real freshLimit() const { return (1 - 1e-9) * nlist_.skin(); }
-  /// For an integrator whose threads hold the positions (ThreadDomains): record the call of
-  /// updateNeighbors whose pass over the nodes they made themselves and found the list fresh,
-  /// with the top-two sum `top2` (what updateNeighbors records).
+  /// Record a call of updateNeighbors whose pass over the nodes found the list fresh, with the
+  /// top-two sum `top2`: updateNeighbors's own record, and that of an integrator whose threads
+  /// hold the positions and made the pass themselves (ThreadDomains).
   void recordFreshCheck(Real top2) {
     ++checksSinceBuild_;
     ++numChecks_;
