@@ -139,12 +139,11 @@ void undoDrift(Real* X, Real* V, const Real* vBack, Index m, Real hx, Real back,
   }
 }
 
-/// Per thread of a split run: its first bad node (or -1) with that node's drift, and its part of
-/// a staleness pass, on a cache line of its own.
+/// Per thread of a split run: its first bad node (or -1) with that node's drift, on a cache
+/// line of its own.
 struct alignas(64) FireSlot {
   Index bad = -1;
   Vec3 dBad = Vec3::Zero();
-  NeighborList::Displacements d;
 };
 
 }  // namespace
@@ -268,8 +267,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       const State s0 = state_;
       const NodeSums sums0 = sums;
       const Index steps0 = res.steps;
-      const Real moved0 = net.movedSinceCheck(), checked0 = net.checkedTop2(), limit = net.freshLimit();
-      const NeighborList& list = net.neighbors();
+      const ThreadDomains::Bound bound0 = ThreadDomains::bound(net);
       bool started = false;
 #pragma omp parallel num_threads(numThreads)
       {
@@ -285,7 +283,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
           Real hL = s0.dt, alphaL = s0.alpha, lastDrift = s0.lastDrift;
           Index nPosL = s0.nPos, stepsL = s0.steps, done = steps0;
           NodeSums sumsL = sums0;
-          Real moved = moved0, checked = checked0;
+          ThreadDomains::Bound bound = bound0;
           for (;;) {
             const Index stepNow = done;
             bool backedOff = false;
@@ -364,32 +362,17 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
               }
               break;
             }
-            const Real report = backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax;
-            moved += report;
-            if (t == 0) net.addDisplacement(report);
+            ThreadDomains::report(t, net, bound, backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax);
             domains.refresh(t, 0);
-            // the force evaluation's updateNeighbors (see quenched Verlet)
-            if (checked + 2 * moved <= limit) {
-              if (t == 0) net.updateNeighbors();
-            } else {
-              NeighborList::Displacements d;
-              list.displacements(view.X, view.base, lo, hi, d);
-              mine.d = d;
-#pragma omp barrier
-              NeighborList::Displacements all;
-              for (int u = 0; u < numThreads; ++u) all.add(slots[u].d);
-              Real top2 = 0;
-              if (list.judge(all, &top2) != NeighborList::Staleness::Fresh) {
-                if (t == 0) {
-                  pendingForces = true;
-                  res.steps = done;
-                  state_.steps = stepsL;
-                }
-                break;
+            // the force evaluation's updateNeighbors; a stale list ends the split run before it
+            // (the loop below rebuilds it and evaluates the forces)
+            if (!domains.updateNeighbors(t, net, bound)) {
+              if (t == 0) {
+                pendingForces = true;
+                res.steps = done;
+                state_.steps = stepsL;
               }
-              if (t == 0) net.recordFreshCheck(top2);
-              checked = top2;
-              moved = 0;
+              break;
             }
             computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), view);
             ++done;

@@ -83,11 +83,9 @@ UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Re
   return st;
 }
 
-/// Per thread of a split run, the stats of its nodes and its part of a staleness pass, on a
-/// cache line of its own.
+/// Per thread of a split run, the stats of its nodes, on a cache line of its own.
 struct alignas(64) StatsSlot {
   UpdateStats s;
-  NeighborList::Displacements d;
 };
 
 }  // namespace
@@ -212,8 +210,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   while (!res.converged && res.steps < maxSteps) {
     if (split && drifted && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
       if (!domains.matches(net, numThreads)) domains.plan(net, numThreads);
-      const Real moved0 = net.movedSinceCheck(), checked0 = net.checkedTop2(), limit = net.freshLimit();
-      const NeighborList& list = net.neighbors();
+      const ThreadDomains::Bound bound0 = ThreadDomains::bound(net);
       const Index steps0 = res.steps;
       Index stepsDone = steps0;
       bool lastNext = true, started = false;
@@ -227,28 +224,13 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
           const Index lo = domains.firstNode(t), hi = domains.endNode(t);
           const PositionView view = domains.view(t);
           Real* Xo = domains.ownPositions(t);  // node i at Xo[3 (i - lo)]
-          Real moved = moved0, checked = checked0;  // the network's bound, as updateNeighbors keeps it
+          ThreadDomains::Bound bound = bound0;
           Index steps = steps0;
           int parity = 0;
           for (;;) {
-            // this step's updateNeighbors: while the bound holds it only counts the call; else
-            // the threads make its staleness pass over their nodes, and a stale list ends the
-            // split run before the step (the loop below rebuilds it)
-            if (checked + 2 * moved <= limit) {
-              if (t == 0) net.updateNeighbors();
-            } else {
-              NeighborList::Displacements d;
-              list.displacements(view.X, view.base, lo, hi, d);
-              slots[t].d = d;
-#pragma omp barrier
-              NeighborList::Displacements all;
-              for (int u = 0; u < numThreads; ++u) all.add(slots[u].d);
-              Real top2 = 0;
-              if (list.judge(all, &top2) != NeighborList::Staleness::Fresh) break;
-              if (t == 0) net.recordFreshCheck(top2);
-              checked = top2;
-              moved = 0;
-            }
+            // this step's updateNeighbors; a stale list ends the split run before the step
+            // (the loop below rebuilds it)
+            if (!domains.updateNeighbors(t, net, bound)) break;
             computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), view);
             const bool next = steps + 1 < maxSteps;
             UpdateStats mine;
@@ -260,10 +242,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
             UpdateStats all;
             for (int u = 0; u < numThreads; ++u) all.add(slots[parity * numThreads + u].s);
             ++steps;
-            if (next) {
-              moved += std::sqrt(all.maxD2);
-              if (t == 0) net.addDisplacement(std::sqrt(all.maxD2));
-            }
+            if (next) ThreadDomains::report(t, net, bound, std::sqrt(all.maxD2));
             if (t == 0) {
               stepsDone = steps;
               lastNext = next;

@@ -108,6 +108,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule)
     for (int u = t; u < T; u += nt)
       for (Ghost& g : d_[u].ghosts) g.source = static_cast<std::uint32_t>(exportSlot_[g.source]);
   }
+  checks_.assign(T, CheckSlot());
   numThreads_ = numThreads;
   granule_ = granule;
   build_ = net.neighbors().numBuilds();
@@ -168,6 +169,27 @@ void ThreadDomains::refresh(int t, int parity) {
     dst[1] = src[1];
     dst[2] = src[2];
   }
+}
+
+bool ThreadDomains::updateNeighbors(int t, FiberNetwork& net, Bound& b) {
+  if (b.checked + 2 * b.moved <= b.limit) {  // (listFreshWithin's test)
+    if (t == 0) net.updateNeighbors();        // the bound holds: only counts the call
+    return true;
+  }
+  const NeighborList& list = net.neighbors();
+  const Domain& d = d_[t];
+  NeighborList::Displacements mine;
+  list.displacements(d.P.data(), d.base, d.lo, d.hi, mine);
+  checks_[t].d = mine;
+#pragma omp barrier
+  NeighborList::Displacements all;
+  for (const CheckSlot& c : checks_) all.add(c.d);
+  Real top2 = 0;
+  if (list.judge(all, &top2) != NeighborList::Staleness::Fresh) return false;
+  if (t == 0) net.recordFreshCheck(top2);
+  b.checked = top2;
+  b.moved = 0;
+  return true;
 }
 
 std::size_t ThreadDomains::bytes() const {

@@ -50,6 +50,26 @@ class ThreadDomains {
   /// Thread t, after a barrier that follows every thread's publish(parity): refresh its ghosts.
   void refresh(int t, int parity);
 
+  /// The network's drift bound (FiberNetwork::listFreshWithin) during a split run: every
+  /// thread keeps a copy, the same bits as the network's, which thread 0 keeps up to date.
+  struct Bound {
+    Real moved, checked, limit;  // reports since the last check; its top-two sum; the limit
+  };
+  static Bound bound(const FiberNetwork& net) {
+    return Bound{net.movedSinceCheck(), net.checkedTop2(), net.freshLimit()};
+  }
+  /// Thread t: a drift bound reported for this step (thread 0 reports it to the network too).
+  static void report(int t, FiberNetwork& net, Bound& b, Real maxMove) {
+    b.moved += maxMove;
+    if (t == 0) net.addDisplacement(maxMove);
+  }
+  /// Thread t, called by every thread of the team before its force pass: the step's
+  /// updateNeighbors. While the bound holds it only counts the call; else the threads make the
+  /// staleness pass over their own nodes (one barrier) and a fresh list renews the bound.
+  /// False when the list is stale (the same answer in every thread): the split run must end
+  /// before the step, so that the shared path rebuilds the list.
+  bool updateNeighbors(int t, FiberNetwork& net, Bound& b);
+
   /// Bytes held (for memory accounting).
   std::size_t bytes() const;
 
@@ -69,7 +89,11 @@ class ThreadDomains {
     std::vector<Real> exportStore;         // 2 parities x 4 doubles per exported node, padded to align
     Real* exports = nullptr;               // 64-byte aligned start in exportStore
   };
+  struct alignas(64) CheckSlot {  // a thread's part of a staleness pass, on a line of its own
+    NeighborList::Displacements d;
+  };
   std::vector<Domain> d_;
+  std::vector<CheckSlot> checks_;
   std::vector<std::int32_t> exportSlot_;  // per node: its place in its owner's exports, or -1
   std::vector<std::vector<std::int32_t>> slotScratch_;  // per domain, per node: its slot, or -1 (plan)
   int numThreads_ = 0;
