@@ -53,6 +53,14 @@ struct UpdateStats {
   }
 };
 
+/// |h (v + half F)|^2, the squared drift a node with velocity v (after its second half kick)
+/// and force F takes in the coming step (half = h/(2 mass)). One expression for the update
+/// pass and the search of the offending node, so that both decide alike.
+inline Real comingDrift2(Real vx, Real vy, Real vz, Real fx, Real fy, Real fz, Real half, Real h) {
+  const Real dx = h * (vx + half * fx), dy = h * (vy + half * fy), dz = h * (vz + half * fz);
+  return dx * dx + dy * dy + dz * dz;
+}
+
 /// Second half kick + quench of the m nodes of a block (V, F at its first node's), with its
 /// stats; h the time step, half = h/(2 mass), jump2 the largest squared drift allowed.
 /// Branch-free, so that it vectorizes and no unpredictable quench branch stalls it.
@@ -69,9 +77,7 @@ UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Re
     V[3 * i] = qx;
     V[3 * i + 1] = qy;
     V[3 * i + 2] = qz;
-    // the coming drift h (v + h/(2m) F)
-    const Real dx = h * (qx + half * fx), dy = h * (qy + half * fy), dz = h * (qz + half * fz);
-    const Real d2 = dx * dx + dy * dy + dz * dz;
+    const Real d2 = comingDrift2(qx, qy, qz, fx, fy, fz, half, h);
     bad += d2 <= jump2 ? 0 : 1;
     d2max = std::max(d2max, d2);
     m2 = std::max(m2, fx * fx + fy * fy + fz * fz);
@@ -112,12 +118,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   net.computeForces();
   // Node i may take the coming drift h (v + h/(2m) F): its length is at most D/2 (false for
   // a non-finite force or velocity: NaN and infinity fail the comparison).
-  auto drift2For = [=](Real vx, Real vy, Real vz, Real fx, Real fy, Real fz) {
-    const Real dx = h * (vx + half * fx), dy = h * (vy + half * fy), dz = h * (vz + half * fz);
-    return dx * dx + dy * dy + dz * dz;
-  };
   auto driftOk = [=](Index i) {
-    return drift2For(V[3 * i], V[3 * i + 1], V[3 * i + 2], F[3 * i], F[3 * i + 1], F[3 * i + 2]) <= jump2;
+    return comingDrift2(V[3 * i], V[3 * i + 1], V[3 * i + 2], F[3 * i], F[3 * i + 1], F[3 * i + 2], half, h) <= jump2;
   };
   // The first node that may not (the offending node), or -1.
   auto check = [&]() -> Index {
