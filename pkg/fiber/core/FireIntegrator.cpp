@@ -139,6 +139,23 @@ void undoDrift(Real* X, Real* V, const Real* vBack, Index m, Real hx, Real back,
   }
 }
 
+/// The uphill back-off on the m doubles of a block: vBack = v, x -= back v, v = 0.
+void backOffBlock(Real* X, Real* V, Real* vBack, Index m, Real back) {
+#pragma omp simd
+  for (Index k = 0; k < m; ++k) {
+    vBack[k] = V[k];
+    X[k] -= back * V[k];
+    V[k] = 0;
+  }
+}
+
+/// The first node of lo .. hi-1 whose drift hx v_i is not allowed (driftOk), or -1.
+Index firstBadDrift(const Real* V, Index lo, Index hi, Real hx, Real jump2) {
+  for (Index i = lo; i < hi; ++i)
+    if (!driftOk(hx * V[3 * i], hx * V[3 * i + 1], hx * V[3 * i + 2], jump2)) return i;
+  return -1;
+}
+
 /// Per thread of a split run: its first bad node (or -1) with that node's drift, on a cache
 /// line of its own.
 struct alignas(64) FireSlot {
@@ -186,6 +203,9 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   };
   NodeSums sums;
   const Real scale = D / net.params().forceScaleK();
+  auto residualOf = [&](const NodeSums& s) {
+    return residualNorm == ResidualNorm::Max ? std::sqrt(s.maxF2) * scale : std::sqrt(s.F2 / n) * scale;
+  };
   auto afterForces = [&](Index step, Real dtNow, Real dtNext) {
     sums = sumNodes(dtNext * invM);
     if (!(sums.F2 <= std::numeric_limits<Real>::max())) {
@@ -194,8 +214,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       for (Index i = 0; i < n; ++i)
         if (!net.force[i].allFinite()) throwInstability(net, step, i, "has a non-finite force", dtNow);
     }
-    res.residual = residualNorm == ResidualNorm::Max ? std::sqrt(sums.maxF2) * scale
-                                                     : std::sqrt(sums.F2 / n) * scale;
+    res.residual = residualOf(sums);
     res.converged = res.residual <= tolerance;
   };
 
@@ -228,6 +247,41 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   std::vector<Real> vBack;
   Real back = 0;  // the back-off moved x by -back * vBack
   std::vector<Index> beyondSafe(nBlocks);
+
+  // The step's decisions from its power P (the state dt, alpha, nPos and the steps taken so
+  // far, those of the shared or a split run): downhill, accelerate and mix less after nDelay
+  // steps; uphill, shrink dt (not during the initial delay) and restart mixing. True uphill:
+  // the step then backs off (FIRE 2.0 correction).
+  auto decide = [&](Real P, Real& dtNow, Real& alphaNow, Index& nPosNow, Index stepsSoFar) {
+    if (P > 0) {
+      dtNow = downhillDt(dtNow, nPosNow);
+      if (++nPosNow > nDelay) alphaNow *= fAlpha;
+      return false;
+    }
+    nPosNow = 0;
+    if (!(initialDelay && stepsSoFar < nDelay)) {
+      if (dtNow * fDec >= dtMin) dtNow *= fDec;
+      alphaNow = alphaStart;
+    }
+    return true;
+  };
+  // Semi-implicit Euler, v += (dt/m) F, then the mixing v = (1 - alpha) v + alpha |v| F^
+  // with the global norms (|v| that of the updated velocities, known from the sums), then the
+  // drift, its step length capped at dmax D: the mixing factor, the bound on |v_i| after
+  // mixing and the drift's time step.
+  struct DriftPlan {
+    Real mixF, vmax, hx;
+  };
+  auto planDrift = [&](const NodeSums& s, Real alphaNow, Real dtNow) {
+    const Real Fn = std::sqrt(s.F2), vn = std::sqrt(s.W2);
+    DriftPlan d{(Fn > 0) ? alphaNow * vn / Fn : 0, std::sqrt(s.maxW2) * (1 - alphaNow) + alphaNow * vn, dtNow};
+    if (d.vmax * d.hx > stepCap) d.hx = stepCap / d.vmax;
+    return d;
+  };
+  // A drift must be finite and not longer than D/2 (only reachable with dmax > 0.5). The
+  // pass counts per block the components beyond 0.28 D (none with dmax < 0.28 unless
+  // something is not finite); only such blocks are checked node by node.
+  const Real safe = 0.28 * D, guard = D;
 
   // On several threads, runs of steps are taken inside one parallel region on a split of the
   // nodes with private position copies (ThreadDomains, as quenched Verlet: no position line
@@ -286,28 +340,12 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
           ThreadDomains::Bound bound = bound0;
           for (;;) {
             const Index stepNow = done;
-            bool backedOff = false;
-            Real back = 0;
-            if (sumsL.P > 0) {
-              hL = downhillDt(hL, nPosL);
-              if (++nPosL > nDelay) alphaL *= fAlpha;
-            } else {
-              nPosL = 0;
-              if (!(initialDelay && stepsL < nDelay)) {
-                if (hL * fDec >= dtMin) hL *= fDec;
-                alphaL = alphaStart;
-              }
-              backedOff = true;
-              back = 0.5 * lastDrift;
+            const bool backedOff = decide(sumsL.P, hL, alphaL, nPosL, stepsL);
+            const Real back = backedOff ? 0.5 * lastDrift : 0;
+            if (backedOff) {
               for (Index b = b0; b < b1; ++b) {
-                Real* xb = Xo + 3 * (b * kBlock - lo);
-#pragma omp simd
-                for (Index k = 0; k < blockLen(b); ++k) {
-                  const Index g = 3 * b * kBlock + k;
-                  vBack[g] = V[g];
-                  xb[k] -= back * V[g];
-                  V[g] = 0;
-                }
+                backOffBlock(Xo + 3 * (b * kBlock - lo), V + 3 * b * kBlock, vBack.data() + 3 * b * kBlock, blockLen(b),
+                             back);
                 restBlocks[b] = nodeSums(V, F, hL * invM, b * kBlock, std::min(n, (b + 1) * kBlock));
               }
 #pragma omp barrier
@@ -316,25 +354,18 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
               sumsL.W2 = rest.W2;
               sumsL.maxW2 = rest.maxW2;
             }
-            const Real Fn = std::sqrt(sumsL.F2), vn = std::sqrt(sumsL.W2);
-            const Real mixF = (Fn > 0) ? alphaL * vn / Fn : 0;
-            const Real vmax = std::sqrt(sumsL.maxW2) * (1 - alphaL) + alphaL * vn;
-            Real hx = hL;
-            if (vmax * hx > stepCap) hx = stepCap / vmax;
+            const DriftPlan dp = planDrift(sumsL, alphaL, hL);
+            const Real hx = dp.hx, vmax = dp.vmax;
             lastDrift = hx;
-            const Real c = hL * invM, keep = 1 - alphaL, safe = 0.28 * D, guard = D;
             FireSlot& mine = slots[t];
             mine.bad = -1;
             for (Index b = b0; b < b1; ++b) {
               const Index i0 = b * kBlock, i1 = std::min(n, (b + 1) * kBlock);
-              const Index beyond = kickMixDrift(Xo + 3 * (i0 - lo), V + 3 * i0, F + 3 * i0, 3 * (i1 - i0), c, keep, mixF,
-                                                hx, safe, guard);
-              for (Index i = i0; beyond > 0 && i < i1 && mine.bad < 0; ++i)
-                if (!driftOk(hx * V[3 * i], hx * V[3 * i + 1], hx * V[3 * i + 2], jump2)) {
-                  mine.bad = i;
-                  mine.dBad = hx * net.vel[i];
-                }
+              const Index beyond = kickMixDrift(Xo + 3 * (i0 - lo), V + 3 * i0, F + 3 * i0, 3 * (i1 - i0), hL * invM,
+                                                1 - alphaL, dp.mixF, hx, safe, guard);
+              if (beyond > 0 && mine.bad < 0) mine.bad = firstBadDrift(V, i0, i1, hx, jump2);
             }
+            if (mine.bad >= 0) mine.dBad = hx * net.vel[mine.bad];
             domains.publish(t, 0);
 #pragma omp barrier
             Index bad = -1;
@@ -383,8 +414,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
             sumsL = NodeSums();
             for (const NodeSums& u : blocks) sumsL += u;
             const bool finite = sumsL.F2 <= std::numeric_limits<Real>::max();
-            const Real residual = residualNorm == ResidualNorm::Max ? std::sqrt(sumsL.maxF2) * scale
-                                                                    : std::sqrt(sumsL.F2 / n) * scale;
+            const Real residual = residualOf(sumsL);
             if (t == 0) {
               res.steps = done;
               state_.steps = stepsL;
@@ -408,61 +438,34 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       }
     }
     const Index step = res.steps;
-    bool backedOff = false;
-    if (sums.P > 0) {
-      // downhill: after nDelay steps, accelerate and mix less
-      h = downhillDt(h, nPos);
-      if (++nPos > nDelay) alpha *= fAlpha;
-    } else {
-      // uphill: shrink dt (not during the initial delay), restart mixing, step back half a
-      // step and stop (FIRE 2.0 correction)
-      nPos = 0;
-      if (!(initialDelay && state_.steps < nDelay)) {
-        if (h * fDec >= dtMin) h *= fDec;
-        alpha = alphaStart;
-      }
+    const bool backedOff = decide(sums.P, h, alpha, nPos, state_.steps);
+    if (backedOff) {
+      // step back half a step and stop: undo half of the last drift, which moved x by
+      // lastDrift * v (lastDrift < h when the dmax cap was active: backing off by 0.5 h v
+      // would then throw nodes far away)
       if (vBack.empty()) vBack.resize(3 * n);
-      backedOff = true;
-      // undo half of the last drift, which moved x by lastDrift * v (lastDrift < h when the
-      // dmax cap was active: backing off by 0.5 h v would then throw nodes far away)
       back = 0.5 * state_.lastDrift;
 #pragma omp parallel for schedule(static) if (parallel)
-      for (Index b = 0; b < nBlocks; ++b) {
-#pragma omp simd
-        for (Index k = 3 * b * kBlock; k < 3 * std::min(n, (b + 1) * kBlock); ++k) {
-          vBack[k] = V[k];
-          X[k] -= back * V[k];
-          V[k] = 0;
-        }
-      }
+      for (Index b = 0; b < nBlocks; ++b)
+        backOffBlock(X + 3 * b * kBlock, V + 3 * b * kBlock, vBack.data() + 3 * b * kBlock,
+                     3 * (std::min(n, (b + 1) * kBlock) - b * kBlock), back);
       // the velocity update now starts from rest, with this step's dt: its norms anew
       const NodeSums rest = sumNodes(h * invM);
       sums.W2 = rest.W2;
       sums.maxW2 = rest.maxW2;
     }
-    // Semi-implicit Euler, v += (dt/m) F, then the mixing v = (1 - alpha) v + alpha |v| F^
-    // with the global norms (|v| that of the updated velocities, known from sums), then the
-    // drift, its step length capped at dmax D: one pass over the nodes (kickMixDrift).
-    const Real Fn = std::sqrt(sums.F2), vn = std::sqrt(sums.W2);
-    const Real mixF = (Fn > 0) ? alpha * vn / Fn : 0;
-    const Real vmax = std::sqrt(sums.maxW2) * (1 - alpha) + alpha * vn;  // bound on |v_i| after mixing
-    Real hx = h;
-    if (vmax * hx > stepCap) hx = stepCap / vmax;
+    // one pass over the nodes (kickMixDrift)
+    const DriftPlan dp = planDrift(sums, alpha, h);
+    const Real hx = dp.hx, vmax = dp.vmax;
     state_.lastDrift = hx;
-    // A drift must be finite and not longer than D/2 (only reachable with dmax > 0.5). The
-    // pass counts per block the components beyond 0.28 D (none with dmax < 0.28 unless
-    // something is not finite); only such blocks are checked node by node.
-    const Real c = h * invM, keep = 1 - alpha, safe = 0.28 * D, guard = D;
 #pragma omp parallel for schedule(static) if (parallel)
     for (Index b = 0; b < nBlocks; ++b)
       beyondSafe[b] = kickMixDrift(X + 3 * b * kBlock, V + 3 * b * kBlock, F + 3 * b * kBlock,
-                                   3 * (std::min(n, (b + 1) * kBlock) - b * kBlock), c, keep, mixF, hx, safe, guard);
+                                   3 * (std::min(n, (b + 1) * kBlock) - b * kBlock), h * invM, 1 - alpha, dp.mixF, hx,
+                                   safe, guard);
     Index bad = -1;
-    for (Index b = 0; b < nBlocks && bad < 0; ++b) {
-      if (beyondSafe[b] == 0) continue;
-      for (Index i = b * kBlock; i < std::min(n, (b + 1) * kBlock) && bad < 0; ++i)
-        if (!driftOk(hx * V[3 * i], hx * V[3 * i + 1], hx * V[3 * i + 2], jump2)) bad = i;
-    }
+    for (Index b = 0; b < nBlocks && bad < 0; ++b)
+      if (beyondSafe[b] > 0) bad = firstBadDrift(V, b * kBlock, std::min(n, (b + 1) * kBlock), hx, jump2);
     if (bad >= 0) {
       // node `bad` (the first) must not move: undo the drifts as they were added, so that the
       // last good positions remain (to round-off)
