@@ -223,28 +223,42 @@ TEST(Relaxation, CrossingFibersPressedTogetherReachHertzBalance) {
 }
 
 // The fixed-budget quenched Verlet fuses the second half kick of a step with the next step's
-// half kick and drift; a tolerance that is never reached takes the separate passes. Both must
-// give the same trajectory bit for bit (large enough to run threaded, quenching and not).
+// half kick and drift, and updates each block in the force pass (drifts into a second position
+// buffer, forces stored at the last step only); a tolerance that is never reached takes the
+// separate passes. Both must give the same trajectory bit for bit, and the same stored forces,
+// with the positions back in the network's own array after an even and an odd number of
+// buffer swaps (large enough to run threaded; one thread, and two in split runs; quenching
+// and not).
 TEST(Relaxation, FusedFixedBudgetQuenchedVerletEqualsSeparatePasses) {
-  for (bool quench : {true, false}) {
-    SCOPED_TRACE(quench ? "quenched" : "plain Verlet");
-    auto a = randomNetwork(150, 20, 0.3, 12, FiberParams());
-    auto b = randomNetwork(150, 20, 0.3, 12, FiberParams());
-    ASSERT_GE(a->numNodes(), kParallelMinNodes);
-    QuenchedVerletIntegrator fused, separate;
-    fused.quench = separate.quench = quench;
-    separate.tolerance = 1e-300;  // never reached: the unfused loop
-    const RelaxResult ra = fused.run(*a, 400);
-    const RelaxResult rb = separate.run(*b, 400);
-    EXPECT_EQ(ra.steps, 400);
-    EXPECT_EQ(rb.steps, 400);
-    EXPECT_FALSE(rb.converged);
-    EXPECT_EQ(ra.residual, rb.residual);
-    for (Index i = 0; i < a->numNodes(); ++i) {
-      ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
-      ASSERT_EQ(a->vel[i], b->vel[i]) << "node " << i;
-    }
+  const int before = omp_get_max_threads();
+  for (int threads : {1, 2}) {
+    for (bool quench : {true, false})
+      for (Index steps : {400, 401}) {
+        omp_set_num_threads(threads);
+        SCOPED_TRACE(std::to_string(threads) + " threads, " + (quench ? "quenched, " : "plain Verlet, ") +
+                     std::to_string(steps) + " steps");
+        auto a = randomNetwork(150, 20, 0.3, 12, FiberParams());
+        auto b = randomNetwork(150, 20, 0.3, 12, FiberParams());
+        ASSERT_GE(a->numNodes(), kParallelMinNodes);
+        const Vec3* own = a->pos.data();
+        QuenchedVerletIntegrator fused, separate;
+        fused.quench = separate.quench = quench;
+        separate.tolerance = 1e-300;  // never reached: the unfused loop
+        const RelaxResult ra = fused.run(*a, steps);
+        const RelaxResult rb = separate.run(*b, steps);
+        EXPECT_EQ(ra.steps, steps);
+        EXPECT_EQ(rb.steps, steps);
+        EXPECT_FALSE(rb.converged);
+        EXPECT_EQ(ra.residual, rb.residual);
+        EXPECT_EQ(a->pos.data(), own) << "the positions left the network's array (numpy views would be stale)";
+        for (Index i = 0; i < a->numNodes(); ++i) {
+          ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
+          ASSERT_EQ(a->vel[i], b->vel[i]) << "node " << i;
+          ASSERT_EQ(a->force[i], b->force[i]) << "node " << i;
+        }
+      }
   }
+  omp_set_num_threads(before);
 }
 
 // ---------------------------------------------------------------------------------------
@@ -535,6 +549,17 @@ TEST(Relaxation, SplitThreadRunsReportAnInstabilityAsTheSharedArraysDo) {
   for (int threads : {2, 3}) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
     expectSameRun(one, runQv(threads, true, 3000, 0.25, false, 300));
+  }
+  // The state kept is that of the last good step, bit for bit in the positions (the drifts of
+  // the failing step went to the other buffer): a run of exactly that many steps ends there
+  // (and reports the same instability: the check looks ahead to the coming drift).
+  const Index step = std::stol(one.error.substr(one.error.find("instability at step") + 20));
+  ASSERT_GT(step, 0);
+  const SplitRun replay = runQv(1, true, step, 0.25, false, 300);
+  EXPECT_EQ(replay.error, one.error);
+  for (std::size_t i = 0; i < one.pos.size(); ++i) {
+    ASSERT_EQ(one.pos[i], replay.pos[i]) << "node " << i;
+    ASSERT_LT((one.vel[i] - replay.vel[i]).norm(), 1e-12 * (1 + replay.vel[i].norm())) << "node " << i;
   }
 }
 

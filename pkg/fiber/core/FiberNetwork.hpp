@@ -175,11 +175,27 @@ struct PositionView {
   std::uint64_t firstEntry, endEntry;
 };
 
+/// Where the force pass of computeForcesOnBlocks puts the forces of each block: into
+/// net.force (fn null), or handed to fn(ctx, lo, hi, F) with the forces of the nodes
+/// lo .. hi-1 at F[3 (i - lo) ..], in the block's scratch (still in L1), not stored. An
+/// integrator uses the latter to update the block's nodes at once, without a second pass over
+/// the node arrays. One indirect call per block of kForceBlock nodes.
+struct BlockSink {
+  void (*fn)(void* ctx, Index lo, Index hi, const Real* F) = nullptr;
+  void* ctx = nullptr;
+  /// The sink that calls f(lo, hi, F) (f must outlive it).
+  template <class Fn>
+  static BlockSink to(Fn& f) {
+    return BlockSink{[](void* c, Index lo, Index hi, const Real* F) { (*static_cast<Fn*>(c))(lo, hi, F); }, &f};
+  }
+};
+
 /// Forces (bonded and Hertz, as computeForces, without the constraints) on the nodes of the
-/// blocks b0 .. b1-1 (blocks of kForceBlock nodes), positions read through view. For a thread
-/// that owns those blocks, inside a parallel region: no parallelism of its own, the
-/// neighbour list must be fresh. Bitwise the forces of computeForces.
-void computeForcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view);
+/// blocks b0 .. b1-1 (blocks of kForceBlock nodes), positions read through view, delivered to
+/// sink. For a thread that owns those blocks, inside a parallel region: no parallelism of its
+/// own, the neighbour list must be fresh. Bitwise the forces of computeForces.
+void computeForcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view,
+                           const BlockSink& sink = BlockSink());
 
 /// Displacement tracking for the lifetime of an integrator's run (also when it throws).
 class DisplacementTracking {

@@ -71,8 +71,10 @@ struct BlockScratch {
   // the middle one)
   alignas(64) Real y2[kTriples], xd[kTriples], c[kTriples];
   alignas(64) Real fax[kTriples], fay[kTriples], faz[kTriples], fbx[kTriples], fby[kTriples], fbz[kTriples];
-  // bonded force on node lo + k
+  // bonded force on node lo + k; then, the Hertz forces subtracted, its force (and at
+  // f[3 k ..] for a sink)
   alignas(64) Real gx[kBlock], gy[kBlock], gz[kBlock];
+  alignas(64) Real f[3 * kBlock];
 };
 
 /// Bonded (stretch and bending) forces on the nodes lo .. hi-1 into s.gx, s.gy, s.gz.
@@ -196,6 +198,13 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
 /// L1 beside the block's.
 constexpr Index kPairChunk = 256;
 
+/// Networks of at least this many nodes prefetch the Hertz partners' positions. In smaller
+/// ones the positions stay in cache and the prefetches only cost issue slots: one thread
+/// pinned to one core, prefetching on / off, ns per node-step: 1e4 nodes 9.6 / 8.8-9.2,
+/// alpha = 20 at 2 rho_c (8000 nodes) 34.8-35.5 / 32.0-33.2, 1e5 nodes 10.7-11.1 / 9.9-13.4,
+/// 3e5 nodes 16.8-17.7 / 18.2-18.7 (and 1e6 nodes about 22 / 26-27).
+constexpr Index kPrefetchMinNodes = Index(1) << 17;
+
 /// Scratch of one chunk of consecutive list entries, structure of arrays: the pair vector
 /// d = minImage(x_j - x_i), r^2 and the owner i (its place in the block) of every entry; the entries that touch (r < D), as their
 /// place in the chunk, and the force on j of each.
@@ -206,8 +215,8 @@ struct PairScratch {
 };
 
 /// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of every
-/// listed (non-consecutive) pair of the full list, in list order. The full list lets each
-/// node write only its own force.
+/// listed (non-consecutive) pair of the full list, in list order, into s.g. The full list
+/// lets each node write only its own force.
 ///
 /// The block's entries are taken in chunks of consecutive entries (the owner of each from
 /// the list: no loop per node, whose few and varying trips would be mispredicted), in four
@@ -226,9 +235,9 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
   const Real D = net.params().D, D2 = D * D, invD = 1 / D, coef = 1.25 * net.params().KI / D;
   const Real* X = view.X;  // node j at X[3 (j - base)], the partner of entry k at X[3 partners[k - firstEntry]]
   const Index base = view.base;
-  Vec3* F = net.force.data();
   const std::uint8_t lo8 = static_cast<std::uint8_t>(lo);
   static_assert(kBlock <= 256, "owners are found from their low 8 bits");
+  const bool prefetch = net.numNodes() >= kPrefetchMinNodes;
   const Real L0 = minImage.L[0], L1 = minImage.L[1], L2 = minImage.L[2];
   const Real iL0 = minImage.invL[0], iL1 = minImage.invL[1], iL2 = minImage.invL[2];
   for (std::uint64_t k0 = nbOff[lo], kEnd = nbOff[hi]; k0 < kEnd; k0 += kPairChunk) {
@@ -238,7 +247,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
     const Index ne = static_cast<Index>(std::min<std::uint64_t>(kPairChunk, kEnd - k0));
     // partners are scattered over the node array (in large networks their loads set the
     // cost): the next chunk's (maybe the next block's) are prefetched while this one is computed
-    {
+    if (prefetch) {
       const std::uint64_t n1 = std::min<std::uint64_t>(view.endEntry, k0 + 2 * kPairChunk);
       for (std::uint64_t k = k0 + kPairChunk; k < n1; ++k)
         __builtin_prefetch(X + 3 * static_cast<std::int64_t>(view.partners[k - view.firstEntry]));
@@ -299,12 +308,11 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       s.gz[a] -= c.fz[q];
     }
   }
-  for (Index i = lo; i < hi; ++i) F[i] = Vec3(s.gx[i - lo], s.gy[i - lo], s.gz[i - lo]);
 }
 
-/// Forces on the nodes of blocks b0 .. b1-1 (the calling thread's share).
+/// Forces on the nodes of blocks b0 .. b1-1 (the calling thread's share), to the sink.
 template <bool Ortho>
-void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view) {
+void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view, const BlockSink& sink) {
   const MinImage<Ortho> minImage(net.cell());
   const Index n = net.numNodes();
   BlockScratch s;
@@ -313,6 +321,13 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
     const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
     bondedForces(net, view, lo, hi, s);
     hertzForces(net, minImage, view, lo, hi, s, c);
+    Real* F = sink.fn ? s.f : net.force.data()->data() + 3 * lo;
+    for (Index k = 0; k < hi - lo; ++k) {
+      F[3 * k] = s.gx[k];
+      F[3 * k + 1] = s.gy[k];
+      F[3 * k + 2] = s.gz[k];
+    }
+    if (sink.fn) sink.fn(sink.ctx, lo, hi, s.f);
   }
 }
 
@@ -330,7 +345,7 @@ void evaluateForces(FiberNetwork& net) {
 #pragma omp parallel if (n >= kParallelMinNodes)
   {
     const auto [t, nt] = teamPlace();
-    forcesOnBlocks<Ortho>(net, nBlocks * t / nt, nBlocks * (t + 1) / nt, view);
+    forcesOnBlocks<Ortho>(net, nBlocks * t / nt, nBlocks * (t + 1) / nt, view, BlockSink());
   }
 }
 
@@ -389,9 +404,9 @@ void evaluateEnergiesAndVirial(FiberNetwork& net, std::vector<Real>& acc) {
 
 }  // namespace
 
-void computeForcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view) {
-  if (net.cell().isOrthorhombic()) forcesOnBlocks<true>(net, b0, b1, view);
-  else forcesOnBlocks<false>(net, b0, b1, view);
+void computeForcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view, const BlockSink& sink) {
+  if (net.cell().isOrthorhombic()) forcesOnBlocks<true>(net, b0, b1, view, sink);
+  else forcesOnBlocks<false>(net, b0, b1, view, sink);
 }
 
 void FiberNetwork::computeForces(Energies* energies, Mat3* virial, std::vector<Energies>* perFiber) {

@@ -30,13 +30,14 @@ namespace {
 constexpr Index kUpdateBlock = 256;
 
 /// Half kick and drift of the doubles [b, e) of the flat arrays (3 per node): v += half F,
-/// x += h v. Written once, for the fused and the separate passes alike, so that both give the
-/// same bits.
-inline void kickDrift(Real* X, Real* V, const Real* F, Index b, Index e, Real half, Real h) {
+/// x' = x + h v, from the positions Xc into Xn (the same array, or the other buffer of a
+/// double-buffered run). Written once, for the fused and the separate passes alike, so that
+/// both give the same bits.
+inline void kickDrift(Real* Xn, const Real* Xc, Real* V, const Real* F, Index b, Index e, Real half, Real h) {
 #pragma omp simd
   for (Index k = b; k < e; ++k) {
     V[k] += half * F[k];
-    X[k] += h * V[k];
+    Xn[k] = Xc[k] + h * V[k];
   }
 }
 
@@ -104,10 +105,11 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   const Real half = 0.5 * h / net.params().mass;
   const Real jump2 = 0.25 * net.params().D * net.params().D;  // (D/2)^2
   const Index n = net.numNodes(), nBlocks = (n + kUpdateBlock - 1) / kUpdateBlock;
-  // flat views: node i's x, v, F are X[3i .. 3i+2], ...
-  Real* X = net.pos.data()->data();
+  // flat views: node i's v, F are V[3i .. 3i+2], F[3i .. 3i+2]; its x is at X() (the array
+  // moves in a double-buffered run, below)
   Real* V = net.vel.data()->data();
   const Real* F = net.force.data()->data();
+  auto X = [&net]() { return net.pos.data()->data(); };
   const bool quenchOn = quench;
   RelaxResult res;
 
@@ -116,17 +118,18 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // neighbour list's staleness pass is skipped while the drifts provably left it fresh
   DisplacementTracking tracking(net);
   net.computeForces();
-  // Node i may take the coming drift h (v + h/(2m) F): its length is at most D/2 (false for
-  // a non-finite force or velocity: NaN and infinity fail the comparison).
-  auto driftOk = [=](Index i) {
-    return comingDrift2(V[3 * i], V[3 * i + 1], V[3 * i + 2], F[3 * i], F[3 * i + 1], F[3 * i + 2], half, h) <= jump2;
+  // Whether a node with velocity v and force f (3 doubles each) may take the coming drift
+  // h (v + h/(2m) f): its length is at most D/2 (false for a non-finite force or velocity:
+  // NaN and infinity fail the comparison).
+  auto driftOk = [=](const Real* v, const Real* f) {
+    return comingDrift2(v[0], v[1], v[2], f[0], f[1], f[2], half, h) <= jump2;
   };
   // The first node that may not (the offending node), or -1.
   auto check = [&]() -> Index {
     Index bad = std::numeric_limits<Index>::max();
 #pragma omp parallel for schedule(static) reduction(min : bad) if (n >= kParallelMinNodes)
     for (Index i = 0; i < n; ++i)
-      if (!driftOk(i)) bad = std::min(bad, i);
+      if (!driftOk(V + 3 * i, F + 3 * i)) bad = std::min(bad, i);
     return bad == std::numeric_limits<Index>::max() ? -1 : bad;
   };
   auto failIfBad = [&](Index step) {
@@ -151,27 +154,48 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // trajectory, is that of the separate passes). An instability found in the fused pass
   // undoes the drifts already made (to round-off) before it is reported.
   const bool fused = tolerance <= 0;
+  // Fused, without fixed nodes or external forces (applied by computeForces after the force
+  // pass), the update of a block is made by the force pass itself, on the block's forces as
+  // it leaves them in L1: one pass over the node arrays per step instead of two, and the
+  // forces are not stored (but at the last step of the run, and before an instability is
+  // reported). The force pass still reads the positions of the step from every block, so the
+  // drifted positions go to a second position buffer, swapped with the network's after the
+  // step; the run ends with the positions in the network's own array.
+  const bool direct = fused && net.fixedNodes().empty() && net.externalForces().empty();
+  std::vector<Vec3> spare(direct ? n : 0);
+  const Vec3* const ownPos = net.pos.data();
+  struct OwnArray {  // at the end of the run (also when it throws): the network's own array
+    FiberNetwork& net;
+    std::vector<Vec3>& spare;
+    const Vec3* own;
+    ~OwnArray() {
+      if (net.pos.data() == own) return;
+      std::swap(net.pos, spare);
+      std::copy(spare.begin(), spare.end(), net.pos.begin());
+    }
+  } ownArray{net, spare, ownPos};
   bool drifted = false;  // fused: x and v already advanced by the next step's kick and drift
   std::vector<Index> stuck;  // fused: the nodes that did not drift (instability only)
   Real lastMaxF2 = 0;        // max |F|^2 after the last step
 
-  // The update of the nodes lo .. hi-1 (a block), their positions at Xb (node lo's first):
-  // half kick + quench, and the stats; then, when `next`, the next step's half kick + drift
-  // (node by node, skipping the nodes that may not drift, in a block that has any).
-  auto updateBlock = [&](Index lo, Index hi, Real* Xb, bool next) {
-    const UpdateStats st = kickQuench(V + 3 * lo, F + 3 * lo, hi - lo, half, h, jump2, quenchOn);
-    const Index blockBad = st.bad;
-    if (!next) return st;
+  // The update of the nodes lo .. hi-1 (a block), their forces at Fb (node lo's first), their
+  // positions at Xc (node lo's first): half kick + quench, and the stats; then, when `next`,
+  // the next step's half kick + drift into Xn (Xc itself, or the other buffer), node by node
+  // in a block that has nodes that may not drift (they keep their positions).
+  auto updateBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, bool next) {
     Real* Vb = V + 3 * lo;
-    const Real* Fb = F + 3 * lo;
-    if (blockBad == 0) {
-      kickDrift(Xb, Vb, Fb, 0, 3 * (hi - lo), half, h);
+    const UpdateStats st = kickQuench(Vb, Fb, hi - lo, half, h, jump2, quenchOn);
+    if (!next) return st;
+    if (st.bad == 0) {
+      kickDrift(Xn, Xc, Vb, Fb, 0, 3 * (hi - lo), half, h);
       return st;
     }
     for (Index i = lo; i < hi; ++i) {
-      if (driftOk(i)) {
-        kickDrift(Xb, Vb, Fb, 3 * (i - lo), 3 * (i - lo) + 3, half, h);
+      const Index k = 3 * (i - lo);
+      if (driftOk(Vb + k, Fb + k)) {
+        kickDrift(Xn, Xc, Vb, Fb, k, k + 3, half, h);
       } else {
+        std::copy(Xc + k, Xc + k + 3, Xn + k);
 #pragma omp critical(qvStuck)
         stuck.push_back(i);
       }
@@ -179,15 +203,19 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     return st;
   };
   // After a step whose update found nBad > 0: the drifts already made are undone (to
-  // round-off), then the instability is reported.
-  auto undoAndFail = [&](bool next) {
+  // round-off), then the instability is reported. A direct step kept the positions of the
+  // step (the drifts went to the other buffer) and did not store its forces: they are
+  // computed again (the same bits) to undo the kicks.
+  auto undoAndFail = [&](bool next, bool keptPositions) {
     if (next) {
+      if (keptPositions) net.computeForces();
       std::sort(stuck.begin(), stuck.end());
+      Real* Xa = X();
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
       for (Index i = 0; i < n; ++i) {
         if (std::binary_search(stuck.begin(), stuck.end(), i)) continue;
         for (int c = 0; c < 3; ++c) {
-          X[3 * i + c] -= h * V[3 * i + c];
+          if (!keptPositions) Xa[3 * i + c] -= h * V[3 * i + c];
           V[3 * i + c] -= half * F[3 * i + c];
         }
       }
@@ -204,28 +232,26 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
 #ifdef _OPENMP
   numThreads = omp_get_max_threads();
 #endif
-  const bool split = fused && numThreads > 1 && n >= kParallelMinNodes && splitSteps &&
-                     (n + kForceBlock - 1) / kForceBlock >= numThreads && net.fixedNodes().empty() &&
-                     net.externalForces().empty();
+  const bool split = direct && numThreads > 1 && n >= kParallelMinNodes && splitSteps &&
+                     (n + kForceBlock - 1) / kForceBlock >= numThreads;
   ThreadDomains domains;
   std::vector<StatsSlot> slots(split ? 2 * numThreads : 0);
   while (!res.converged && res.steps < maxSteps) {
     if (split && drifted && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
-      if (!domains.matches(net, numThreads)) domains.plan(net, numThreads);
+      if (!domains.matches(net, numThreads, 1, 2)) domains.plan(net, numThreads, 1, 2);
       const ThreadDomains::Bound bound0 = ThreadDomains::bound(net);
       const Index steps0 = res.steps;
       Index stepsDone = steps0;
       bool lastNext = true, started = false;
       UpdateStats last;
+      Real* Fs = net.force.data()->data();
 #pragma omp parallel num_threads(numThreads)
       {
         const auto [t, nt] = teamPlace();
         if (nt == numThreads) {  // (else nobody steps: the loop below goes on without the split)
           if (t == 0) started = true;
           domains.load(t, net);
-          const Index lo = domains.firstNode(t), hi = domains.endNode(t);
-          const PositionView view = domains.view(t);
-          Real* Xo = domains.ownPositions(t);  // node i at Xo[3 (i - lo)]
+          const Index lo = domains.firstNode(t);
           ThreadDomains::Bound bound = bound0;
           Index steps = steps0;
           int parity = 0;
@@ -233,12 +259,22 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
             // this step's updateNeighbors; a stale list ends the split run before the step
             // (the loop below rebuilds it)
             if (!domains.updateNeighbors(t, net, bound)) break;
-            computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), view);
             const bool next = steps + 1 < maxSteps;
+            // forces and update as in the direct step below, on the thread's copies: node i
+            // at Xc[3 (i - lo)] in the current one, Xn in the other
+            const Real* Xc = domains.ownPositions(t);
+            Real* Xn = domains.otherOwnPositions(t);
             UpdateStats mine;
-            for (Index b = lo; b < hi; b += kUpdateBlock)
-              mine.add(updateBlock(b, std::min(hi, b + kUpdateBlock), Xo + 3 * (b - lo), next));
-            if (next) domains.publish(t, parity);
+            auto finish = [&](Index b, Index e, const Real* Fb) {
+              mine.add(updateBlock(b, e, Fb, Xc + 3 * (b - lo), Xn + 3 * (b - lo), next));
+              if (!next) std::copy(Fb, Fb + 3 * (e - b), Fs + 3 * b);
+            };
+            computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), domains.view(t),
+                                  BlockSink::to(finish));
+            if (next) {
+              domains.flip(t);
+              domains.publish(t, parity);
+            }
             slots[parity * numThreads + t].s = mine;
 #pragma omp barrier
             UpdateStats all;
@@ -250,7 +286,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
               lastNext = next;
               last = all;
             }
-            if (all.bad > 0 || !next || steps == maxSteps) break;
+            if (all.bad > 0 && next) domains.flip(t);  // the positions of the step are kept
+            if (all.bad > 0 || !next) break;
             domains.refresh(t, parity);
             parity ^= 1;
           }
@@ -261,37 +298,66 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         res.steps = stepsDone;
         drifted = lastNext;
         lastMaxF2 = last.maxF2;
-        if (last.bad > 0) undoAndFail(lastNext);
+        if (last.bad > 0) undoAndFail(lastNext, true);
         continue;
       }
     }
     if (!drifted) {
+      Real* Xa = X();
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
       for (Index b = 0; b < nBlocks; ++b)
-        kickDrift(X, V, F, 3 * b * kUpdateBlock, 3 * std::min(n, (b + 1) * kUpdateBlock), half, h);
+        kickDrift(Xa, Xa, V, F, 3 * b * kUpdateBlock, 3 * std::min(n, (b + 1) * kUpdateBlock), half, h);
       net.addDisplacement(std::numeric_limits<Real>::infinity());  // not measured: check
     }
-    net.computeForces();
     const bool next = fused && res.steps + 1 < maxSteps;
     // per block: half kick + quench with the stats (the max-norm residual: max is exact in
     // any order, deterministic), and with a fixed budget the next step's kick and drift
-    Index nBad = 0;
-    Real maxF2 = 0, maxD2 = 0;  // max |F|^2; max squared drift of the coming step
+    UpdateStats all;
+    if (direct) {
+      net.updateNeighbors();
+      const Real* Xc = X();
+      Real* Xn = spare.data()->data();
+      Real* Fs = net.force.data()->data();
+      const auto& nb = net.neighbors().neighbors();
+      const PositionView view{Xc, 0, nb.data(), 0, nb.size()};
+      const Index nForceBlocks = (n + kForceBlock - 1) / kForceBlock;
+#pragma omp parallel if (n >= kParallelMinNodes)
+      {
+        const auto [t, nt] = teamPlace();
+        UpdateStats mine;
+        auto finish = [&](Index lo, Index hi, const Real* Fb) {
+          mine.add(updateBlock(lo, hi, Fb, Xc + 3 * lo, Xn + 3 * lo, next));
+          if (!next) std::copy(Fb, Fb + 3 * (hi - lo), Fs + 3 * lo);
+        };
+        computeForcesOnBlocks(net, nForceBlocks * t / nt, nForceBlocks * (t + 1) / nt, view, BlockSink::to(finish));
+#pragma omp critical(qvStats)
+        all.add(mine);
+      }
+      if (next && all.bad == 0) std::swap(net.pos, spare);
+    } else {
+      net.computeForces();
+      Index nBad = 0;
+      Real maxF2 = 0, maxD2 = 0;  // max |F|^2; max squared drift of the coming step
+      Real* Xa = X();
 #pragma omp parallel for schedule(static) reduction(+ : nBad) reduction(max : maxF2, maxD2) if (n >= kParallelMinNodes)
-    for (Index b = 0; b < nBlocks; ++b) {
-      const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
-      const UpdateStats st = updateBlock(lo, hi, X + 3 * lo, next);
-      nBad += st.bad;
-      maxF2 = std::max(maxF2, st.maxF2);
-      maxD2 = std::max(maxD2, st.maxD2);
+      for (Index b = 0; b < nBlocks; ++b) {
+        const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
+        const UpdateStats st = updateBlock(lo, hi, F + 3 * lo, Xa + 3 * lo, Xa + 3 * lo, next);
+        nBad += st.bad;
+        maxF2 = std::max(maxF2, st.maxF2);
+        maxD2 = std::max(maxD2, st.maxD2);
+      }
+      all.bad = nBad;
+      all.maxF2 = maxF2;
+      all.maxD2 = maxD2;
     }
     drifted = next;
-    if (next) net.addDisplacement(std::sqrt(maxD2));
-    lastMaxF2 = maxF2;
+    if (next) net.addDisplacement(std::sqrt(all.maxD2));
+    lastMaxF2 = all.maxF2;
     ++res.steps;
-    if (nBad > 0) undoAndFail(next);
+    if (all.bad > 0) undoAndFail(next, direct);
     if (tolerance > 0) {
-      res.residual = residualAfter(maxF2);
+      res.residual = residualAfter(all.maxF2);
       res.converged = res.residual <= tolerance;
     }
   }

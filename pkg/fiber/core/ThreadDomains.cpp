@@ -8,7 +8,7 @@
 
 namespace yadefiber {
 
-void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule) {
+void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule, int buffers) {
   const Index n = net.numNodes(), T = numThreads, nBlocks = (n + kForceBlock - 1) / kForceBlock;
   const Index g = granule, nGroups = (nBlocks + g - 1) / g;
   const std::uint64_t* off = net.neighbors().offsets().data();
@@ -80,7 +80,8 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule)
         }
       }
       for (const Ghost& g : d.ghosts) slotOf[g.source] = -1;  // (source holds the node for now)
-      d.P.assign(3 * (halo + extra), 0);
+      d.P[0].assign(3 * (halo + extra), 0);
+      if (buffers > 1) d.P[1].assign(3 * (halo + extra), 0);
       // by owner and node: the exports are ascending in the node, so their buffers are read in order
       std::sort(d.ghosts.begin(), d.ghosts.end(), [](const Ghost& a, const Ghost& b) {
         return a.owner != b.owner ? a.owner < b.owner : a.source < b.source;
@@ -110,6 +111,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule)
   }
   checks_.assign(T, CheckSlot());
   numThreads_ = numThreads;
+  buffers_ = buffers;
   granule_ = granule;
   build_ = net.neighbors().numBuilds();
   n_ = n;
@@ -117,18 +119,20 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule)
 
 PositionView ThreadDomains::view(int t) const {
   const Domain& d = d_[t];
-  return PositionView{d.P.data(), d.base, d.partners.data(), d.first, d.first + d.partners.size()};
+  return PositionView{d.P[d.cur].data(), d.base, d.partners.data(), d.first, d.first + d.partners.size()};
 }
 
 void ThreadDomains::load(int t, const FiberNetwork& net) {
   Domain& d = d_[t];
   const Real* X = net.pos.data()->data();
   const Index n = net.numNodes();
+  d.cur = 0;
+  Real* P = d.P[0].data();
   for (Index j = std::max<Index>(0, d.base); j < std::min(n, d.hi + 2); ++j)
-    for (int c = 0; c < 3; ++c) d.P[3 * (j - d.base) + c] = X[3 * j + c];
+    for (int c = 0; c < 3; ++c) P[3 * (j - d.base) + c] = X[3 * j + c];
   for (const Ghost& g : d.ghosts) {
     const Index j = d_[g.owner].exported[g.source];
-    for (int c = 0; c < 3; ++c) d.P[3 * g.slot + c] = X[3 * j + c];
+    for (int c = 0; c < 3; ++c) P[3 * g.slot + c] = X[3 * j + c];
   }
 }
 
@@ -136,7 +140,7 @@ void ThreadDomains::store(int t, FiberNetwork& net) const {
   const Domain& d = d_[t];
   Real* X = net.pos.data()->data();
   for (Index i = d.lo; i < d.hi; ++i)
-    for (int c = 0; c < 3; ++c) X[3 * i + c] = d.P[3 * (i - d.base) + c];
+    for (int c = 0; c < 3; ++c) X[3 * i + c] = d.P[d.cur][3 * (i - d.base) + c];
 }
 
 void ThreadDomains::publish(int t, int parity) {
@@ -144,7 +148,7 @@ void ThreadDomains::publish(int t, int parity) {
   const std::size_t m = d.exported.size();
   Real* out = d.exports + 4 * m * static_cast<std::size_t>(parity);
   for (std::size_t q = 0; q < m; ++q) {
-    const Real* p = d.P.data() + 3 * (static_cast<Index>(d.exported[q]) - d.base);
+    const Real* p = d.P[d.cur].data() + 3 * (static_cast<Index>(d.exported[q]) - d.base);
 #if defined(__SSE2__)
     // streaming stores: the lines go out of this core's cache, the reader takes them from
     // memory (in order, prefetched) instead of invalidating and fetching them one by one
@@ -164,7 +168,7 @@ void ThreadDomains::refresh(int t, int parity) {
   for (const Ghost& g : d.ghosts) {
     const Domain& o = d_[g.owner];
     const Real* src = o.exports + 4 * (o.exported.size() * static_cast<std::size_t>(parity) + g.source);
-    Real* dst = d.P.data() + 3 * g.slot;
+    Real* dst = d.P[d.cur].data() + 3 * g.slot;
     dst[0] = src[0];
     dst[1] = src[1];
     dst[2] = src[2];
@@ -179,7 +183,7 @@ bool ThreadDomains::updateNeighbors(int t, FiberNetwork& net, Bound& b) {
   const NeighborList& list = net.neighbors();
   const Domain& d = d_[t];
   NeighborList::Displacements mine;
-  list.displacements(d.P.data(), d.base, d.lo, d.hi, mine);
+  list.displacements(d.P[d.cur].data(), d.base, d.lo, d.hi, mine);
   checks_[t].d = mine;
 #pragma omp barrier
   NeighborList::Displacements all;
@@ -196,7 +200,7 @@ std::size_t ThreadDomains::bytes() const {
   std::size_t b = exportSlot_.capacity() * sizeof(std::int32_t);
   for (const auto& v : slotScratch_) b += v.capacity() * sizeof(std::int32_t);
   for (const Domain& d : d_)
-    b += d.P.capacity() * sizeof(Real) + d.partners.capacity() * sizeof(std::uint32_t) +
+    b += (d.P[0].capacity() + d.P[1].capacity()) * sizeof(Real) + d.partners.capacity() * sizeof(std::uint32_t) +
          d.ghosts.capacity() * sizeof(Ghost) + d.exported.capacity() * sizeof(std::uint32_t) +
          d.exportStore.capacity() * sizeof(Real);
   return b;

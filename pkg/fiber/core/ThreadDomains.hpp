@@ -19,16 +19,22 @@ namespace yadefiber {
 ///
 /// The copies hold the same bits as the network's positions, the force pass takes the same
 /// blocks and the same list order: forces and trajectories are those of the shared arrays.
+///
+/// With two buffers, every thread keeps two copies of the same layout: the force pass reads
+/// the current one while the update writes the drifted own nodes into the other (an
+/// integrator that updates each block as soon as its forces are known, while later blocks
+/// still read the positions of the step); flip() then makes the other one current, publish()
+/// and refresh() work on the current one.
 class ThreadDomains {
  public:
   /// Plan for numThreads threads from the network's current neighbour list; every domain
   /// boundary is a multiple of `granule` blocks (for passes over larger blocks), and there must
-  /// be at least numThreads such groups.
-  void plan(const FiberNetwork& net, int numThreads, Index granule = 1);
-  /// Whether the plan was made for this list build, thread count and granule.
-  bool matches(const FiberNetwork& net, int numThreads, Index granule = 1) const {
-    return numThreads == numThreads_ && granule == granule_ && net.neighbors().numBuilds() == build_ &&
-           net.numNodes() == n_ && !net.neighbors().empty();
+  /// be at least numThreads such groups; one or two position buffers per thread.
+  void plan(const FiberNetwork& net, int numThreads, Index granule = 1, int buffers = 1);
+  /// Whether the plan was made for this list build, thread count, granule and buffer count.
+  bool matches(const FiberNetwork& net, int numThreads, Index granule = 1, int buffers = 1) const {
+    return numThreads == numThreads_ && granule == granule_ && buffers == buffers_ &&
+           net.neighbors().numBuilds() == build_ && net.numNodes() == n_ && !net.neighbors().empty();
   }
   int numThreads() const { return numThreads_; }
 
@@ -37,13 +43,18 @@ class ThreadDomains {
   Index endBlock(int t) const { return d_[t].b1; }
   Index firstNode(int t) const { return d_[t].lo; }
   Index endNode(int t) const { return d_[t].hi; }
-  /// Thread t's view of its private copy; its own node i is at copy(t) + 3 (i - base(t)).
+  /// Thread t's view of its current copy; its own node i is at ownPositions(t) + 3 (i - lo).
   PositionView view(int t) const;
-  Real* ownPositions(int t) { return d_[t].P.data() + 3 * (d_[t].lo - d_[t].base); }
+  Real* ownPositions(int t) { return own(t, d_[t].cur); }
+  /// With two buffers: where thread t's own nodes are in the other copy.
+  Real* otherOwnPositions(int t) { return own(t, d_[t].cur ^ 1); }
+  /// With two buffers: thread t makes its other copy the current one.
+  void flip(int t) { d_[t].cur ^= 1; }
 
-  /// Thread t: fill its copy from the network's positions (all of it: own nodes and ghosts).
+  /// Thread t: fill its first copy from the network's positions (all of it: own nodes and
+  /// ghosts) and make it the current one.
   void load(int t, const FiberNetwork& net);
-  /// Thread t: write its own nodes back to the network's positions.
+  /// Thread t: write its own nodes back to the network's positions (from the current copy).
   void store(int t, FiberNetwork& net) const;
   /// Thread t: publish its exported nodes to buffer `parity` (0 or 1).
   void publish(int t, int parity);
@@ -82,7 +93,8 @@ class ThreadDomains {
   struct Domain {
     Index b0 = 0, b1 = 0, lo = 0, hi = 0, base = 0;
     std::uint64_t first = 0;               // the list entry where the entries of node lo start
-    std::vector<Real> P;                   // private positions, 3 per slot
+    std::vector<Real> P[2];                // private positions, 3 per slot (P[1]: two buffers only)
+    int cur = 0;                           // the current copy
     std::vector<std::uint32_t> partners;   // the entries' partner slots, entries of lo .. hi-1
     std::vector<Ghost> ghosts;
     std::vector<std::uint32_t> exported;   // own nodes other threads read, ascending
@@ -96,8 +108,9 @@ class ThreadDomains {
   std::vector<CheckSlot> checks_;
   std::vector<std::int32_t> exportSlot_;  // per node: its place in its owner's exports, or -1
   std::vector<std::vector<std::int32_t>> slotScratch_;  // per domain, per node: its slot, or -1 (plan)
-  int numThreads_ = 0;
+  int numThreads_ = 0, buffers_ = 1;
   Index granule_ = 1;
+  Real* own(int t, int b) { return d_[t].P[b].data() + 3 * (d_[t].lo - d_[t].base); }
   Index build_ = -1, n_ = 0;
 };
 
