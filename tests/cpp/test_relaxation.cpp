@@ -506,18 +506,21 @@ void expectSameRun(const SplitRun& a, const SplitRun& b) {
   }
 }
 
-SplitRun runQv(int threads, bool split, Index steps, Real dtFactor, bool quench, Index fireFirst = 0) {
+SplitRun runQv(int threads, bool split, Index steps, Real dtFactor, bool quench, Index fireFirst = 0,
+               std::vector<double> shares = {}) {
   QuenchedVerletIntegrator q;
   q.splitSteps = split;
+  q.threadShares = shares;
   q.dtFactor = dtFactor;
   q.quench = quench;
   return splitRun(threads, q, steps, 1, 5, fireFirst);
 }
 
 SplitRun runFire(int threads, bool split, Real dmax, Real tolerance, Index steps, Real dtFactor = 0.16,
-                 Index fireFirst = 0) {
+                 Index fireFirst = 0, std::vector<double> shares = {}) {
   FireIntegrator f;
   f.splitSteps = split;
+  f.threadShares = shares;
   f.dmax = dmax;
   f.tolerance = tolerance;
   f.dtFactor = dtFactor;
@@ -535,6 +538,12 @@ TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
     expectSameRun(one, runQv(threads, false, 600, 0.16, true));
     expectSameRun(one, runQv(threads, true, 600, 0.16, true));
+  }
+  // the work split by measured speeds (threadShares): any split gives the same bits, also the
+  // most lopsided one a rebalance can make (the smallest share is a fifth of an equal one)
+  for (const std::vector<double>& shares : {std::vector<double>{0.9, 0.1}, std::vector<double>{0.1, 0.9}}) {
+    SCOPED_TRACE("shares " + std::to_string(shares[0]) + " / " + std::to_string(shares[1]));
+    expectSameRun(one, runQv(2, true, 600, 0.16, true, 0, shares));
   }
 }
 
@@ -578,6 +587,11 @@ TEST(Relaxation, SplitThreadFireGivesTheMinimisationOfTheSharedArraysBitwise) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
     expectSameRun(one, runFire(threads, false, 0.1, 1e-3, 1500));
     expectSameRun(one, runFire(threads, true, 0.1, 1e-3, 1500));
+  }
+  // the work split by measured speeds (threadShares): any split gives the same bits
+  for (const std::vector<double>& shares : {std::vector<double>{0.9, 0.1}, std::vector<double>{0.1, 0.9}}) {
+    SCOPED_TRACE("shares " + std::to_string(shares[0]) + " / " + std::to_string(shares[1]));
+    expectSameRun(one, runFire(2, true, 0.1, 1e-3, 1500, 0.16, 0, shares));
   }
 }
 

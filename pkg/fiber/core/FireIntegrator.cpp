@@ -316,7 +316,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       continue;
     }
     if (split && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
-      if (!domains.matches(net, numThreads, granule)) domains.plan(net, numThreads, granule);
+      if (!domains.matches(net, numThreads, granule)) domains.plan(net, numThreads, granule, 1, threadShares);
       if (vBack.empty()) vBack.resize(3 * n);
       const State s0 = state_;
       const NodeSums sums0 = sums;
@@ -338,6 +338,8 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
           Index nPosL = s0.nPos, stepsL = s0.steps, done = steps0;
           NodeSums sumsL = sums0;
           ThreadDomains::Bound bound = bound0;
+          double seconds = 0;  // its part of the steps, barriers excluded (ThreadDomains::timed)
+          using Clock = std::chrono::steady_clock;
           for (;;) {
             const Index stepNow = done;
             const bool backedOff = decide(sumsL.P, hL, alphaL, nPosL, stepsL);
@@ -354,6 +356,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
               sumsL.W2 = rest.W2;
               sumsL.maxW2 = rest.maxW2;
             }
+            const auto driftStart = Clock::now();
             const DriftPlan dp = planDrift(sumsL, alphaL, hL);
             const Real hx = dp.hx, vmax = dp.vmax;
             lastDrift = hx;
@@ -367,6 +370,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
             }
             if (mine.bad >= 0) mine.dBad = hx * net.vel[mine.bad];
             domains.publish(t, 0);
+            seconds += std::chrono::duration<double>(Clock::now() - driftStart).count();
 #pragma omp barrier
             Index bad = -1;
             Vec3 dBad = Vec3::Zero();
@@ -405,11 +409,13 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
               }
               break;
             }
+            const auto forceStart = Clock::now();
             computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), view);
             ++done;
             ++stepsL;
             const Real cNext = downhillDt(hL, nPosL) * invM;
             for (Index b = b0; b < b1; ++b) blocks[b] = nodeSums(V, F, cNext, b * kBlock, std::min(n, (b + 1) * kBlock));
+            seconds += std::chrono::duration<double>(Clock::now() - forceStart).count();
 #pragma omp barrier
             sumsL = NodeSums();
             for (const NodeSums& u : blocks) sumsL += u;
@@ -426,9 +432,11 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
             if (!finite || residual <= tolerance || done == maxSteps) break;
           }
           domains.store(t, net);
+          domains.timed(t, seconds, done - steps0);
         }
       }
       if (started) {
+        domains.rebalance(threadShares);
         if (failBad >= 0) reportBadDrift(res.steps, failBad, failDrift, h);
         if (failForces) {
           failForces = false;

@@ -27,6 +27,10 @@ class FireIntegrator {
   /// On several threads, take runs of steps in one parallel region on a split of the nodes
   /// (ThreadDomains); false: the shared arrays. The minimisation is the same bits either way.
   bool splitSteps = true;
+  /// Split runs: each thread's share of the estimated work, from the measured speeds of the
+  /// threads (ThreadDomains::rebalance); empty = equal shares. Kept from one run() to the next.
+  /// Which thread takes which nodes does not change the minimisation.
+  std::vector<double> threadShares;
 
   void validate() const;
   Real initialTimeStep(const FiberNetwork& net) const;

@@ -238,7 +238,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   std::vector<StatsSlot> slots(split ? 2 * numThreads : 0);
   while (!res.converged && res.steps < maxSteps) {
     if (split && drifted && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
-      if (!domains.matches(net, numThreads, 1, 2)) domains.plan(net, numThreads, 1, 2);
+      if (!domains.matches(net, numThreads, 1, 2)) domains.plan(net, numThreads, 1, 2, threadShares);
       const ThreadDomains::Bound bound0 = ThreadDomains::bound(net);
       const Index steps0 = res.steps;
       Index stepsDone = steps0;
@@ -255,10 +255,12 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
           ThreadDomains::Bound bound = bound0;
           Index steps = steps0;
           int parity = 0;
+          double seconds = 0;  // its part of the steps (ThreadDomains::timed)
           for (;;) {
             // this step's updateNeighbors; a stale list ends the split run before the step
             // (the loop below rebuilds it)
             if (!domains.updateNeighbors(t, net, bound)) break;
+            const auto start = std::chrono::steady_clock::now();
             const bool next = steps + 1 < maxSteps;
             // forces and update as in the direct step below, on the thread's copies: node i
             // at Xc[3 (i - lo)] in the current one, Xn in the other
@@ -276,6 +278,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
               domains.publish(t, parity);
             }
             slots[parity * numThreads + t].s = mine;
+            seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
 #pragma omp barrier
             UpdateStats all;
             for (int u = 0; u < numThreads; ++u) all.add(slots[parity * numThreads + u].s);
@@ -292,9 +295,11 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
             parity ^= 1;
           }
           domains.store(t, net);
+          domains.timed(t, seconds, steps - steps0);
         }
       }
       if (started && stepsDone > steps0) {  // (else the list went stale before the first step)
+        domains.rebalance(threadShares);
         res.steps = stepsDone;
         drifted = lastNext;
         lastMaxF2 = last.maxF2;

@@ -22,6 +22,10 @@ class QuenchedVerletIntegrator {
   /// one parallel region on a split of the nodes (ThreadDomains); false: the shared arrays.
   /// The trajectory is the same bits either way.
   bool splitSteps = true;
+  /// Split runs: each thread's share of the estimated work, from the measured speeds of the
+  /// threads (ThreadDomains::rebalance); empty = equal shares. Kept from one run() to the next.
+  /// Which thread takes which nodes does not change the trajectory.
+  mutable std::vector<double> threadShares;
 
   void validate() const;
   Real timeStep(const FiberNetwork& net) const;

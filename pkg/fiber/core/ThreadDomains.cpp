@@ -8,7 +8,8 @@
 
 namespace yadefiber {
 
-void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule, int buffers) {
+void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule, int buffers,
+                         const std::vector<double>& shares) {
   const Index n = net.numNodes(), T = numThreads, nBlocks = (n + kForceBlock - 1) / kForceBlock;
   const Index g = granule, nGroups = (nBlocks + g - 1) / g;
   const std::uint64_t* off = net.neighbors().offsets().data();
@@ -23,13 +24,16 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
   };
   d_.assign(T, Domain());
   const double total = cost(nBlocks);
-  Index q = 0;  // in groups of `granule` blocks
+  const bool shared = static_cast<Index>(shares.size()) == T;
+  double upTo = 0;  // the shares of threads 0 .. t
+  Index q = 0;      // in groups of `granule` blocks
   for (Index t = 0; t < T; ++t) {
     Domain& d = d_[t];
     d.b0 = std::min(nBlocks, q * g);
     // at least one group each, and one left for every later thread
     const Index latest = nGroups - (T - 1 - t);
-    const double target = total * static_cast<double>(t + 1) / static_cast<double>(T);
+    upTo += shared ? shares[t] : 1.0 / static_cast<double>(T);
+    const double target = total * upTo;
     ++q;
     while (q < latest && cost(std::min(nBlocks, q * g)) < target) ++q;
     if (t == T - 1) q = nGroups;
@@ -37,6 +41,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
     d.lo = std::min(n, d.b0 * kForceBlock);
     d.hi = std::min(n, d.b1 * kForceBlock);
     d.base = d.lo - 2;
+    d.cost = cost(d.b1) - cost(d.b0);
   }
   auto ownerOf = [this](Index j) {
     int t = 0;
@@ -110,6 +115,10 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
       for (Ghost& g : d_[u].ghosts) g.source = static_cast<std::uint32_t>(exportSlot_[g.source]);
   }
   checks_.assign(T, CheckSlot());
+  if (static_cast<Index>(busy_.size()) != T) {
+    busy_.assign(T, 0.0);
+    work_.assign(T, 0.0);
+  }
   numThreads_ = numThreads;
   buffers_ = buffers;
   granule_ = granule;
@@ -194,6 +203,26 @@ bool ThreadDomains::updateNeighbors(int t, FiberNetwork& net, Bound& b) {
   b.checked = top2;
   b.moved = 0;
   return true;
+}
+
+void ThreadDomains::rebalance(std::vector<double>& shares) {
+  const std::size_t T = busy_.size();
+  if (T == 0 || *std::min_element(busy_.begin(), busy_.end()) < kBalanceSeconds) return;
+  double mean = 0, longest = 0;
+  for (double b : busy_) {
+    mean += b / static_cast<double>(T);
+    longest = std::max(longest, b);
+  }
+  if (longest > (1 + kImbalance) * mean) {
+    shares.resize(T);
+    double sum = 0, clamped = 0;
+    for (std::size_t u = 0; u < T; ++u) sum += shares[u] = work_[u] / busy_[u];
+    for (std::size_t u = 0; u < T; ++u) clamped += shares[u] = std::max(shares[u] / sum, 0.2 / static_cast<double>(T));
+    for (double& s : shares) s /= clamped;
+    build_ = -1;  // plan again
+  }
+  std::fill(busy_.begin(), busy_.end(), 0.0);
+  std::fill(work_.begin(), work_.end(), 0.0);
 }
 
 std::size_t ThreadDomains::bytes() const {

@@ -29,8 +29,29 @@ class ThreadDomains {
  public:
   /// Plan for numThreads threads from the network's current neighbour list; every domain
   /// boundary is a multiple of `granule` blocks (for passes over larger blocks), and there must
-  /// be at least numThreads such groups; one or two position buffers per thread.
-  void plan(const FiberNetwork& net, int numThreads, Index granule = 1, int buffers = 1);
+  /// be at least numThreads such groups; one or two position buffers per thread. Thread t gets
+  /// about the fraction shares[t] of the estimated cost (equal parts when shares is empty).
+  void plan(const FiberNetwork& net, int numThreads, Index granule = 1, int buffers = 1,
+            const std::vector<double>& shares = {});
+  /// The estimated cost of thread t's domain (in the plan's units: 3 per node, 1 per entry).
+  double cost(int t) const { return d_[t].cost; }
+
+  /// Load balance by measured speeds. The cores of a machine need not be equally fast (those
+  /// of a virtual machine vary over the day) and the cost estimate is rough, so each thread
+  /// times its own part of the steps (barriers excluded) and reports it: thread t took
+  /// `seconds` for `steps` steps of its domain.
+  void timed(int t, double seconds, Index steps) {
+    busy_[t] += seconds;
+    work_[t] += d_[t].cost * static_cast<double>(steps);
+  }
+  /// After a split run (one thread): once every thread was timed for kBalanceSeconds, if the
+  /// slowest took more than 1 + kImbalance times the mean, `shares` (the integrator's, kept
+  /// between runs) become proportional to the measured speeds, none below a fifth of an equal
+  /// share (a thread descheduled for a while keeps enough work to be timed again), and the plan
+  /// is dropped; the timings start again. Which thread takes which nodes does not change the
+  /// results.
+  void rebalance(std::vector<double>& shares);
+  static constexpr double kImbalance = 0.03, kBalanceSeconds = 2e-3;
   /// Whether the plan was made for this list build, thread count, granule and buffer count.
   bool matches(const FiberNetwork& net, int numThreads, Index granule = 1, int buffers = 1) const {
     return numThreads == numThreads_ && granule == granule_ && buffers == buffers_ &&
@@ -92,6 +113,7 @@ class ThreadDomains {
   };
   struct Domain {
     Index b0 = 0, b1 = 0, lo = 0, hi = 0, base = 0;
+    double cost = 0;
     std::uint64_t first = 0;               // the list entry where the entries of node lo start
     std::vector<Real> P[2];                // private positions, 3 per slot (P[1]: two buffers only)
     int cur = 0;                           // the current copy
@@ -106,6 +128,7 @@ class ThreadDomains {
   };
   std::vector<Domain> d_;
   std::vector<CheckSlot> checks_;
+  std::vector<double> busy_, work_;       // per thread: seconds and cost timed since the last rebalance
   std::vector<std::int32_t> exportSlot_;  // per node: its place in its owner's exports, or -1
   std::vector<std::vector<std::int32_t>> slotScratch_;  // per domain, per node: its slot, or -1 (plan)
   int numThreads_ = 0, buffers_ = 1;
