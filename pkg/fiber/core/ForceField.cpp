@@ -24,6 +24,10 @@
 
 #include <algorithm>
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 namespace yadefiber {
 
 namespace {
@@ -214,6 +218,33 @@ struct PairScratch {
   alignas(64) Real fx[kPairChunk], fy[kPairChunk], fz[kPairChunk];
 };
 
+/// Pass (b) of the Hertz pass: the places e < ne of the chunk's touching entries (r2 < D2) into
+/// c.sel, ascending; returns their number. Without a branch: whether a listed pair touches is a
+/// coin toss near the transition. With AVX-512, eight entries at a time by a compress of their
+/// places under the comparison mask (the scalar loop, whose write index advances by r2 < D2,
+/// took about a ninth of a force evaluation at alpha = 20, 2 rho_c); the same selection (a NaN
+/// r2 touches in neither).
+inline Index compactTouching(PairScratch& c, Index ne, Real D2) {
+  Index m = 0, e = 0;
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+  const __m512d d2 = _mm512_set1_pd(D2);
+  __m256i place = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+  const __m256i eight = _mm256_set1_epi32(8);
+  for (; e + 8 <= ne; e += 8) {
+    const __mmask8 touch = _mm512_cmp_pd_mask(_mm512_load_pd(c.r2 + e), d2, _CMP_LT_OQ);
+    // (8 places stored from sel + m: m <= e, so within the chunk)
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(c.sel + m), _mm256_maskz_compress_epi32(touch, place));
+    m += __builtin_popcount(touch);
+    place = _mm256_add_epi32(place, eight);
+  }
+#endif
+  for (; e < ne; ++e) {
+    c.sel[m] = static_cast<std::int32_t>(e);
+    m += c.r2[e] < D2;
+  }
+  return m;
+}
+
 /// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of every
 /// listed (non-consecutive) pair of the full list, in list order, into s.g. The full list
 /// lets each node write only its own force.
@@ -280,11 +311,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       }
     }
     // (b)
-    Index m = 0;
-    for (Index e = 0; e < ne; ++e) {
-      c.sel[m] = static_cast<std::int32_t>(e);
-      m += c.r2[e] < D2;
-    }
+    const Index m = compactTouching(c, ne, D2);
     // (c) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
     //     pushed along +x, the direction flipping with the pair's order, or both nodes (each
     //     visiting the pair in the full list) would get the same push
