@@ -7,8 +7,11 @@ FiberNetwork.random(seed=1), relaxed briefly with FIRE (realistic overlaps), it 
 
 - ours: ns per node-step of QuenchedVerletIntegrator.run(net, steps) (forces, integration and
   neighbour-list upkeep amortised; wall time of the run call) with 1 and 2 threads;
-  memory per node: net.memoryBytes()/N and the growth of the process RSS across building,
-  relaxing and running the network, divided by N (includes Python/numpy temporaries);
+  memory per node: net.memoryBytes()/N (the network: node arrays, topology, neighbour list),
+  the peak during the timed run with 1 and 2 threads (the larger of the copy's memoryBytes()
+  before and after the run, plus the run's scratchBytes: a second position buffer, the threads' private copies and remapped list), and
+  the growth of the process RSS across building, relaxing and running the network, divided by N
+  (includes Python/numpy temporaries);
 - LAMMPS on the exported network (yadefiber.lammps.export: pair_style table linear 200001,
   bond/angle harmonic, fix nve = plain velocity Verlet with our dt): ns per atom-step from its
   "Loop time" (excludes its setup), serial `lmp` and `mpirun -np 2 lmp`, and its reported
@@ -65,13 +68,14 @@ def timeOurs(net, steps, threads, stats=None):
     work = net.copy()
     integ = yadefiber.QuenchedVerletIntegrator(tolerance=0.0)
     integ.run(work, 10)                       # warm-up: neighbour list, caches, thread pool
-    builds = work.numNeighborBuilds
+    builds, mem0 = work.numNeighborBuilds, work.memoryBytes()
     t0 = time.perf_counter()
-    integ.run(work, steps)
+    res = integ.run(work, steps)
     wall = time.perf_counter() - t0
     if stats is not None:
         stats["rebuilds"] = work.numNeighborBuilds - builds
         stats["listSkin"] = work.listSkin
+        stats["peakBytes"] = max(mem0, work.memoryBytes()) + res.scratchBytes
     return 1e9 * wall / (steps * len(work.pos))
 
 
@@ -153,7 +157,7 @@ def main(argv=None):
           % ((yadefiber.__version__, nFibers, steps, fireSteps, args.repeats) + os.getloadavg()))
     if not haveYade:
         print("YADE: not available (%s)" % ("--no-yade" if args.no_yade else "no " + YADE_NATIVE))
-    head = ("alpha rho/rc     N | ours ns/node-step 1t   2t | B/node net  RSS | LAMMPS ns/atom-step 1p   2p "
+    head = ("alpha rho/rc     N | ours ns/node-step 1t   2t | B/node net peak 1t 2t  RSS | LAMMPS ns/atom-step 1p   2p "
             "| B/atom | LAMMPS/ours 1   2 | YADE ns/body-step j1   j2")
     print(head)
     for alpha in alphas:
@@ -166,13 +170,14 @@ def main(argv=None):
                    "contactsPerNode": None}
             # ours and LAMMPS interleaved, `repeats` times: the medians are compared (this machine's
             # speed drifts by tens of percent within minutes)
-            ours, lmp = {1: [], 2: []}, {}
+            ours, lmp, peak = {1: [], 2: []}, {}, {1: {}, 2: {}}
             row["lammps_mem_per_atom"] = {}
             for rep in range(args.repeats):
                 for t in (1, 2):
-                    ours[t].append(timeOurs(net, steps, t))
+                    ours[t].append(timeOurs(net, steps, t, peak[t]))
                 if rep == 0:
                     row["memoryBytes_per_node"] = net.memoryBytes() / n
+                    row["peakBytes_per_node"] = {t: peak[t]["peakBytes"] / n for t in (1, 2)}
                     row["rssGrowth_per_node"] = (rssBytes() - rss0) / n
                 if haveLammps:
                     for p in ((1, 2) if haveMpi else (1,)):
@@ -192,9 +197,10 @@ def main(argv=None):
             ratio = {k: row["lammps_ns"][k] / row["ours_ns"][k] for k in row["lammps_ns"]}
             row["ratio_lammps_over_ours"] = ratio
             out["rows"].append(row)
-            print("%5d %6.2f %6d | %20s %4s | %10s %4s | %22s %4s | %6s | %13s %3s | %20s %4s"
+            print("%5d %6.2f %6d | %20s %4s | %10s %7s %2s %4s | %22s %4s | %6s | %13s %3s | %20s %4s"
                   % (alpha, factor, n, fmt(row["ours_ns"][1]), fmt(row["ours_ns"][2]),
-                     fmt(row["memoryBytes_per_node"]), fmt(row["rssGrowth_per_node"]),
+                     fmt(row["memoryBytes_per_node"]), fmt(row["peakBytes_per_node"][1]),
+                     fmt(row["peakBytes_per_node"][2]), fmt(row["rssGrowth_per_node"]),
                      fmt(row["lammps_ns"].get(1)), fmt(row["lammps_ns"].get(2)),
                      fmt(row["lammps_mem_per_atom"].get(1)),
                      fmt(ratio.get(1), "%.2f"), fmt(ratio.get(2), "%.2f"),

@@ -349,6 +349,26 @@ def test_bad_input_raises_naming_the_parameter(make, exc, match):
         make()
 
 
+def test_relax_result_reports_the_scratch_of_the_call():
+    """scratchBytes: one thread, a fixed-budget quenched Verlet holds a second position buffer
+    (24 bytes per node); with a tolerance (separate passes, in place) it holds none; two threads
+    in split runs hold private position copies (two per thread: at least 48 bytes per node)."""
+    before = yadefiber.numThreads()
+    try:
+        net = yadefiber.FiberNetwork.random(150, 20, 0.2, seed=3)
+        n = len(net.pos)
+        yadefiber.setNumThreads(1)
+        fixed = yadefiber.QuenchedVerletIntegrator().run(net.copy(), 20)
+        tol = yadefiber.QuenchedVerletIntegrator(tolerance=1e-300).run(net.copy(), 20)
+        assert 24 * n <= fixed.scratchBytes < 26 * n
+        assert tol.scratchBytes < n
+        yadefiber.setNumThreads(2)
+        split = yadefiber.QuenchedVerletIntegrator().run(net.copy(), 20)
+        assert split.scratchBytes >= 48 * n
+    finally:
+        yadefiber.setNumThreads(before)
+
+
 def test_run_returns_relax_result_and_relaxes():
     net = crossing(0.7)
     e0 = net.energy()["total"]

@@ -490,6 +490,8 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
     ++state_.steps;
     afterForces(res.steps, h, downhillDt(h, nPos));
   }
+  res.scratchBytes = (blocks.capacity() + restBlocks.capacity()) * sizeof(NodeSums) + vBack.capacity() * sizeof(Real) +
+                     beyondSafe.capacity() * sizeof(Index) + slots.capacity() * sizeof(FireSlot) + domains.bytes();
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }

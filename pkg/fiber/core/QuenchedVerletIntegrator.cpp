@@ -162,7 +162,21 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // drifted positions go to a second position buffer, swapped with the network's after the
   // step; the run ends with the positions in the network's own array.
   const bool direct = fused && net.fixedNodes().empty() && net.externalForces().empty();
-  std::vector<Vec3> spare(direct ? n : 0);
+  // With a fixed budget on several threads, runs of steps during which the neighbour list
+  // provably stays fresh are taken inside one parallel region, each thread on its own nodes
+  // with private position copies (ThreadDomains: no position line shared between cores), one
+  // barrier per step. Not with fixed nodes or external forces (they are applied per step by
+  // computeForces). Same arithmetic, same bits.
+  int numThreads = 1;
+#ifdef _OPENMP
+  numThreads = omp_get_max_threads();
+#endif
+  const bool split = direct && numThreads > 1 && n >= kParallelMinNodes && splitSteps &&
+                     (n + kForceBlock - 1) / kForceBlock >= numThreads;
+  // (the split runs double-buffer their private copies; the steps between them, one per list
+  // rebuild, take the separate passes in place and need no second network-sized buffer)
+  const bool sinkShared = direct && !split;
+  std::vector<Vec3> spare(sinkShared ? n : 0);
   const Vec3* const ownPos = net.pos.data();
   struct OwnArray {  // at the end of the run (also when it throws): the network's own array
     FiberNetwork& net;
@@ -223,17 +237,6 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     failIfBad(res.steps);
   };
 
-  // With a fixed budget on several threads, runs of steps during which the neighbour list
-  // provably stays fresh are taken inside one parallel region, each thread on its own nodes
-  // with private position copies (ThreadDomains: no position line shared between cores), one
-  // barrier per step. Not with fixed nodes or external forces (they are applied per step by
-  // computeForces). Same arithmetic, same bits.
-  int numThreads = 1;
-#ifdef _OPENMP
-  numThreads = omp_get_max_threads();
-#endif
-  const bool split = direct && numThreads > 1 && n >= kParallelMinNodes && splitSteps &&
-                     (n + kForceBlock - 1) / kForceBlock >= numThreads;
   ThreadDomains domains;
   std::vector<StatsSlot> slots(split ? 2 * numThreads : 0);
   while (!res.converged && res.steps < maxSteps) {
@@ -318,7 +321,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     // per block: half kick + quench with the stats (the max-norm residual: max is exact in
     // any order, deterministic), and with a fixed budget the next step's kick and drift
     UpdateStats all;
-    if (direct) {
+    if (sinkShared) {
       net.updateNeighbors();
       const Real* Xc = X();
       Real* Xn = spare.data()->data();
@@ -360,13 +363,14 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     if (next) net.addDisplacement(std::sqrt(all.maxD2));
     lastMaxF2 = all.maxF2;
     ++res.steps;
-    if (all.bad > 0) undoAndFail(next, direct);
+    if (all.bad > 0) undoAndFail(next, sinkShared);
     if (tolerance > 0) {
       res.residual = residualAfter(all.maxF2);
       res.converged = res.residual <= tolerance;
     }
   }
   if (tolerance <= 0 && res.steps > 0) res.residual = residualAfter(lastMaxF2);
+  res.scratchBytes = spare.capacity() * sizeof(Vec3) + domains.bytes();
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }

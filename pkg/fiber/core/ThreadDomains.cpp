@@ -114,6 +114,9 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
     for (int u = t; u < T; u += nt)
       for (Ghost& g : d_[u].ghosts) g.source = static_cast<std::uint32_t>(exportSlot_[g.source]);
   }
+  // the plan's scratch (8 bytes per node and thread) is not kept between plans
+  std::vector<std::int32_t>().swap(exportSlot_);
+  std::vector<std::vector<std::int32_t>>().swap(slotScratch_);
   checks_.assign(T, CheckSlot());
   if (static_cast<Index>(busy_.size()) != T) {
     busy_.assign(T, 0.0);

@@ -106,6 +106,10 @@ void exportIntegrators() {
       .def_readonly("residual", &RelaxResult::residual, "Force residual at the end (max or rms |F| times D/K_B).")
       .def_readonly("converged", &RelaxResult::converged, "True when residual <= tolerance was reached.")
       .def_readonly("wallTime", &RelaxResult::wallTime, "Wall time of the call, seconds.")
+      .def_readonly("scratchBytes", &RelaxResult::scratchBytes,
+                    "Bytes of the call's own scratch, held during the call on top of the network's memoryBytes(): "
+                    "a second position buffer (fixed-budget quenched Verlet, one thread), the threads' private "
+                    "position copies and remapped neighbour list (split runs), block sums.")
       .def("__repr__", +[](const RelaxResult& r) {
         return "RelaxResult(steps=" + std::to_string(r.steps) + ", residual=" + formatReal(r.residual) +
                ", converged=" + (r.converged ? "True" : "False") + ", wallTime=" + formatReal(r.wallTime) + ")";
