@@ -216,6 +216,14 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     }
     return st;
   };
+  // The update of a block whose forces Fb the force pass hands over (BlockSink) instead of
+  // storing them: they are stored only at the last step of the run (`next` false), where the
+  // network must be left with its forces.
+  auto updateHandedBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, bool next) {
+    const UpdateStats st = updateBlock(lo, hi, Fb, Xc, Xn, next);
+    if (!next) std::copy(Fb, Fb + 3 * (hi - lo), net.force.data()->data() + 3 * lo);
+    return st;
+  };
   // After a step whose update found nBad > 0: the drifts already made are undone (to
   // round-off), then the instability is reported. A direct step kept the positions of the
   // step (the drifts went to the other buffer) and did not store its forces: they are
@@ -247,7 +255,6 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       Index stepsDone = steps0;
       bool lastNext = true, started = false;
       UpdateStats last;
-      Real* Fs = net.force.data()->data();
 #pragma omp parallel num_threads(numThreads)
       {
         const auto [t, nt] = teamPlace();
@@ -265,14 +272,13 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
             if (!domains.updateNeighbors(t, net, bound)) break;
             const auto start = std::chrono::steady_clock::now();
             const bool next = steps + 1 < maxSteps;
-            // forces and update as in the direct step below, on the thread's copies: node i
+            // forces and update as in the shared step below, on the thread's copies: node i
             // at Xc[3 (i - lo)] in the current one, Xn in the other
             const Real* Xc = domains.ownPositions(t);
             Real* Xn = domains.otherOwnPositions(t);
             UpdateStats mine;
             auto finish = [&](Index b, Index e, const Real* Fb) {
-              mine.add(updateBlock(b, e, Fb, Xc + 3 * (b - lo), Xn + 3 * (b - lo), next));
-              if (!next) std::copy(Fb, Fb + 3 * (e - b), Fs + 3 * b);
+              mine.add(updateHandedBlock(b, e, Fb, Xc + 3 * (b - lo), Xn + 3 * (b - lo), next));
             };
             computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), domains.view(t),
                                   BlockSink::to(finish));
@@ -325,7 +331,6 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       net.updateNeighbors();
       const Real* Xc = X();
       Real* Xn = spare.data()->data();
-      Real* Fs = net.force.data()->data();
       const auto& nb = net.neighbors().neighbors();
       const PositionView view{Xc, 0, nb.data(), 0, nb.size()};
       const Index nForceBlocks = (n + kForceBlock - 1) / kForceBlock;
@@ -334,8 +339,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         const auto [t, nt] = teamPlace();
         UpdateStats mine;
         auto finish = [&](Index lo, Index hi, const Real* Fb) {
-          mine.add(updateBlock(lo, hi, Fb, Xc + 3 * lo, Xn + 3 * lo, next));
-          if (!next) std::copy(Fb, Fb + 3 * (hi - lo), Fs + 3 * lo);
+          mine.add(updateHandedBlock(lo, hi, Fb, Xc + 3 * lo, Xn + 3 * lo, next));
         };
         computeForcesOnBlocks(net, nForceBlocks * t / nt, nForceBlocks * (t + 1) / nt, view, BlockSink::to(finish));
 #pragma omp critical(qvStats)

@@ -24,7 +24,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
   };
   d_.assign(T, Domain());
   const double total = cost(nBlocks);
-  const bool shared = static_cast<Index>(shares.size()) == T;
+  const bool byShares = static_cast<Index>(shares.size()) == T;
   double upTo = 0;  // the shares of threads 0 .. t
   Index q = 0;      // in groups of `granule` blocks
   for (Index t = 0; t < T; ++t) {
@@ -32,7 +32,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
     d.b0 = std::min(nBlocks, q * g);
     // at least one group each, and one left for every later thread
     const Index latest = nGroups - (T - 1 - t);
-    upTo += shared ? shares[t] : 1.0 / static_cast<double>(T);
+    upTo += byShares ? shares[t] : 1.0 / static_cast<double>(T);
     const double target = total * upTo;
     ++q;
     while (q < latest && cost(std::min(nBlocks, q * g)) < target) ++q;
