@@ -5,6 +5,7 @@
 #include "FireIntegrator.hpp"
 #include "NetworkGenerator.hpp"
 #include "QuenchedVerletIntegrator.hpp"
+#include "ThreadDomains.hpp"
 
 #include <gtest/gtest.h>
 
@@ -465,6 +466,7 @@ struct SplitRun {
   std::vector<Index> steps;
   Index builds = 0, checks = 0;
   std::string error;
+  std::vector<std::uint32_t> list;  // the neighbour list at the end (split runs renumber it)
 };
 
 /// `calls` run() calls of `integrator` on threads threads, on randomNetwork(160, 20, 0.3, seed)
@@ -491,6 +493,7 @@ SplitRun splitRun(int threads, Integrator integrator, Index steps, int calls, un
   r.vel = net->vel;
   r.builds = net->neighbors().numBuilds() - builds0;
   r.checks = net->numNeighborChecks() - checks0;
+  r.list = net->neighbors().neighbors();
   return r;
 }
 
@@ -500,6 +503,7 @@ void expectSameRun(const SplitRun& a, const SplitRun& b) {
   EXPECT_EQ(a.error, b.error);
   EXPECT_EQ(a.builds, b.builds);
   EXPECT_EQ(a.checks, b.checks);
+  EXPECT_TRUE(a.list == b.list) << "the neighbour lists differ at the end";
   for (std::size_t i = 0; i < a.pos.size(); ++i) {
     ASSERT_EQ(a.pos[i], b.pos[i]) << "node " << i;
     ASSERT_EQ(a.vel[i], b.vel[i]) << "node " << i;
@@ -528,6 +532,42 @@ SplitRun runFire(int threads, bool split, Real dmax, Real tolerance, Index steps
 }
 
 }  // namespace
+
+// The split's private copies and the list renumbered into them (ThreadDomains) give the
+// forces of the shared arrays bitwise, thread by thread, also for two coincident nodes of
+// different threads (each a ghost of the other's thread): the Hertz pass pushes those apart
+// along x in the direction given by the order of the two nodes, which the places of the
+// ghosts must keep. After release() the list holds its node indices again.
+TEST(Relaxation, SplitDomainsGiveTheForcesOfTheSharedArraysBitwise) {
+  auto net = randomNetwork(160, 20, 0.3, 5, FiberParams());
+  FireIntegrator().run(*net, 50);
+  const Index n = net->numNodes(), a = 10, b = n - 10;  // fibers 0 and 159
+  const Vec3 shift = net->pos[a] - net->pos[b];
+  for (Index j = net->fiberOffsets()[159]; j < n; ++j) net->pos[j] += shift;
+  net->pos[b] = net->pos[a];
+  net->computeForces();
+  const std::vector<Vec3> shared = net->force;
+  const std::vector<std::uint32_t> list = net->neighbors().neighbors();
+  // the push of the coincident pair (1.25 K_I / D each, opposite) dominates their x forces
+  const Real push = 1.25 * net->params().KI / net->params().D;
+  ASSERT_LT(shared[a][0] * shared[b][0], 0) << "no coincident push";
+  ASSERT_GT(std::min(std::abs(shared[a][0]), std::abs(shared[b][0])), 0.5 * push) << "no coincident push";
+  for (int threads : {2, 3}) {
+    SCOPED_TRACE(std::to_string(threads) + " threads");
+    ThreadDomains domains;
+    domains.plan(*net, threads, 1, 2);
+    ASSERT_NE(domains.firstNode(1), 0);
+    ASSERT_TRUE(domains.firstNode(1) > a && domains.endNode(0) <= b) << "a and b on one thread: nothing tested";
+    for (Vec3& f : net->force) f.setZero();
+    for (int t = 0; t < threads; ++t) {
+      domains.load(t, *net);
+      computeForcesOnBlocks(*net, domains.firstBlock(t), domains.endBlock(t), domains.view(t));
+    }
+    domains.release();
+    for (Index i = 0; i < n; ++i) ASSERT_EQ(net->force[i], shared[i]) << "node " << i;
+    EXPECT_TRUE(net->neighbors().neighbors() == list) << "the list was not given back its node indices";
+  }
+}
 
 TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
   const SplitRun one = runQv(1, true, 600, 0.16, true);

@@ -350,16 +350,27 @@ def test_bad_input_raises_naming_the_parameter(make, exc, match):
 
 
 def test_relax_result_reports_the_scratch_of_the_call():
-    """scratchBytes: one thread, a fixed-budget quenched Verlet holds a second position buffer
-    (24 bytes per node); with a tolerance (separate passes, in place) it holds none; two threads
+    """scratchBytes, the most scratch a call held at once: one thread, a fixed-budget quenched
+    Verlet holds a second position buffer (24 bytes per node); with a tolerance (separate
+    passes, in place) it holds none, unless the call builds the neighbour list, whose bins
+    (every node once: its index and x, y, z, 28 bytes) are freed after the build; two threads
     in split runs hold private position copies (two per thread: at least 48 bytes per node)."""
     before = yadefiber.numThreads()
     try:
-        net = yadefiber.FiberNetwork.random(150, 20, 0.2, seed=3)
-        n = len(net.pos)
         yadefiber.setNumThreads(1)
-        fixed = yadefiber.QuenchedVerletIntegrator().run(net.copy(), 20)
-        tol = yadefiber.QuenchedVerletIntegrator(tolerance=1e-300).run(net.copy(), 20)
+        net = yadefiber.FiberNetwork.random(150, 20, 0.2, seed=3)
+        yadefiber.FireIntegrator().run(net, 300)  # (the list then lasts a step)
+        net.vel[:] = 0
+        n = len(net.pos)
+        fresh = net.copy()
+        assert fresh.numNeighborBuilds == 0  # (a copy has no list: its first call builds it)
+        built = yadefiber.QuenchedVerletIntegrator(tolerance=1e-300).run(fresh, 1)
+        assert fresh.numNeighborBuilds == 1
+        assert built.scratchBytes >= 28 * n
+        builds = net.numNeighborBuilds
+        tol = yadefiber.QuenchedVerletIntegrator(tolerance=1e-300).run(net, 1)
+        fixed = yadefiber.QuenchedVerletIntegrator().run(net, 1)
+        assert net.numNeighborBuilds == builds, "a list build in the call: the next figures are not tested"
         assert 24 * n <= fixed.scratchBytes < 26 * n
         assert tol.scratchBytes < n
         yadefiber.setNumThreads(2)

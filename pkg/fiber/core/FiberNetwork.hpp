@@ -63,10 +63,12 @@ class FiberNetwork {
   /// Adaptive skin (default on): a list that went stale in fewer than kFastRebuild force
   /// evaluations is rebuilt with a skin kSkinGrowth times wider (up to kMaxAdaptiveSkin D),
   /// one that lasted more than kSlowRebuild with a narrower one (down to skin()). The skin in
-  /// use is neighbors().skin(). Forces and trajectories do not depend on it.
+  /// use is neighbors().skin(). Forces and trajectories do not depend on it. (kSlowRebuild 25:
+  /// with 50, lists that lasted 26-50 steps kept the wide skin of a transient, e.g. 1 D after
+  /// FIRE's first steps, and quenched Verlet on the benchmark networks was 3-12 % slower.)
   bool adaptiveSkin() const { return adaptiveSkin_; }
   void setAdaptiveSkin(bool on);
-  static constexpr Index kFastRebuild = 10, kSlowRebuild = 50;
+  static constexpr Index kFastRebuild = 10, kSlowRebuild = 25;
   static constexpr Real kSkinGrowth = 1.25, kMaxAdaptiveSkin = 1.0;
   /// Rebuild the neighbour list if it is stale (or always when force is true).
   void updateNeighbors(bool force = false);
@@ -101,6 +103,10 @@ class FiberNetwork {
   /// Staleness passes over the nodes made by updateNeighbors (those the bound skipped excluded).
   Index numNeighborChecks() const { return numChecks_; }
   const NeighborList& neighbors() const { return nlist_; }
+  /// NeighborList::takeScratchPeak of the network's list (the builds since the last call).
+  std::size_t takeListScratchPeak() { return nlist_.takeScratchPeak(); }
+  /// NeighborList::entriesToRenumber of the network's list (ThreadDomains only).
+  std::uint32_t* listEntriesToRenumber() { return nlist_.entriesToRenumber(); }
 
   /// Relative density rho = pi D^3 (3 alpha - 1)/12 N_F / V generalised to any lengths:
   /// sum over fibers of the capped-cylinder volume pi D^2/4 (n - 1/3) D, divided by V.

@@ -169,6 +169,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
   const auto t0 = std::chrono::steady_clock::now();
+  net.takeListScratchPeak();  // (from here: the list builds of this call)
   const Real dt0 = initialTimeStep(net), dtMax = dtMaxRatio * dt0, dtMin = dtMinRatio * dt0;
   const Real invM = 1.0 / net.params().mass;
   const Real D = net.params().D, stepCap = dmax * D, jump2 = 0.25 * D * D;  // jump limit (D/2)^2
@@ -435,8 +436,9 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
           domains.timed(t, seconds, done - steps0);
         }
       }
+      if (started) domains.rebalance(threadShares);
+      domains.release();  // the run ended on a stale list (or the call ends): the plan is spent
       if (started) {
-        domains.rebalance(threadShares);
         if (failBad >= 0) reportBadDrift(res.steps, failBad, failDrift, h);
         if (failForces) {
           failForces = false;
@@ -491,7 +493,8 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
     afterForces(res.steps, h, downhillDt(h, nPos));
   }
   res.scratchBytes = (blocks.capacity() + restBlocks.capacity()) * sizeof(NodeSums) + vBack.capacity() * sizeof(Real) +
-                     beyondSafe.capacity() * sizeof(Index) + slots.capacity() * sizeof(FireSlot) + domains.bytes();
+                     beyondSafe.capacity() * sizeof(Index) + slots.capacity() * sizeof(FireSlot) +
+                     std::max(domains.peakBytes(), net.takeListScratchPeak());  // (not held at once)
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }

@@ -261,7 +261,6 @@ template <bool Ortho>
 void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const PositionView& view, Index lo, Index hi,
                  BlockScratch& s, PairScratch& c) {
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
-  const std::uint32_t* nb = net.neighbors().neighbors().data();
   const std::uint8_t* own = net.neighbors().owners().data();  // owner i = lo + (own - lo) mod 256
   const Real D = net.params().D, D2 = D * D, invD = 1 / D, coef = 1.25 * net.params().KI / D;
   const Real* X = view.X;  // node j at X[3 (j - base)], the partner of entry k at X[3 partners[k - firstEntry]]
@@ -272,7 +271,6 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
   const Real L0 = minImage.L[0], L1 = minImage.L[1], L2 = minImage.L[2];
   const Real iL0 = minImage.invL[0], iL1 = minImage.invL[1], iL2 = minImage.invL[2];
   for (std::uint64_t k0 = nbOff[lo], kEnd = nbOff[hi]; k0 < kEnd; k0 += kPairChunk) {
-    const std::uint32_t* const cn = nb + k0;  // global indices
     const std::uint8_t* const co = own + k0;
     const std::uint32_t* const cp = view.partners + (k0 - view.firstEntry);  // partner's place in X
     const Index ne = static_cast<Index>(std::min<std::uint64_t>(kPairChunk, kEnd - k0));
@@ -322,7 +320,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       const Real g = coef * delta * std::sqrt(delta);
       const bool apart = r > 0;
       const Real ir = apart ? 1 / r : 0;
-      const Real sign = cn[e] < lo + c.owner[e] ? -1 : 1;
+      const Real sign = cp[e] < lo - base + c.owner[e] ? -1 : 1;  // (places are in node order)
       c.fx[q] = apart ? g * (c.dx[e] * ir) : g * sign;
       c.fy[q] = g * (c.dy[e] * ir);
       c.fz[q] = g * (c.dz[e] * ir);

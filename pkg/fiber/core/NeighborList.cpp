@@ -16,12 +16,24 @@
 namespace yadefiber {
 
 std::size_t NeighborList::bytes() const {
-  return offsets_.capacity() * sizeof(std::uint64_t) +
-         (neighbors_.capacity() + binStart_.capacity() + binNodes_.capacity()) * sizeof(std::uint32_t) + owners_.capacity() +
-         (binX_.capacity() + binY_.capacity() + binZ_.capacity()) * sizeof(Real) + pos0_.capacity() * sizeof(Vec3);
+  return offsets_.capacity() * sizeof(std::uint64_t) + neighbors_.capacity() * sizeof(std::uint32_t) +
+         owners_.capacity() + pos0_.capacity() * sizeof(Vec3);
 }
 
 namespace {
+/// Storage that grew beyond what the list now needs (a list of a transient, faster or denser
+/// state) is given back: trimmed to 1.1 times the size when over 1.125 times it (and a few
+/// kB), so that a list that grows a little at the next build is not reallocated.
+template <class T>
+void trimCapacity(std::vector<T>& v) {
+  const std::size_t n = v.size(), slack = 8192 / sizeof(T);
+  if (v.capacity() <= n + n / 8 + slack) return;
+  std::vector<T> trimmed;
+  trimmed.reserve(n + n / 10 + slack / 2);
+  trimmed.assign(v.begin(), v.end());
+  v.swap(trimmed);
+}
+
 /// m1 >= m2: the two largest values seen so far, updated with v.
 inline void keepTwoLargest(Real v, Real& m1, Real& m2) {
   if (v > m1) {
@@ -107,6 +119,7 @@ void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
   // node, whose few and varying trips would be mispredicted)
   const Index n = static_cast<Index>(pos.size());
   owners_.resize(neighbors_.size());
+  trimCapacity(owners_);
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i)
     std::fill(owners_.begin() + offsets_[i], owners_.begin() + offsets_[i + 1], static_cast<std::uint8_t>(i));
@@ -553,22 +566,25 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
     f(padded(0, 0, 0), padded(0, 0, nb[2]), layer, 2, -1);
     f(padded(0, 0, np[2] - 1), padded(0, 0, 1), layer, 2, 1);
   };
-  // 2. counting sort: binStart_[b + 1] counts the nodes of bin b, each node's rank in its bin
+  // 2. counting sort: binStart[b + 1] counts the nodes of bin b, each node's rank in its bin
   //    is the count before it (nodes of a bin in ascending index order: deterministic); ghost
   //    bins count as their sources; running sums then give the start of every bin. The
   //    wrapped positions are stored in bin order, so that a bin's candidates are read
   //    contiguously, as three arrays x, y, z for the vector loop; ghost bins copy theirs.
-  binStart_.assign(nPadded + 1, 0);
-  for (Index i = 0; i < n; ++i) offsets_[i + 1] |= static_cast<std::uint64_t>(binStart_[offsets_[i + 1] + 1]++) << 32;
+  // (build scratch, freed at the end of the build: the start of every bin of the padded grid,
+  // the nodes and their wrapped positions in bin order, ghosts included)
+  std::vector<std::uint32_t> binStart(nPadded + 1, 0), binNodes;
+  std::vector<Real> binX, binY, binZ;
+  for (Index i = 0; i < n; ++i) offsets_[i + 1] |= static_cast<std::uint64_t>(binStart[offsets_[i + 1] + 1]++) << 32;
   forEachGhostBlock([&](std::size_t dst, std::size_t src, std::size_t count, int, int) {
-    std::copy_n(binStart_.begin() + src + 1, count, binStart_.begin() + dst + 1);
+    std::copy_n(binStart.begin() + src + 1, count, binStart.begin() + dst + 1);
   });
   std::uint32_t maxBin = 0;  // the fullest bin
   std::uint64_t nEntries = 0;
   for (std::size_t b = 0; b < nPadded; ++b) {
-    maxBin = std::max(maxBin, binStart_[b + 1]);
-    nEntries += binStart_[b + 1];
-    binStart_[b + 1] = static_cast<std::uint32_t>(nEntries);
+    maxBin = std::max(maxBin, binStart[b + 1]);
+    nEntries += binStart[b + 1];
+    binStart[b + 1] = static_cast<std::uint32_t>(nEntries);
   }
   if (nEntries + kBinPad >= std::numeric_limits<std::uint32_t>::max()) {
     offsets_.clear();  // no list
@@ -576,33 +592,33 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
         "number of nodes", std::to_string(n),
         "with the periodic copies of the cell list (" + std::to_string(nEntries) + ") must be below 2^32 - 8");
   }
-  binNodes_.resize(nEntries + kBinPad);
-  binX_.resize(nEntries + kBinPad);
-  binY_.resize(nEntries + kBinPad);
-  binZ_.resize(nEntries + kBinPad);
+  binNodes.resize(nEntries + kBinPad);
+  binX.resize(nEntries + kBinPad);
+  binY.resize(nEntries + kBinPad);
+  binZ.resize(nEntries + kBinPad);
 #pragma omp parallel for schedule(static) if (parallel)
   for (Index i = 0; i < n; ++i) {
     const std::uint64_t b = offsets_[i + 1] & kBinBits;
-    const std::uint32_t k = binStart_[b] + static_cast<std::uint32_t>(offsets_[i + 1] >> 32);
+    const std::uint32_t k = binStart[b] + static_cast<std::uint32_t>(offsets_[i + 1] >> 32);
     offsets_[i + 1] = b;
-    binNodes_[k] = static_cast<std::uint32_t>(i);
-    binX_[k] = pos0_[i][0];
-    binY_[k] = pos0_[i][1];
-    binZ_[k] = pos0_[i][2];
+    binNodes[k] = static_cast<std::uint32_t>(i);
+    binX[k] = pos0_[i][0];
+    binY[k] = pos0_[i][1];
+    binZ[k] = pos0_[i][2];
   }
   forEachGhostBlock([&](std::size_t dst, std::size_t src, std::size_t count, int axis, int sign) {
     const Vec3 shift = static_cast<Real>(sign) * h.col(axis);
-    for (std::uint32_t k = binStart_[dst], j = binStart_[src]; j < binStart_[src + count]; ++k, ++j) {
-      binNodes_[k] = binNodes_[j];
-      binX_[k] = binX_[j] + shift[0];
-      binY_[k] = binY_[j] + shift[1];
-      binZ_[k] = binZ_[j] + shift[2];
+    for (std::uint32_t k = binStart[dst], j = binStart[src]; j < binStart[src + count]; ++k, ++j) {
+      binNodes[k] = binNodes[j];
+      binX[k] = binX[j] + shift[0];
+      binY[k] = binY[j] + shift[1];
+      binZ[k] = binZ[j] + shift[2];
     }
   });
-  const BinArrays bins{binX_.data(), binY_.data(), binZ_.data(), binNodes_.data()};
+  const BinArrays bins{binX.data(), binY.data(), binZ.data(), binNodes.data()};
   // 3. the candidates of node i: the nodes of the 27 bins around its own (scanBins), their
   //    separation from i their position minus x_i.
-  const std::uint32_t* const start = binStart_.data();
+  const std::uint32_t* const start = binStart.data();
   const std::ptrdiff_t row = np[0], layer = static_cast<std::ptrdiff_t>(np[0]) * np[1];
   // room the two steps need for node i: its candidates (a bound on its partners) and kSlack
   auto room = [&](Index i) {
@@ -626,6 +642,7 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   if (parallel) nThreads = omp_get_max_threads();
 #endif
   std::vector<std::vector<std::uint32_t>> lists(nThreads);
+  std::vector<std::size_t> bufferBytes(nThreads, 0);  // of the threads' own buffers (t > 0)
   lists[0].swap(neighbors_);
   int used = 1;
 #pragma omp parallel num_threads(nThreads) if (parallel)
@@ -670,18 +687,17 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
     }
     if (nt > 1 && t > 0) {
       std::copy(buf.begin(), buf.end(), neighbors_.begin() + offsets_[lo]);
+      bufferBytes[t] = buf.capacity() * sizeof(std::uint32_t);
       std::vector<std::uint32_t>().swap(buf);
     }
   }
   if (used == 1) neighbors_.swap(lists[0]);  // a single range is the list itself
-  // the storage is reused by the next build, which asks for 1.1 times this list: trimmed to
-  // that when it grew beyond
-  if (neighbors_.capacity() > neighbors_.size() + neighbors_.size() / 8 + 2048) {
-    std::vector<std::uint32_t> trimmed;
-    trimmed.reserve(neighbors_.size() + neighbors_.size() / 10 + 1024);
-    trimmed.assign(neighbors_.begin(), neighbors_.end());
-    neighbors_.swap(trimmed);
-  }
+  // the storage is reused by the next build, which asks for 1.1 times this list
+  trimCapacity(neighbors_);
+  std::size_t scratch = binStart.capacity() * sizeof(std::uint32_t) + binNodes.capacity() * sizeof(std::uint32_t) +
+                        (binX.capacity() + binY.capacity() + binZ.capacity()) * sizeof(Real);
+  for (const std::size_t b : bufferBytes) scratch += b;
+  scratchPeak_ = std::max(scratchPeak_, scratch);
 }
 
 }  // namespace yadefiber

@@ -46,6 +46,9 @@ class NeighborList {
   /// Neighbours of node i are neighbors()[offsets()[i] .. offsets()[i+1]-1].
   const std::vector<std::uint64_t>& offsets() const { return offsets_; }
   const std::vector<std::uint32_t>& neighbors() const { return neighbors_; }
+  /// The entries, writable: for ThreadDomains alone, which renumbers them for a split run and
+  /// gives them back.
+  std::uint32_t* entriesToRenumber() { return neighbors_.data(); }
   /// The low 8 bits of the owner i of every entry k (offsets()[i] <= k < offsets()[i+1]): a
   /// loop over the entries of at most 256 nodes lo, lo+1, ... finds the owner of entry k as
   /// lo + (owners()[k] - lo) mod 256, at one byte per entry.
@@ -57,6 +60,14 @@ class NeighborList {
   bool empty() const { return offsets_.empty(); }
   /// Bytes held by the list (for memory accounting).
   std::size_t bytes() const;
+  /// The most bytes of transient scratch (bins, binned positions, per-thread buffers) one
+  /// build held, over the builds since the last call; that scratch is freed at the end of
+  /// every build, so that it is never held together with an integrator's split-run copies.
+  std::size_t takeScratchPeak() {
+    const std::size_t p = scratchPeak_;
+    scratchPeak_ = 0;
+    return p;
+  }
 
  private:
   void buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& cell,
@@ -67,16 +78,13 @@ class NeighborList {
   std::vector<std::uint64_t> offsets_;
   std::vector<std::uint32_t> neighbors_;
   std::vector<std::uint8_t> owners_;
-  // build scratch, kept to avoid reallocating it: the start of every bin of the padded grid,
-  // the nodes and their wrapped positions (structure of arrays) in bin order, ghosts included
-  std::vector<std::uint32_t> binStart_, binNodes_;
-  std::vector<Real> binX_, binY_, binZ_;
   std::vector<Vec3> pos0_;  // positions at the build (during buildCells: the wrapped ones)
   static constexpr Index kRebuildBlock = 512;  // nodes per block of staleness()
   mutable std::vector<Real> blockTop2_;  // scratch of staleness: two largest d^2 and far, per block
   Mat3 h0_ = Mat3::Zero();
   Real cutoff_ = 0, skin_ = 0;
   Index numBuilds_ = 0;
+  std::size_t scratchPeak_ = 0;
   bool usedCells_ = false;
 };
 

@@ -101,6 +101,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
   const auto t0 = std::chrono::steady_clock::now();
+  net.takeListScratchPeak();  // (from here: the list builds of this call)
   const Real h = timeStep(net);
   const Real half = 0.5 * h / net.params().mass;
   const Real jump2 = 0.25 * net.params().D * net.params().D;  // (D/2)^2
@@ -307,8 +308,9 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
           domains.timed(t, seconds, steps - steps0);
         }
       }
+      if (started && stepsDone > steps0) domains.rebalance(threadShares);
+      domains.release();  // the run ended on a stale list (or the call ends): the plan is spent
       if (started && stepsDone > steps0) {  // (else the list went stale before the first step)
-        domains.rebalance(threadShares);
         res.steps = stepsDone;
         drifted = lastNext;
         lastMaxF2 = last.maxF2;
@@ -374,7 +376,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     }
   }
   if (tolerance <= 0 && res.steps > 0) res.residual = residualAfter(lastMaxF2);
-  res.scratchBytes = spare.capacity() * sizeof(Vec3) + domains.bytes();
+  // the most held at once: the split runs' copies are released before a list build
+  res.scratchBytes = spare.capacity() * sizeof(Vec3) + std::max(domains.peakBytes(), net.takeListScratchPeak());
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }

@@ -12,8 +12,9 @@ struct RelaxResult {
   Real residual = 0;       ///< force residual at the end (see residualNorm)
   bool converged = false;  ///< residual <= tolerance reached
   Real wallTime = 0;       ///< seconds
-  /// Bytes of the call's own scratch (a second position buffer, the threads' private copies
-  /// and remapped list of split runs, block sums), held during the call on top of the network's.
+  /// The most bytes of scratch the call held at once, on top of the network's: a second
+  /// position buffer, block sums, and the larger of the split runs' private copies and of a
+  /// list build's bins (never held together).
   std::size_t scratchBytes = 0;
 };
 

@@ -8,12 +8,13 @@
 
 namespace yadefiber {
 
-void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule, int buffers,
+void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int buffers,
                          const std::vector<double>& shares) {
+  restoreList();
   const Index n = net.numNodes(), T = numThreads, nBlocks = (n + kForceBlock - 1) / kForceBlock;
   const Index g = granule, nGroups = (nBlocks + g - 1) / g;
   const std::uint64_t* off = net.neighbors().offsets().data();
-  const std::uint32_t* nb = net.neighbors().neighbors().data();
+  std::uint32_t* nb = net.listEntriesToRenumber();
   // Ranges of whole blocks of about equal cost: a node costs about as much as three list
   // entries (bonded terms and update against the Hertz pass, from the one-thread times at
   // alpha = 20, rho_c/2 and 2 rho_c). (Weights 1 and 3 and the node count alone gave the same
@@ -22,7 +23,8 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
     const Index hi = std::min(n, b * kForceBlock);
     return static_cast<double>(3 * hi) + static_cast<double>(off[hi]);
   };
-  d_.assign(T, Domain());
+  peak_ = std::max(peak_, bytes());
+  std::vector<Domain>(T).swap(d_);  // (fresh arrays: no capacity kept from a larger plan)
   const double total = cost(nBlocks);
   const bool byShares = static_cast<Index>(shares.size()) == T;
   double upTo = 0;  // the shares of threads 0 .. t
@@ -40,7 +42,6 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
     d.b1 = std::min(nBlocks, q * g);
     d.lo = std::min(n, d.b0 * kForceBlock);
     d.hi = std::min(n, d.b1 * kForceBlock);
-    d.base = d.lo - 2;
     d.cost = cost(d.b1) - cost(d.b0);
   }
   auto ownerOf = [this](Index j) {
@@ -61,32 +62,44 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
       Domain& d = d_[u];
       std::vector<std::int32_t>& slotOf = slotScratch_[u];
       if (static_cast<Index>(slotOf.size()) != n) slotOf.assign(n, -1);
-      d.ghosts.clear();
-      d.partners.resize(off[d.hi] - off[d.lo]);
       d.first = off[d.lo];
+      d.end = off[d.hi];
+      const Index haloLo = d.lo - 2, haloHi = d.hi + 2;  // its nodes and the two on either side
+      d.base = haloLo;
       if (d.lo == d.hi) continue;
-      const Index halo = d.hi + 2 - d.base;  // slots of the own nodes and the two on either side
-      Index extra = 0;                       // ghosts beyond those
-      auto need = [&](Index j) {
-        if (slotOf[j] >= 0) return;
-        const bool near = j >= d.base && j < d.hi + 2;
-        slotOf[j] = static_cast<std::int32_t>(near ? j - d.base : halo + extra++);
-        d.ghosts.push_back(Ghost{static_cast<std::uint32_t>(slotOf[j]), static_cast<std::uint32_t>(j), ownerOf(j)});
-      };
-      for (Index j = std::max<Index>(0, d.base); j < d.lo; ++j) need(j);
-      for (Index j = d.hi; j < std::min(n, d.hi + 2); ++j) need(j);
-      for (std::uint64_t k = off[d.lo]; k < off[d.hi]; ++k) {
+      // the partners beyond that range, each once, ascending; the slots: those below the range,
+      // the range, those above
+      for (std::uint64_t k = d.first; k < d.end; ++k) {
         const Index j = nb[k];
-        if (j >= d.lo && j < d.hi) {
-          d.partners[k - off[d.lo]] = static_cast<std::uint32_t>(j - d.base);
-        } else {
-          need(j);
-          d.partners[k - off[d.lo]] = static_cast<std::uint32_t>(slotOf[j]);
+        if ((j < haloLo || j >= haloHi) && slotOf[j] < 0) {
+          slotOf[j] = 0;
+          d.far.push_back(static_cast<std::uint32_t>(j));
         }
       }
-      for (const Ghost& g : d.ghosts) slotOf[g.source] = -1;  // (source holds the node for now)
-      d.P[0].assign(3 * (halo + extra), 0);
-      if (buffers > 1) d.P[1].assign(3 * (halo + extra), 0);
+      std::sort(d.far.begin(), d.far.end());
+      d.far.shrink_to_fit();
+      d.below = std::lower_bound(d.far.begin(), d.far.end(), static_cast<std::uint32_t>(std::max<Index>(0, haloLo))) -
+                d.far.begin();
+      d.base = haloLo - d.below;
+      const Index inRange = haloHi - haloLo, nFar = static_cast<Index>(d.far.size());
+      for (Index q = 0; q < nFar; ++q) slotOf[d.far[q]] = static_cast<std::int32_t>(q < d.below ? q : q + inRange);
+      for (std::uint64_t k = d.first; k < d.end; ++k) {
+        const Index j = nb[k];
+        nb[k] = static_cast<std::uint32_t>(j >= haloLo && j < haloHi ? j - d.base : slotOf[j]);
+      }
+      // the ghosts: the range's nodes of other threads, then the partners beyond it
+      auto ghost = [&](Index j, Index slot) {
+        d.ghosts.push_back(Ghost{static_cast<std::uint32_t>(slot), static_cast<std::uint32_t>(j), ownerOf(j)});
+      };
+      for (Index j = std::max<Index>(0, haloLo); j < d.lo; ++j) ghost(j, j - d.base);
+      for (Index j = d.hi; j < std::min(n, haloHi); ++j) ghost(j, j - d.base);
+      for (const std::uint32_t j : d.far) {
+        ghost(j, slotOf[j]);
+        slotOf[j] = -1;
+      }
+      d.ghosts.shrink_to_fit();
+      d.P[0].assign(3 * (inRange + nFar), 0);
+      if (buffers > 1) d.P[1].assign(3 * (inRange + nFar), 0);
       // by owner and node: the exports are ascending in the node, so their buffers are read in order
       std::sort(d.ghosts.begin(), d.ghosts.end(), [](const Ghost& a, const Ghost& b) {
         return a.owner != b.owner ? a.owner < b.owner : a.source < b.source;
@@ -106,6 +119,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
           exportSlot_[i] = static_cast<std::int32_t>(d.exported.size());
           d.exported.push_back(static_cast<std::uint32_t>(i));
         }
+      d.exported.shrink_to_fit();
       d.exportStore.assign(8 * d.exported.size() + 8, 0);
       const auto at = reinterpret_cast<std::uintptr_t>(d.exportStore.data());
       d.exports = d.exportStore.data() + ((64 - at % 64) % 64) / sizeof(Real);
@@ -122,6 +136,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
     busy_.assign(T, 0.0);
     work_.assign(T, 0.0);
   }
+  renumbered_ = nb;
   numThreads_ = numThreads;
   buffers_ = buffers;
   granule_ = granule;
@@ -131,7 +146,7 @@ void ThreadDomains::plan(const FiberNetwork& net, int numThreads, Index granule,
 
 PositionView ThreadDomains::view(int t) const {
   const Domain& d = d_[t];
-  return PositionView{d.P[d.cur].data(), d.base, d.partners.data(), d.first, d.first + d.partners.size()};
+  return PositionView{d.P[d.cur].data(), d.base, renumbered_ + d.first, d.first, d.end};
 }
 
 void ThreadDomains::load(int t, const FiberNetwork& net) {
@@ -140,7 +155,7 @@ void ThreadDomains::load(int t, const FiberNetwork& net) {
   const Index n = net.numNodes();
   d.cur = 0;
   Real* P = d.P[0].data();
-  for (Index j = std::max<Index>(0, d.base); j < std::min(n, d.hi + 2); ++j)
+  for (Index j = std::max<Index>(0, d.lo - 2); j < std::min(n, d.hi + 2); ++j)
     for (int c = 0; c < 3; ++c) P[3 * (j - d.base) + c] = X[3 * j + c];
   for (const Ghost& g : d.ghosts) {
     const Index j = d_[g.owner].exported[g.source];
@@ -228,11 +243,36 @@ void ThreadDomains::rebalance(std::vector<double>& shares) {
   std::fill(work_.begin(), work_.end(), 0.0);
 }
 
+void ThreadDomains::restoreList() {
+  if (!renumbered_) return;
+  std::uint32_t* nb = renumbered_;
+  const int T = static_cast<int>(d_.size());
+#pragma omp parallel for num_threads(T) schedule(static, 1) if (T > 1 && n_ >= kParallelMinNodes)
+  for (int u = 0; u < T; ++u) {
+    const Domain& d = d_[u];
+    const std::uint32_t below = static_cast<std::uint32_t>(d.below), inRange = static_cast<std::uint32_t>(d.hi - d.lo + 4);
+    for (std::uint64_t k = d.first; k < d.end; ++k) {
+      const std::uint32_t slot = nb[k];
+      nb[k] = slot < below ? d.far[slot]
+              : slot < below + inRange ? static_cast<std::uint32_t>(slot + d.base)
+                                       : d.far[slot - inRange];
+    }
+  }
+  renumbered_ = nullptr;
+}
+
+void ThreadDomains::release() {
+  peak_ = std::max(peak_, bytes());
+  restoreList();
+  for (Domain& d : d_) d = Domain();
+  build_ = -1;
+}
+
 std::size_t ThreadDomains::bytes() const {
   std::size_t b = exportSlot_.capacity() * sizeof(std::int32_t);
   for (const auto& v : slotScratch_) b += v.capacity() * sizeof(std::int32_t);
   for (const Domain& d : d_)
-    b += (d.P[0].capacity() + d.P[1].capacity()) * sizeof(Real) + d.partners.capacity() * sizeof(std::uint32_t) +
+    b += (d.P[0].capacity() + d.P[1].capacity()) * sizeof(Real) + d.far.capacity() * sizeof(std::uint32_t) +
          d.ghosts.capacity() * sizeof(Ghost) + d.exported.capacity() * sizeof(std::uint32_t) +
          d.exportStore.capacity() * sizeof(Real);
   return b;

@@ -2,6 +2,8 @@
 // inside one parallel region.
 #pragma once
 
+#include <algorithm>
+
 #include "FiberNetwork.hpp"
 
 namespace yadefiber {
@@ -20,6 +22,13 @@ namespace yadefiber {
 /// The copies hold the same bits as the network's positions, the force pass takes the same
 /// blocks and the same list order: forces and trajectories are those of the shared arrays.
 ///
+/// The list entries of a thread's nodes are renumbered in place, for the run, from node
+/// indices to places in its copy (no second list is held): the ghosts below its nodes first
+/// (ascending), then its nodes with the two on either side, then the ghosts above, so that the
+/// order of two places is the order of their nodes (the Hertz pass pushes coincident nodes
+/// apart by that order). release() gives the list back its node indices; the list is not
+/// the network's in between.
+///
 /// With two buffers, every thread keeps two copies of the same layout: the force pass reads
 /// the current one while the update writes the drifted own nodes into the other (an
 /// integrator that updates each block as soon as its forces are known, while later blocks
@@ -31,8 +40,12 @@ class ThreadDomains {
   /// boundary is a multiple of `granule` blocks (for passes over larger blocks), and there must
   /// be at least numThreads such groups; one or two position buffers per thread. Thread t gets
   /// about the fraction shares[t] of the estimated cost (equal parts when shares is empty).
-  void plan(const FiberNetwork& net, int numThreads, Index granule = 1, int buffers = 1,
+  void plan(FiberNetwork& net, int numThreads, Index granule = 1, int buffers = 1,
             const std::vector<double>& shares = {});
+  ThreadDomains() = default;
+  ThreadDomains(const ThreadDomains&) = delete;
+  ThreadDomains& operator=(const ThreadDomains&) = delete;
+  ~ThreadDomains() { restoreList(); }
   /// The estimated cost of thread t's domain (in the plan's units: 3 per node, 1 per entry).
   double cost(int t) const { return d_[t].cost; }
 
@@ -102,8 +115,13 @@ class ThreadDomains {
   /// before the step, so that the shared path rebuilds the list.
   bool updateNeighbors(int t, FiberNetwork& net, Bound& b);
 
-  /// Bytes held (for memory accounting).
+  /// Bytes held (for memory accounting), and the most held at once since construction.
   std::size_t bytes() const;
+  std::size_t peakBytes() const { return std::max(peak_, bytes()); }
+  /// Frees the plan's arrays (the timings of rebalance stay). A plan serves until the list is
+  /// rebuilt, so a split run that ended on a stale list releases it: the list build's scratch
+  /// is then not held together with the private copies.
+  void release();
 
  private:
   struct Ghost {
@@ -112,12 +130,14 @@ class ThreadDomains {
     int owner;
   };
   struct Domain {
-    Index b0 = 0, b1 = 0, lo = 0, hi = 0, base = 0;
+    Index b0 = 0, b1 = 0, lo = 0, hi = 0;
+    Index base = 0;                        // the node of slot 0 would be: node lo - 2 - below
+    Index below = 0;                       // ghosts below node lo - 2 (slots 0 .. below - 1)
     double cost = 0;
-    std::uint64_t first = 0;               // the list entry where the entries of node lo start
+    std::uint64_t first = 0, end = 0;      // the list entries of nodes lo .. hi-1
     std::vector<Real> P[2];                // private positions, 3 per slot (P[1]: two buffers only)
     int cur = 0;                           // the current copy
-    std::vector<std::uint32_t> partners;   // the entries' partner slots, entries of lo .. hi-1
+    std::vector<std::uint32_t> far;        // the nodes of the ghost slots below, then above, the range
     std::vector<Ghost> ghosts;
     std::vector<std::uint32_t> exported;   // own nodes other threads read, ascending
     std::vector<Real> exportStore;         // 2 parities x 4 doubles per exported node, padded to align
@@ -135,6 +155,9 @@ class ThreadDomains {
   Index granule_ = 1;
   Real* own(int t, int b) { return d_[t].P[b].data() + 3 * (d_[t].lo - d_[t].base); }
   Index build_ = -1, n_ = 0;
+  std::size_t peak_ = 0;
+  std::uint32_t* renumbered_ = nullptr;  // the list entries, while renumbered
+  void restoreList();
 };
 
 }  // namespace yadefiber

@@ -107,9 +107,10 @@ void exportIntegrators() {
       .def_readonly("converged", &RelaxResult::converged, "True when residual <= tolerance was reached.")
       .def_readonly("wallTime", &RelaxResult::wallTime, "Wall time of the call, seconds.")
       .def_readonly("scratchBytes", &RelaxResult::scratchBytes,
-                    "Bytes of the call's own scratch, held during the call on top of the network's memoryBytes(): "
-                    "a second position buffer (fixed-budget quenched Verlet, one thread), the threads' private "
-                    "position copies and remapped neighbour list (split runs), block sums.")
+                    "The most bytes of scratch the call held at once, on top of the network's memoryBytes(): "
+                    "a second position buffer (fixed-budget quenched Verlet, one thread), block sums, and the "
+                    "larger of the threads' private position copies (split runs) and of a neighbour-list "
+                    "build's bins (freed after every build; never held together).")
       .def("__repr__", +[](const RelaxResult& r) {
         return "RelaxResult(steps=" + std::to_string(r.steps) + ", residual=" + formatReal(r.residual) +
                ", converged=" + (r.converged ? "True" : "False") + ", wallTime=" + formatReal(r.wallTime) + ")";
