@@ -163,6 +163,7 @@ struct BinArrays {
   const std::uint32_t* node;
 };
 constexpr std::size_t kBinPad = 7;
+constexpr Index kParallelScatterMinNodes = Index(1) << 17;  // (buildCells, step 2)
 
 /// The nodes never listed as partners of node i: i itself and its neighbours on its fiber,
 /// the interval [lo, lo + span] (from i - 1 or i to i + 1 or i), tested as one unsigned
@@ -263,6 +264,9 @@ constexpr BitonicStage kSort16[10] = {bitonicStage(2, 1),  bitonicStage(4, 2),  
                                       bitonicStage(16, 8), bitonicStage(16, 4), bitonicStage(16, 2),
                                       bitonicStage(16, 1)};
 
+/// The stages that sort k <= 16 entries: 0, 1 (k = 2), 3 (up to 4), 6 (up to 8), 10.
+constexpr int kStagesFor[17] = {0, 0, 1, 3, 3, 6, 6, 6, 6, 10, 10, 10, 10, 10, 10, 10, 10};
+
 /// All 16 lanes: the masked forms of the intrinsics are used because GCC 12 warns about the
 /// undefined source register of the unmasked ones.
 constexpr __mmask16 kAll16 = 0xFFFF;
@@ -296,7 +300,9 @@ inline std::size_t finishPartners(std::uint32_t* a, std::size_t k, const Exclude
   };
   unsigned dropped = 0;
   if (k <= 16) {
-    const __m512i v = bitonic(load(0, dropped), kSort16, kSort16 + 10);
+    // entries in lanes 0 .. k-1, pads (the largest value) above: the stages of blocks up to
+    // 2^m >= k lanes alone leave lanes 0 .. 2^m - 1 ascending (the blocks above hold only pads)
+    const __m512i v = bitonic(load(0, dropped), kSort16, kSort16 + kStagesFor[k]);
     store(0, k - dropped, v);
   } else if (k <= 32) {
     const __m512i lower = bitonic(load(0, dropped), kSort16, kSort16 + 10);
@@ -596,7 +602,10 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   binX.resize(nEntries + kBinPad);
   binY.resize(nEntries + kBinPad);
   binZ.resize(nEntries + kBinPad);
-#pragma omp parallel for schedule(static) if (parallel)
+  // (in parallel only in large networks: the threads' nodes share bins, and in a small one
+  //  most lines of the binned arrays are written by both, each passing between the cores;
+  //  two threads / one: 8000 nodes 0.059 / 0.020 ms, 1e5 0.79 / 0.66, 1e6 9.6 / 18.0)
+#pragma omp parallel for schedule(static) if (n >= kParallelScatterMinNodes)
   for (Index i = 0; i < n; ++i) {
     const std::uint64_t b = offsets_[i + 1] & kBinBits;
     const std::uint32_t k = binStart[b] + static_cast<std::uint32_t>(offsets_[i + 1] >> 32);

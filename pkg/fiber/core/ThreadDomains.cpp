@@ -67,43 +67,43 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
       const Index haloLo = d.lo - 2, haloHi = d.hi + 2;  // its nodes and the two on either side
       d.base = haloLo;
       if (d.lo == d.hi) continue;
-      // the partners beyond that range, each once, ascending; the slots: those below the range,
-      // the range, those above
+      // the partners beyond that range, each once, ascending (marked, then collected by a scan
+      // of the nodes); the slots: those below the range, the range, those above
+      Index nFar = 0;
       for (std::uint64_t k = d.first; k < d.end; ++k) {
         const Index j = nb[k];
         if ((j < haloLo || j >= haloHi) && slotOf[j] < 0) {
           slotOf[j] = 0;
-          d.far.push_back(static_cast<std::uint32_t>(j));
+          ++nFar;
         }
       }
-      std::sort(d.far.begin(), d.far.end());
-      d.far.shrink_to_fit();
-      d.below = std::lower_bound(d.far.begin(), d.far.end(), static_cast<std::uint32_t>(std::max<Index>(0, haloLo))) -
-                d.far.begin();
+      d.far.reserve(nFar);
+      for (Index j = 0; j < haloLo; ++j)
+        if (slotOf[j] == 0) d.far.push_back(static_cast<std::uint32_t>(j));
+      d.below = static_cast<Index>(d.far.size());
+      for (Index j = haloHi; j < n; ++j)
+        if (slotOf[j] == 0) d.far.push_back(static_cast<std::uint32_t>(j));
       d.base = haloLo - d.below;
-      const Index inRange = haloHi - haloLo, nFar = static_cast<Index>(d.far.size());
+      const Index inRange = haloHi - haloLo;
       for (Index q = 0; q < nFar; ++q) slotOf[d.far[q]] = static_cast<std::int32_t>(q < d.below ? q : q + inRange);
       for (std::uint64_t k = d.first; k < d.end; ++k) {
         const Index j = nb[k];
         nb[k] = static_cast<std::uint32_t>(j >= haloLo && j < haloHi ? j - d.base : slotOf[j]);
       }
-      // the ghosts: the range's nodes of other threads, then the partners beyond it
+      // the ghosts (the range's nodes of other threads and the partners beyond it) in ascending
+      // order of the node, hence of owner and node: the exports are ascending in the node, so
+      // their buffers are read in order
+      d.ghosts.reserve(nFar + 4);
       auto ghost = [&](Index j, Index slot) {
         d.ghosts.push_back(Ghost{static_cast<std::uint32_t>(slot), static_cast<std::uint32_t>(j), ownerOf(j)});
       };
+      for (Index q = 0; q < d.below; ++q) ghost(d.far[q], q);
       for (Index j = std::max<Index>(0, haloLo); j < d.lo; ++j) ghost(j, j - d.base);
       for (Index j = d.hi; j < std::min(n, haloHi); ++j) ghost(j, j - d.base);
-      for (const std::uint32_t j : d.far) {
-        ghost(j, slotOf[j]);
-        slotOf[j] = -1;
-      }
-      d.ghosts.shrink_to_fit();
+      for (Index q = d.below; q < nFar; ++q) ghost(d.far[q], q + inRange);
+      for (const std::uint32_t j : d.far) slotOf[j] = -1;
       d.P[0].assign(3 * (inRange + nFar), 0);
       if (buffers > 1) d.P[1].assign(3 * (inRange + nFar), 0);
-      // by owner and node: the exports are ascending in the node, so their buffers are read in order
-      std::sort(d.ghosts.begin(), d.ghosts.end(), [](const Ghost& a, const Ghost& b) {
-        return a.owner != b.owner ? a.owner < b.owner : a.source < b.source;
-      });
     }
 #pragma omp barrier
     for (int u = t; u < T; u += nt) {
@@ -136,7 +136,8 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
     busy_.assign(T, 0.0);
     work_.assign(T, 0.0);
   }
-  renumbered_ = nb;
+  renumbered_ = &net;
+  renumberedBuild_ = net.neighbors().numBuilds();
   numThreads_ = numThreads;
   buffers_ = buffers;
   granule_ = granule;
@@ -146,7 +147,7 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
 
 PositionView ThreadDomains::view(int t) const {
   const Domain& d = d_[t];
-  return PositionView{d.P[d.cur].data(), d.base, renumbered_ + d.first, d.first, d.end};
+  return PositionView{d.P[d.cur].data(), d.base, renumbered_->neighbors().neighbors().data() + d.first, d.first, d.end};
 }
 
 void ThreadDomains::load(int t, const FiberNetwork& net) {
@@ -244,8 +245,10 @@ void ThreadDomains::rebalance(std::vector<double>& shares) {
 }
 
 void ThreadDomains::restoreList() {
-  if (!renumbered_) return;
-  std::uint32_t* nb = renumbered_;
+  FiberNetwork* const net = renumbered_;
+  renumbered_ = nullptr;
+  if (!net || net->neighbors().numBuilds() != renumberedBuild_) return;  // (a list built since: node indices)
+  std::uint32_t* const nb = net->listEntriesToRenumber();
   const int T = static_cast<int>(d_.size());
 #pragma omp parallel for num_threads(T) schedule(static, 1) if (T > 1 && n_ >= kParallelMinNodes)
   for (int u = 0; u < T; ++u) {
@@ -258,7 +261,6 @@ void ThreadDomains::restoreList() {
                                        : d.far[slot - inRange];
     }
   }
-  renumbered_ = nullptr;
 }
 
 void ThreadDomains::release() {

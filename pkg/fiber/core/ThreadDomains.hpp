@@ -26,8 +26,8 @@ namespace yadefiber {
 /// indices to places in its copy (no second list is held): the ghosts below its nodes first
 /// (ascending), then its nodes with the two on either side, then the ghosts above, so that the
 /// order of two places is the order of their nodes (the Hertz pass pushes coincident nodes
-/// apart by that order). release() gives the list back its node indices; the list is not
-/// the network's in between.
+/// apart by that order). release() gives the list back its node indices; in between, the
+/// network's forces must not be computed (a list build in between is fine: it is not touched).
 ///
 /// With two buffers, every thread keeps two copies of the same layout: the force pass reads
 /// the current one while the update writes the drifted own nodes into the other (an
@@ -156,7 +156,9 @@ class ThreadDomains {
   Real* own(int t, int b) { return d_[t].P[b].data() + 3 * (d_[t].lo - d_[t].base); }
   Index build_ = -1, n_ = 0;
   std::size_t peak_ = 0;
-  std::uint32_t* renumbered_ = nullptr;  // the list entries, while renumbered
+  // while the list is renumbered: its network and build (a list built since holds node indices)
+  FiberNetwork* renumbered_ = nullptr;
+  Index renumberedBuild_ = -1;
   void restoreList();
 };
 
