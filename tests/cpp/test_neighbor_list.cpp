@@ -288,7 +288,7 @@ TEST(NeighborList, AdaptiveSkinWidensForFastNodesAndLeavesTrajectoriesUnchanged)
     for (const auto& pr : within) ASSERT_TRUE(listed.count(pr)) << "missing pair after " << k << " moves";
   }
   const Real wide = net->neighbors().skin();
-  EXPECT_GT(wide, 2.5 * skin0);
+  EXPECT_GT(wide, 1.9 * skin0);  // (grown to the cap, 2x the default skin)
   EXPECT_LE(wide, FiberNetwork::kMaxAdaptiveSkin * p.D + 1e-12);
   // a list that lasted longer than kSlowRebuild checks narrows the skin again
   for (Index k = 0; k <= FiberNetwork::kSlowRebuild; ++k) net->updateNeighbors();

@@ -616,6 +616,41 @@ TEST(Relaxation, SplitThreadRunsReportAnInstabilityAsTheSharedArraysDo) {
 // instabilities and convergence handled inside or by the loop around them): the same bits as
 // the shared arrays and as one thread, builds, checks, steps and the FIRE state included, on an
 // unrelaxed network (many back-offs and rebuilds) run to convergence in two calls.
+// The fixed-budget steps that update in place (with external forces or fixed nodes, and the
+// steps after list rebuilds in split runs) keep the positions of the last good step bit for
+// bit at an instability too, as the direct steps do: their drifts are made only once every
+// node passed. (They had been undone by x -= h v, to round-off, so that a split run whose
+// instability fell in such a step left other bits than one thread.) Plain Verlet just beyond
+// the stability limit on a partly relaxed network, with one (zero) external force: an
+// oscillation grows until a node would jump; a run of exactly that many steps ends there.
+TEST(Relaxation, InPlaceStepsKeepTheLastGoodPositionsAtAnInstability) {
+  auto runTo = [](Index steps, std::string& error) {
+    auto net = randomNetwork(160, 20, 0.3, 5, FiberParams());
+    FireIntegrator().run(*net, 300);
+    net->setExternalForces({{7, Vec3::Zero()}});  // (not direct: the in-place steps)
+    QuenchedVerletIntegrator q;
+    q.dtFactor = 0.25;
+    q.quench = false;
+    try {
+      q.run(*net, steps);
+    } catch (const InstabilityError& e) {
+      error = e.what();
+    }
+    return net;
+  };
+  std::string error, replayError;
+  const auto net = runTo(3000, error);
+  ASSERT_NE(error.find("instability at step"), std::string::npos) << "the run was stable: nothing tested";
+  const Index step = std::stol(error.substr(error.find("instability at step") + 20));
+  ASSERT_GT(step, 0);
+  const auto replay = runTo(step, replayError);
+  EXPECT_EQ(replayError, error);
+  for (Index i = 0; i < net->numNodes(); ++i) {
+    ASSERT_EQ(net->pos[i], replay->pos[i]) << "node " << i;
+    ASSERT_LT((net->vel[i] - replay->vel[i]).norm(), 1e-12 * (1 + replay->vel[i].norm())) << "node " << i;
+  }
+}
+
 TEST(Relaxation, SplitThreadFireGivesTheMinimisationOfTheSharedArraysBitwise) {
   const SplitRun one = runFire(1, true, 0.1, 1e-3, 1500);
   ASSERT_EQ(one.steps.size(), 2u);

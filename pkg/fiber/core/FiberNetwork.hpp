@@ -65,11 +65,15 @@ class FiberNetwork {
   /// one that lasted more than kSlowRebuild with a narrower one (down to skin()). The skin in
   /// use is neighbors().skin(). Forces and trajectories do not depend on it. (kSlowRebuild 25:
   /// with 50, lists that lasted 26-50 steps kept the wide skin of a transient, e.g. 1 D after
-  /// FIRE's first steps, and quenched Verlet on the benchmark networks was 3-12 % slower.)
+  /// FIRE's first steps, and quenched Verlet on the benchmark networks was 3-12 % slower.
+  /// kMaxAdaptiveSkin 0.6: a 1 D skin held 18.6 list entries per node after FIRE's first 200
+  /// steps at alpha = 20, 2 rho_c against 9 at 0.6 D, and that list and the split runs' copies
+  /// 342 B per node at two threads against 276; FIRE took as long, quenched Verlet on 1e6
+  /// nodes after it 2 % longer.)
   bool adaptiveSkin() const { return adaptiveSkin_; }
   void setAdaptiveSkin(bool on);
   static constexpr Index kFastRebuild = 10, kSlowRebuild = 25;
-  static constexpr Real kSkinGrowth = 1.25, kMaxAdaptiveSkin = 1.0;
+  static constexpr Real kSkinGrowth = 1.25, kMaxAdaptiveSkin = 0.6;
   /// Rebuild the neighbour list if it is stale (or always when force is true).
   void updateNeighbors(bool force = false);
   /// Displacement bound, for an integrator that alone moves the nodes during its run: while

@@ -153,7 +153,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // second half kick of a step and the first half kick and drift of the next one are fused,
   // block by block, while the block is in L1 (the arithmetic, hence every bit of the
   // trajectory, is that of the separate passes). An instability found in the fused pass
-  // undoes the drifts already made (to round-off) before it is reported.
+  // keeps the positions of the step exactly and undoes the kicks (to round-off) before it is
+  // reported.
   const bool fused = tolerance <= 0;
   // Fused, without fixed nodes or external forces (applied by computeForces after the force
   // pass), the update of a block is made by the force pass itself, on the block's forces as
@@ -197,13 +198,12 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // positions at Xc (node lo's first): half kick + quench, and the stats; then, when `next`,
   // the next step's half kick + drift into Xn (Xc itself, or the other buffer), node by node
   // in a block that has nodes that may not drift (they keep their positions).
-  auto updateBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, bool next) {
+  // (driftBlock: the second part, for a block whose first part found `bad` nodes.)
+  auto driftBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, Index bad) {
     Real* Vb = V + 3 * lo;
-    const UpdateStats st = kickQuench(Vb, Fb, hi - lo, half, h, jump2, quenchOn);
-    if (!next) return st;
-    if (st.bad == 0) {
+    if (bad == 0) {
       kickDrift(Xn, Xc, Vb, Fb, 0, 3 * (hi - lo), half, h);
-      return st;
+      return;
     }
     for (Index i = lo; i < hi; ++i) {
       const Index k = 3 * (i - lo);
@@ -215,6 +215,10 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         stuck.push_back(i);
       }
     }
+  };
+  auto updateBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, bool next) {
+    const UpdateStats st = kickQuench(V + 3 * lo, Fb, hi - lo, half, h, jump2, quenchOn);
+    if (next) driftBlock(lo, hi, Fb, Xc, Xn, st.bad);
     return st;
   };
   // The update of a block whose forces Fb the force pass hands over (BlockSink) instead of
@@ -225,28 +229,25 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     if (!next) std::copy(Fb, Fb + 3 * (hi - lo), net.force.data()->data() + 3 * lo);
     return st;
   };
-  // After a step whose update found nBad > 0: the drifts already made are undone (to
-  // round-off), then the instability is reported. A direct step kept the positions of the
-  // step (the drifts went to the other buffer) and did not store its forces: they are
-  // computed again (the same bits) to undo the kicks.
-  auto undoAndFail = [&](bool next, bool keptPositions) {
+  // After a step whose update found nBad > 0: the kicks of the next step are undone (to
+  // round-off), then the instability is reported. The positions of the step were kept (the
+  // drifts went to the other buffer, or were not made); a direct step did not store its forces:
+  // they are computed again (the same bits) to undo the kicks.
+  auto undoAndFail = [&](bool next) {
     if (next) {
-      if (keptPositions) net.computeForces();
+      net.computeForces();
       std::sort(stuck.begin(), stuck.end());
-      Real* Xa = X();
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
       for (Index i = 0; i < n; ++i) {
         if (std::binary_search(stuck.begin(), stuck.end(), i)) continue;
-        for (int c = 0; c < 3; ++c) {
-          if (!keptPositions) Xa[3 * i + c] -= h * V[3 * i + c];
-          V[3 * i + c] -= half * F[3 * i + c];
-        }
+        for (int c = 0; c < 3; ++c) V[3 * i + c] -= half * F[3 * i + c];
       }
     }
     failIfBad(res.steps);
   };
 
   ThreadDomains domains;
+  std::vector<Index> blockBad;  // the in-place steps' bad nodes per update block
   std::vector<StatsSlot> slots(split ? 2 * numThreads : 0);
   while (!res.converged && res.steps < maxSteps) {
     if (split && drifted && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
@@ -314,7 +315,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         res.steps = stepsDone;
         drifted = lastNext;
         lastMaxF2 = last.maxF2;
-        if (last.bad > 0) undoAndFail(lastNext, true);
+        if (last.bad > 0) undoAndFail(lastNext);
         continue;
       }
     }
@@ -349,17 +350,31 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       }
       if (next && all.bad == 0) std::swap(net.pos, spare);
     } else {
+      // in place, in two passes: the first half of every block's update, then, with the
+      // stats of all, its second half (the kick and drift of the next step), the drifts into
+      // the positions when no node is bad, else into a scratch block, so that an instability
+      // leaves the positions of the step exactly, as the direct steps do (same kicks)
       net.computeForces();
       Index nBad = 0;
       Real maxF2 = 0, maxD2 = 0;  // max |F|^2; max squared drift of the coming step
       Real* Xa = X();
+      if (blockBad.empty() && next) blockBad.resize(nBlocks);
 #pragma omp parallel for schedule(static) reduction(+ : nBad) reduction(max : maxF2, maxD2) if (n >= kParallelMinNodes)
       for (Index b = 0; b < nBlocks; ++b) {
         const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
-        const UpdateStats st = updateBlock(lo, hi, F + 3 * lo, Xa + 3 * lo, Xa + 3 * lo, next);
+        const UpdateStats st = updateBlock(lo, hi, F + 3 * lo, Xa + 3 * lo, Xa + 3 * lo, false);
+        if (next) blockBad[b] = st.bad;
         nBad += st.bad;
         maxF2 = std::max(maxF2, st.maxF2);
         maxD2 = std::max(maxD2, st.maxD2);
+      }
+      if (next) {
+#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
+        for (Index b = 0; b < nBlocks; ++b) {
+          const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
+          Real scratch[3 * kUpdateBlock];
+          driftBlock(lo, hi, F + 3 * lo, Xa + 3 * lo, nBad == 0 ? Xa + 3 * lo : scratch, blockBad[b]);
+        }
       }
       all.bad = nBad;
       all.maxF2 = maxF2;
@@ -369,7 +384,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     if (next) net.addDisplacement(std::sqrt(all.maxD2));
     lastMaxF2 = all.maxF2;
     ++res.steps;
-    if (all.bad > 0) undoAndFail(next, sinkShared);
+    if (all.bad > 0) undoAndFail(next);
     if (tolerance > 0) {
       res.residual = residualAfter(all.maxF2);
       res.converged = res.residual <= tolerance;
