@@ -230,6 +230,32 @@ TEST(Relaxation, CrossingFibersPressedTogetherReachHertzBalance) {
 // with the positions back in the network's own array after an even and an odd number of
 // buffer swaps (large enough to run threaded; one thread, and two in split runs; quenching
 // and not).
+// From kLargeNetworkNodes on, the fused steps stream their drifts to the other position buffer
+// (and the force pass prefetches, a list build bins in parallel): the same bits as the
+// separate passes, at one thread and in split runs at two.
+TEST(Relaxation, FusedStepsOfALargeNetworkEqualSeparatePasses) {
+  const int before = omp_get_max_threads();
+  const Index fibers = kLargeNetworkNodes / 20 + 1;
+  for (int threads : {1, 2}) {
+    omp_set_num_threads(threads);
+    SCOPED_TRACE(std::to_string(threads) + " threads");
+    auto a = randomNetwork(fibers, 20, 0.12, 3, FiberParams());
+    auto b = randomNetwork(fibers, 20, 0.12, 3, FiberParams());
+    ASSERT_GE(a->numNodes(), kLargeNetworkNodes);
+    QuenchedVerletIntegrator fused, separate;
+    separate.tolerance = 1e-300;  // never reached: the unfused loop
+    for (Index steps : {6, 7}) {  // (two calls: the second starts from a drifted network)
+      fused.run(*a, steps);
+      separate.run(*b, steps);
+    }
+    for (Index i = 0; i < a->numNodes(); ++i) {
+      ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
+      ASSERT_EQ(a->vel[i], b->vel[i]) << "node " << i;
+    }
+  }
+  omp_set_num_threads(before);
+}
+
 TEST(Relaxation, FusedFixedBudgetQuenchedVerletEqualsSeparatePasses) {
   const int before = omp_get_max_threads();
   for (int threads : {1, 2}) {

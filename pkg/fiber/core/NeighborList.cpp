@@ -163,7 +163,6 @@ struct BinArrays {
   const std::uint32_t* node;
 };
 constexpr std::size_t kBinPad = 7;
-constexpr Index kParallelScatterMinNodes = Index(1) << 17;  // (buildCells, step 2)
 
 /// The nodes never listed as partners of node i: i itself and its neighbours on its fiber,
 /// the interval [lo, lo + span] (from i - 1 or i to i + 1 or i), tested as one unsigned
@@ -605,7 +604,7 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   // (in parallel only in large networks: the threads' nodes share bins, and in a small one
   //  most lines of the binned arrays are written by both, each passing between the cores;
   //  two threads / one: 8000 nodes 0.059 / 0.020 ms, 1e5 0.79 / 0.66, 1e6 9.6 / 18.0)
-#pragma omp parallel for schedule(static) if (n >= kParallelScatterMinNodes)
+#pragma omp parallel for schedule(static) if (n >= kLargeNetworkNodes)
   for (Index i = 0; i < n; ++i) {
     const std::uint64_t b = offsets_[i + 1] & kBinBits;
     const std::uint32_t k = binStart[b] + static_cast<std::uint32_t>(offsets_[i + 1] >> 32);

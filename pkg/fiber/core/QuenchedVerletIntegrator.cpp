@@ -9,6 +9,9 @@
 
 #ifdef _OPENMP
 #include <omp.h>
+#if defined(__SSE2__)
+#include <emmintrin.h>
+#endif
 #endif
 
 namespace yadefiber {
@@ -39,6 +42,28 @@ inline void kickDrift(Real* Xn, const Real* Xc, Real* V, const Real* F, Index b,
     V[k] += half * F[k];
     Xn[k] = Xc[k] + h * V[k];
   }
+}
+
+/// kickDrift into the other buffer of a large network with streaming stores: that buffer is
+/// written whole every step and read only at the next one, by when it has left the caches
+/// anyway; a plain store first reads every line it writes (24 of the ~150 bytes per node-step
+/// that pass between memory and core). Through an L1 chunk with the same kickDrift, so the
+/// same bits. Xn must be 16-byte aligned at b (even b: Vec3 arrays are). The caller fences
+/// (_mm_sfence) before another thread reads Xn.
+inline void kickDriftStreamed(Real* Xn, const Real* Xc, Real* V, const Real* F, Index b, Index e, Real half, Real h) {
+#if defined(__SSE2__)
+  constexpr Index kChunk = 96;
+  alignas(64) Real chunk[kChunk];
+  for (Index c = b; c < e; c += kChunk) {
+    const Index m = std::min(kChunk, e - c);
+    kickDrift(chunk, Xc + c, V + c, F + c, 0, m, half, h);
+    Index k = 0;
+    for (; k + 2 <= m; k += 2) _mm_stream_pd(Xn + c + k, _mm_load_pd(chunk + k));
+    if (k < m) Xn[c + k] = chunk[k];
+  }
+#else
+  kickDrift(Xn, Xc, V, F, b, e, half, h);
+#endif
 }
 
 /// What the update pass of a block found: nodes whose coming drift is not ok, max |F|^2, the
@@ -190,6 +215,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       std::copy(spare.begin(), spare.end(), net.pos.begin());
     }
   } ownArray{net, spare, ownPos};
+  // drifts into the other buffer with streaming stores in networks beyond the caches
+  const bool streamDrifts = n >= kLargeNetworkNodes;
   bool drifted = false;  // fused: x and v already advanced by the next step's kick and drift
   std::vector<Index> stuck;  // fused: the nodes that did not drift (instability only)
   Real lastMaxF2 = 0;        // max |F|^2 after the last step
@@ -202,7 +229,10 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   auto driftBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, Index bad) {
     Real* Vb = V + 3 * lo;
     if (bad == 0) {
-      kickDrift(Xn, Xc, Vb, Fb, 0, 3 * (hi - lo), half, h);
+      if (streamDrifts && Xn != Xc && reinterpret_cast<std::uintptr_t>(Xn) % 16 == 0)
+        kickDriftStreamed(Xn, Xc, Vb, Fb, 0, 3 * (hi - lo), half, h);
+      else
+        kickDrift(Xn, Xc, Vb, Fb, 0, 3 * (hi - lo), half, h);
       return;
     }
     for (Index i = lo; i < hi; ++i) {
@@ -345,6 +375,9 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
           mine.add(updateHandedBlock(lo, hi, Fb, Xc + 3 * lo, Xn + 3 * lo, next));
         };
         computeForcesOnBlocks(net, nForceBlocks * t / nt, nForceBlocks * (t + 1) / nt, view, BlockSink::to(finish));
+#if defined(__SSE2__)
+        if (streamDrifts) _mm_sfence();  // (the streamed drifts, before other threads read them)
+#endif
 #pragma omp critical(qvStats)
         all.add(mine);
       }

@@ -102,8 +102,10 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
       for (Index j = d.hi; j < std::min(n, haloHi); ++j) ghost(j, j - d.base);
       for (Index q = d.below; q < nFar; ++q) ghost(d.far[q], q + inRange);
       for (const std::uint32_t j : d.far) slotOf[j] = -1;
-      d.P[0].assign(3 * (inRange + nFar), 0);
-      if (buffers > 1) d.P[1].assign(3 * (inRange + nFar), 0);
+      // (own nodes 16-byte aligned, for the streaming stores of an integrator's drifts)
+      d.pad = (d.lo - d.base) % 2;
+      d.P[0].assign(3 * (inRange + nFar) + d.pad, 0);
+      if (buffers > 1) d.P[1].assign(3 * (inRange + nFar) + d.pad, 0);
     }
 #pragma omp barrier
     for (int u = t; u < T; u += nt) {
@@ -147,7 +149,7 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
 
 PositionView ThreadDomains::view(int t) const {
   const Domain& d = d_[t];
-  return PositionView{d.P[d.cur].data(), d.base, renumbered_->neighbors().neighbors().data() + d.first, d.first, d.end};
+  return PositionView{d.copy(d.cur), d.base, renumbered_->neighbors().neighbors().data() + d.first, d.first, d.end};
 }
 
 void ThreadDomains::load(int t, const FiberNetwork& net) {
@@ -155,7 +157,7 @@ void ThreadDomains::load(int t, const FiberNetwork& net) {
   const Real* X = net.pos.data()->data();
   const Index n = net.numNodes();
   d.cur = 0;
-  Real* P = d.P[0].data();
+  Real* P = d.copy(0);
   for (Index j = std::max<Index>(0, d.lo - 2); j < std::min(n, d.hi + 2); ++j)
     for (int c = 0; c < 3; ++c) P[3 * (j - d.base) + c] = X[3 * j + c];
   for (const Ghost& g : d.ghosts) {
@@ -168,7 +170,7 @@ void ThreadDomains::store(int t, FiberNetwork& net) const {
   const Domain& d = d_[t];
   Real* X = net.pos.data()->data();
   for (Index i = d.lo; i < d.hi; ++i)
-    for (int c = 0; c < 3; ++c) X[3 * i + c] = d.P[d.cur][3 * (i - d.base) + c];
+    for (int c = 0; c < 3; ++c) X[3 * i + c] = d.copy(d.cur)[3 * (i - d.base) + c];
 }
 
 void ThreadDomains::publish(int t, int parity) {
@@ -176,7 +178,7 @@ void ThreadDomains::publish(int t, int parity) {
   const std::size_t m = d.exported.size();
   Real* out = d.exports + 4 * m * static_cast<std::size_t>(parity);
   for (std::size_t q = 0; q < m; ++q) {
-    const Real* p = d.P[d.cur].data() + 3 * (static_cast<Index>(d.exported[q]) - d.base);
+    const Real* p = d.copy(d.cur) + 3 * (static_cast<Index>(d.exported[q]) - d.base);
 #if defined(__SSE2__)
     // streaming stores: the lines go out of this core's cache, the reader takes them from
     // memory (in order, prefetched) instead of invalidating and fetching them one by one
@@ -196,7 +198,7 @@ void ThreadDomains::refresh(int t, int parity) {
   for (const Ghost& g : d.ghosts) {
     const Domain& o = d_[g.owner];
     const Real* src = o.exports + 4 * (o.exported.size() * static_cast<std::size_t>(parity) + g.source);
-    Real* dst = d.P[d.cur].data() + 3 * g.slot;
+    Real* dst = d.copy(d.cur) + 3 * g.slot;
     dst[0] = src[0];
     dst[1] = src[1];
     dst[2] = src[2];
@@ -211,7 +213,7 @@ bool ThreadDomains::updateNeighbors(int t, FiberNetwork& net, Bound& b) {
   const NeighborList& list = net.neighbors();
   const Domain& d = d_[t];
   NeighborList::Displacements mine;
-  list.displacements(d.P[d.cur].data(), d.base, d.lo, d.hi, mine);
+  list.displacements(d.copy(d.cur), d.base, d.lo, d.hi, mine);
   checks_[t].d = mine;
 #pragma omp barrier
   NeighborList::Displacements all;

@@ -136,6 +136,9 @@ class ThreadDomains {
     double cost = 0;
     std::uint64_t first = 0, end = 0;      // the list entries of nodes lo .. hi-1
     std::vector<Real> P[2];                // private positions, 3 per slot (P[1]: two buffers only)
+    Index pad = 0;                         // doubles before slot 0: the own nodes 16-byte aligned
+    Real* copy(int b) { return P[b].data() + pad; }
+    const Real* copy(int b) const { return P[b].data() + pad; }
     int cur = 0;                           // the current copy
     std::vector<std::uint32_t> far;        // the nodes of the ghost slots below, then above, the range
     std::vector<Ghost> ghosts;
@@ -153,7 +156,7 @@ class ThreadDomains {
   std::vector<std::vector<std::int32_t>> slotScratch_;  // per domain, per node: its slot, or -1 (plan)
   int numThreads_ = 0, buffers_ = 1;
   Index granule_ = 1;
-  Real* own(int t, int b) { return d_[t].P[b].data() + 3 * (d_[t].lo - d_[t].base); }
+  Real* own(int t, int b) { return d_[t].copy(b) + 3 * (d_[t].lo - d_[t].base); }
   Index build_ = -1, n_ = 0;
   std::size_t peak_ = 0;
   // while the list is renumbered: its network and build (a list built since holds node indices)
