@@ -436,9 +436,9 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
           domains.timed(t, seconds, done - steps0);
         }
       }
-      if (started) domains.rebalance(threadShares);
       domains.release();  // the run ended on a stale list (or the call ends): the plan is spent
       if (started) {
+        domains.rebalance(threadShares);
         if (failBad >= 0) reportBadDrift(res.steps, failBad, failDrift, h);
         if (failForces) {
           failForces = false;

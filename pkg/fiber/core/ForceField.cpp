@@ -202,12 +202,6 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
 /// L1 beside the block's.
 constexpr Index kPairChunk = 256;
 
-/// Networks of at least kLargeNetworkNodes prefetch the Hertz partners' positions. In smaller
-/// ones the positions stay in cache and the prefetches only cost issue slots: one thread
-/// pinned to one core, prefetching on / off, ns per node-step: 1e4 nodes 9.6 / 8.8-9.2,
-/// alpha = 20 at 2 rho_c (8000 nodes) 34.8-35.5 / 32.0-33.2, 1e5 nodes 10.7-11.1 / 9.9-13.4,
-/// 3e5 nodes 16.8-17.7 / 18.2-18.7 (and 1e6 nodes about 22 / 26-27).
-
 /// Scratch of one chunk of consecutive list entries, structure of arrays: the pair vector
 /// d = minImage(x_j - x_i), r^2 and the owner i (its place in the block) of every entry; the entries that touch (r < D), as their
 /// place in the chunk, and the force on j of each.
@@ -266,6 +260,11 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
   const Index base = view.base;
   const std::uint8_t lo8 = static_cast<std::uint8_t>(lo);
   static_assert(kBlock <= 256, "owners are found from their low 8 bits");
+  // Networks of at least kLargeNetworkNodes prefetch the Hertz partners' positions. In smaller
+  // ones the positions stay in cache and the prefetches only cost issue slots: one thread
+  // pinned to one core, prefetching on / off, ns per node-step: 1e4 nodes 9.6 / 8.8-9.2,
+  // alpha = 20 at 2 rho_c (8000 nodes) 34.8-35.5 / 32.0-33.2, 1e5 nodes 10.7-11.1 / 9.9-13.4,
+  // 3e5 nodes 16.8-17.7 / 18.2-18.7 (and 1e6 nodes about 22 / 26-27).
   const bool prefetch = net.numNodes() >= kLargeNetworkNodes;
   const Real L0 = minImage.L[0], L1 = minImage.L[1], L2 = minImage.L[2];
   const Real iL0 = minImage.invL[0], iL1 = minImage.invL[1], iL2 = minImage.invL[2];

@@ -9,9 +9,9 @@
 
 #ifdef _OPENMP
 #include <omp.h>
+#endif
 #if defined(__SSE2__)
 #include <emmintrin.h>
-#endif
 #endif
 
 namespace yadefiber {
@@ -339,9 +339,9 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
           domains.timed(t, seconds, steps - steps0);
         }
       }
-      if (started && stepsDone > steps0) domains.rebalance(threadShares);
       domains.release();  // the run ended on a stale list (or the call ends): the plan is spent
       if (started && stepsDone > steps0) {  // (else the list went stale before the first step)
+        domains.rebalance(threadShares);
         res.steps = stepsDone;
         drifted = lastNext;
         lastMaxF2 = last.maxF2;
@@ -395,7 +395,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
 #pragma omp parallel for schedule(static) reduction(+ : nBad) reduction(max : maxF2, maxD2) if (n >= kParallelMinNodes)
       for (Index b = 0; b < nBlocks; ++b) {
         const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
-        const UpdateStats st = updateBlock(lo, hi, F + 3 * lo, Xa + 3 * lo, Xa + 3 * lo, false);
+        const UpdateStats st = kickQuench(V + 3 * lo, F + 3 * lo, hi - lo, half, h, jump2, quenchOn);
         if (next) blockBad[b] = st.bad;
         nBad += st.bad;
         maxF2 = std::max(maxF2, st.maxF2);

@@ -84,7 +84,7 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
       for (Index j = haloHi; j < n; ++j)
         if (slotOf[j] == 0) d.far.push_back(static_cast<std::uint32_t>(j));
       d.base = haloLo - d.below;
-      const Index inRange = haloHi - haloLo;
+      const Index inRange = d.rangeSlots();  // haloHi - haloLo
       for (Index q = 0; q < nFar; ++q) slotOf[d.far[q]] = static_cast<std::int32_t>(q < d.below ? q : q + inRange);
       for (std::uint64_t k = d.first; k < d.end; ++k) {
         const Index j = nb[k];
@@ -255,7 +255,7 @@ void ThreadDomains::restoreList() {
 #pragma omp parallel for num_threads(T) schedule(static, 1) if (T > 1 && n_ >= kParallelMinNodes)
   for (int u = 0; u < T; ++u) {
     const Domain& d = d_[u];
-    const std::uint32_t below = static_cast<std::uint32_t>(d.below), inRange = static_cast<std::uint32_t>(d.hi - d.lo + 4);
+    const std::uint32_t below = static_cast<std::uint32_t>(d.below), inRange = static_cast<std::uint32_t>(d.rangeSlots());
     for (std::uint64_t k = d.first; k < d.end; ++k) {
       const std::uint32_t slot = nb[k];
       nb[k] = slot < below ? d.far[slot]

@@ -133,6 +133,7 @@ class ThreadDomains {
     Index b0 = 0, b1 = 0, lo = 0, hi = 0;
     Index base = 0;                        // the node of slot 0 would be: node lo - 2 - below
     Index below = 0;                       // ghosts below node lo - 2 (slots 0 .. below - 1)
+    Index rangeSlots() const { return hi - lo + 4; }  // then nodes lo - 2 .. hi + 1, then the ghosts above
     double cost = 0;
     std::uint64_t first = 0, end = 0;      // the list entries of nodes lo .. hi-1
     std::vector<Real> P[2];                // private positions, 3 per slot (P[1]: two buffers only)
