@@ -223,6 +223,28 @@ TEST(HardCases, CoincidentNonConsecutiveNodes) {
   }
 }
 
+TEST(HardCases, CoincidentPairsPushTheLaterNodeAlongPlusX) {
+  // six pairs of coincident single-node fibers, apart from each other: more entries than
+  // one vector step of the Hertz pass packs; the node of the higher index gets the force the
+  // law gives its j (+x), the other its opposite, exactly
+  std::vector<Vec3> x;
+  std::vector<Index> off{0};
+  for (int k = 0; k < 6; ++k)
+    for (int twice = 0; twice < 2; ++twice) {
+      x.push_back(Vec3(1 + 3 * k, 2 + (k % 3), 3 + 2 * (k % 2)));
+      off.push_back(static_cast<Index>(x.size()));
+    }
+  FiberNetwork net(PeriodicCell(20 * Mat3::Identity()), x, off, params(1, 1, 2));
+  energyOf(net);
+  Vec3 fj;
+  law::hertz(Vec3::Zero(), 0, 1.0, 2.0, fj);
+  for (Index k = 0; k < 6; ++k) {
+    SCOPED_TRACE(k);
+    EXPECT_EQ(net.force[2 * k + 1], fj);
+    EXPECT_EQ(net.force[2 * k], -fj);
+  }
+}
+
 // ---- stiffness extremes -----------------------------------------------------------------
 
 TEST(HardCases, VeryStiffAndVeryFlexibleFibers) {

@@ -198,42 +198,70 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
   }
 }
 
-/// List entries per chunk of the Hertz pass: the chunk's scratch (8 arrays, 16 KB) stays in
-/// L1 beside the block's.
+/// List entries per chunk of the Hertz pass: the chunk's scratch (11 arrays, 22 KB) stays in
+/// cache beside the block's.
 constexpr Index kPairChunk = 256;
 
 /// Scratch of one chunk of consecutive list entries, structure of arrays: the pair vector
-/// d = minImage(x_j - x_i), r^2 and the owner i (its place in the block) of every entry; the entries that touch (r < D), as their
-/// place in the chunk, and the force on j of each.
+/// d = minImage(x_j - x_i), r^2 and the owner i (its place in the block) of every entry; then
+/// the touching entries (r < D), packed: their owners, d (overwritten by the force on j), r^2
+/// and the direction (+1 or -1) in which a coincident pair pushes; sel: places, for packing
+/// without AVX-512.
 struct PairScratch {
   alignas(64) Real dx[kPairChunk], dy[kPairChunk], dz[kPairChunk], r2[kPairChunk];
-  alignas(64) std::int32_t owner[kPairChunk], sel[kPairChunk];
-  alignas(64) Real fx[kPairChunk], fy[kPairChunk], fz[kPairChunk];
+  alignas(64) std::int32_t owner[kPairChunk], tOwner[kPairChunk], sel[kPairChunk];
+  alignas(64) Real fx[kPairChunk], fy[kPairChunk], fz[kPairChunk], tr2[kPairChunk], tSign[kPairChunk];
 };
 
-/// Pass (b) of the Hertz pass: the places e < ne of the chunk's touching entries (r2 < D2) into
-/// c.sel, ascending; returns their number. Without a branch: whether a listed pair touches is a
-/// coin toss near the transition. With AVX-512, eight entries at a time by a compress of their
-/// places under the comparison mask (the scalar loop, whose write index advances by r2 < D2,
-/// took about a ninth of a force evaluation at alpha = 20, 2 rho_c); the same selection (a NaN
-/// r2 touches in neither).
-inline Index compactTouching(PairScratch& c, Index ne, Real D2) {
+/// Pass (b) of the Hertz pass: the chunk's touching entries e < ne (r2 < D2), in list order,
+/// packed into c.tOwner, c.fx, c.fy, c.fz (d), c.tr2 and c.tSign (-1 where the partner's place
+/// cp[e] lies below the owner's, ownerBase + c.owner[e]; places are in node order); returns
+/// their number. The law's pass then reads consecutive values: it had gathered six values
+/// per touching entry through its place (one thread, alpha = 20 at 2 rho_c, 27.05 / 24.16 and
+/// 28.26 / 25.47 ns per node-evaluation, the same forces). Without a branch: whether a
+/// listed pair touches is a coin toss near the transition. With AVX-512, eight entries at a
+/// time by compresses under the comparison mask (the scalar loop, whose write index advances
+/// by r2 < D2, had taken about a ninth of a force evaluation there); without, the places
+/// first, then a gather of the values (packing in the scalar loop made an AVX2 build about
+/// 15 % slower at alpha = 20, 2 rho_c). The same selection (a NaN r2 touches in neither).
+inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint32_t* cp, std::uint32_t ownerBase) {
   Index m = 0, e = 0;
 #if defined(__AVX512F__) && defined(__AVX512VL__)
-  const __m512d d2 = _mm512_set1_pd(D2);
-  __m256i place = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
-  const __m256i eight = _mm256_set1_epi32(8);
+  const __m512d d2 = _mm512_set1_pd(D2), plus = _mm512_set1_pd(1), minus = _mm512_set1_pd(-1);
+  const __m256i base = _mm256_set1_epi32(ownerBase);
+  // (8 values stored from m: m <= e, so within the chunk; registers compressed, then stored
+  //  whole: the compressing store to memory is microcoded on AMD Zen 4)
+  auto pack = [&m](Real* to, __mmask8 touch, __m512d v) { _mm512_storeu_pd(to + m, _mm512_maskz_compress_pd(touch, v)); };
   for (; e + 8 <= ne; e += 8) {
-    const __mmask8 touch = _mm512_cmp_pd_mask(_mm512_load_pd(c.r2 + e), d2, _CMP_LT_OQ);
-    // (8 places stored from sel + m: m <= e, so within the chunk)
-    _mm256_storeu_si256(reinterpret_cast<__m256i*>(c.sel + m), _mm256_maskz_compress_epi32(touch, place));
+    const __m512d r2 = _mm512_load_pd(c.r2 + e);
+    const __mmask8 touch = _mm512_cmp_pd_mask(r2, d2, _CMP_LT_OQ);
+    const __m256i owner = _mm256_load_si256(reinterpret_cast<const __m256i*>(c.owner + e));
+    const __m256i place = _mm256_add_epi32(base, owner);
+    const __m256i partner = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(cp + e));
+    _mm256_storeu_si256(reinterpret_cast<__m256i*>(c.tOwner + m), _mm256_maskz_compress_epi32(touch, owner));
+    pack(c.fx, touch, _mm512_load_pd(c.dx + e));
+    pack(c.fy, touch, _mm512_load_pd(c.dy + e));
+    pack(c.fz, touch, _mm512_load_pd(c.dz + e));
+    pack(c.tr2, touch, r2);
+    pack(c.tSign, touch, _mm512_mask_blend_pd(_mm256_cmp_epu32_mask(place, partner, _MM_CMPINT_NLE), plus, minus));
     m += __builtin_popcount(touch);
-    place = _mm256_add_epi32(place, eight);
   }
 #endif
+  // the rest (all entries without AVX-512): their places in c.sel, then their values
+  const Index m0 = m;
   for (; e < ne; ++e) {
     c.sel[m] = static_cast<std::int32_t>(e);
     m += c.r2[e] < D2;
+  }
+#pragma omp simd
+  for (Index q = m0; q < m; ++q) {
+    const Index k = c.sel[q];
+    c.tOwner[q] = c.owner[k];
+    c.fx[q] = c.dx[k];
+    c.fy[q] = c.dy[k];
+    c.fz[q] = c.dz[k];
+    c.tr2[q] = c.r2[k];
+    c.tSign[q] = cp[k] < ownerBase + static_cast<std::uint32_t>(c.owner[k]) ? -1 : 1;
   }
   return m;
 }
@@ -307,25 +335,23 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       }
     }
     // (b)
-    const Index m = compactTouching(c, ne, D2);
+    const Index m = compactTouching(c, ne, D2, cp, static_cast<std::uint32_t>(lo - base));
     // (c) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
     //     pushed along +x, the direction flipping with the pair's order, or both nodes (each
     //     visiting the pair in the full list) would get the same push
 #pragma omp simd
     for (Index q = 0; q < m; ++q) {
-      const Index e = c.sel[q];
-      const Real r = std::sqrt(c.r2[e]), delta = 1 - r * invD;  // delta >= 0: r <= D
+      const Real r = std::sqrt(c.tr2[q]), delta = 1 - r * invD;  // delta >= 0: r <= D
       const Real g = coef * delta * std::sqrt(delta);
       const bool apart = r > 0;
       const Real ir = apart ? 1 / r : 0;
-      const Real sign = cp[e] < lo - base + c.owner[e] ? -1 : 1;  // (places are in node order)
-      c.fx[q] = apart ? g * (c.dx[e] * ir) : g * sign;
-      c.fy[q] = g * (c.dy[e] * ir);
-      c.fz[q] = g * (c.dz[e] * ir);
+      c.fx[q] = apart ? g * (c.fx[q] * ir) : g * c.tSign[q];
+      c.fy[q] = g * (c.fy[q] * ir);
+      c.fz[q] = g * (c.fz[q] * ir);
     }
     // (d) in list order
     for (Index q = 0; q < m; ++q) {
-      const Index a = c.owner[c.sel[q]];
+      const Index a = c.tOwner[q];
       s.gx[a] -= c.fx[q];
       s.gy[a] -= c.fy[q];
       s.gz[a] -= c.fz[q];
