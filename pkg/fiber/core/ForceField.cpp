@@ -62,7 +62,8 @@ constexpr Index kBlock = kForceBlock;
 struct BlockScratch {
   static constexpr Index kBonds = kBlock + 3, kTriples = kBlock + 2;
   // positions of the nodes lo - 2 .. hi + 1 (node slot k: node lo - 2 + k)
-  alignas(64) Real xs[kBonds + 1], ys[kBonds + 1], zs[kBonds + 1];
+  // (padded by 16: the Hertz pass loads windows of 16 slots from an owner's)
+  alignas(64) Real xs[kBonds + 17], ys[kBonds + 17], zs[kBonds + 17];
   // bond vector p = x_{j+1} - x_j, 1/|p|^2, the stretch force on node j+1 (-s on node j)
   alignas(64) Real px[kBonds], py[kBonds], pz[kBonds], ir2[kBonds];
   alignas(64) Real sx[kBonds], sy[kBonds], sz[kBonds];
@@ -198,7 +199,7 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
   }
 }
 
-/// List entries per chunk of the Hertz pass: the chunk's scratch (11 arrays, 22 KB) stays in
+/// List entries per chunk of the Hertz pass: the chunk's scratch (14 arrays, 28 KB) stays in
 /// cache beside the block's.
 constexpr Index kPairChunk = 256;
 
@@ -211,6 +212,7 @@ struct PairScratch {
   alignas(64) Real dx[kPairChunk], dy[kPairChunk], dz[kPairChunk], r2[kPairChunk];
   alignas(64) std::int32_t owner[kPairChunk], tOwner[kPairChunk], sel[kPairChunk];
   alignas(64) Real fx[kPairChunk], fy[kPairChunk], fz[kPairChunk], tr2[kPairChunk], tSign[kPairChunk];
+  alignas(64) Real ox[kPairChunk], oy[kPairChunk], oz[kPairChunk];  // the owner's position
 };
 
 /// Pass (b) of the Hertz pass: the chunk's touching entries e < ne (r2 < D2), in list order,
@@ -266,14 +268,52 @@ inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint3
   return m;
 }
 
+/// The owners' positions of the chunk's entries e < ne into c.ox, c.oy, c.oz, from the
+/// block's (s.xs, ys, zs: the same values as the network's). With AVX-512, eight entries at a
+/// time: their owners mostly lie within 16 consecutive nodes (entries come in owner order,
+/// several per node in dense networks), whose positions are two loads per coordinate and
+/// one permute; else a gather. One thread pinned, force evaluations on a fixed state,
+/// gathers from the positions / this, ns per node-evaluation: alpha = 20 at 2 rho_c 23.33 /
+/// 20.83 and 18.31 / 16.76, at rho_c 14.19 / 13.03 and 11.01 / 10.43, at rho_c/2 10.30 / 9.79
+/// and 7.93 / 7.73.
+inline void ownerPositions(const BlockScratch& s, PairScratch& c, Index ne) {
+  Index e = 0;
+#if defined(__AVX512F__)
+  for (; e + 8 <= ne; e += 8) {
+    // (the masked forms of the conversion and the gathers: GCC 12 warns of the others'
+    //  undefined sources)
+    const __m512i o = _mm512_maskz_cvtepi32_epi64(0xFF, _mm256_load_si256(reinterpret_cast<const __m256i*>(c.owner + e)));
+    const std::int32_t o0 = c.owner[e];
+    if (c.owner[e + 7] - o0 < 16) {  // (owners ascend)
+      const __m512i lane = _mm512_sub_epi64(o, _mm512_set1_epi64(o0));
+      const Index w = o0 + 2;  // node slot of owner o0 (lanes beyond the block's nodes are not picked)
+      auto pick = [&](const Real* x) { return _mm512_permutex2var_pd(_mm512_loadu_pd(x + w), lane, _mm512_loadu_pd(x + w + 8)); };
+      _mm512_store_pd(c.ox + e, pick(s.xs));
+      _mm512_store_pd(c.oy + e, pick(s.ys));
+      _mm512_store_pd(c.oz + e, pick(s.zs));
+    } else {
+      _mm512_store_pd(c.ox + e, _mm512_mask_i64gather_pd(_mm512_setzero_pd(), 0xFF, o, s.xs + 2, 8));
+      _mm512_store_pd(c.oy + e, _mm512_mask_i64gather_pd(_mm512_setzero_pd(), 0xFF, o, s.ys + 2, 8));
+      _mm512_store_pd(c.oz + e, _mm512_mask_i64gather_pd(_mm512_setzero_pd(), 0xFF, o, s.zs + 2, 8));
+    }
+  }
+#endif
+#pragma omp simd
+  for (Index k = e; k < ne; ++k) {
+    c.ox[k] = s.xs[c.owner[k] + 2];
+    c.oy[k] = s.ys[c.owner[k] + 2];
+    c.oz[k] = s.zs[c.owner[k] + 2];
+  }
+}
+
 /// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of every
 /// listed (non-consecutive) pair of the full list, in list order, into s.g. The full list
 /// lets each node write only its own force.
 ///
 /// The block's entries are taken in chunks of consecutive entries (the owner of each from
 /// the list: no loop per node, whose few and varying trips would be mispredicted), in four
-/// passes: (a) the pair vectors and r^2 of all entries, vectorized (the partner positions
-/// are gathered); (b) the touching entries (r < D) compacted without a branch (whether a
+/// passes: (a) the pair vectors and r^2 of all entries, vectorized (the owners' positions
+/// taken from the block's, ownerPositions; the partners' gathered); (b) the touching entries (r < D) compacted without a branch (whether a
 /// listed pair touches is a coin toss near the transition: a branch on it would be
 /// mispredicted often); (c) the law for them, vectorized; (d) each node subtracts its pairs'
 /// forces, in list order (so the forces do not depend on the chunking; they agree with
@@ -311,10 +351,11 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
 #pragma omp simd
     for (Index e = 0; e < ne; ++e) c.owner[e] = static_cast<std::uint8_t>(co[e] - lo8);
     if constexpr (Ortho) {
+      ownerPositions(s, c, ne);
 #pragma omp simd
       for (Index e = 0; e < ne; ++e) {
-        const std::int64_t i = lo - base + c.owner[e], j = cp[e];
-        Real dx = X[3 * j] - X[3 * i], dy = X[3 * j + 1] - X[3 * i + 1], dz = X[3 * j + 2] - X[3 * i + 2];
+        const std::int64_t j = cp[e];
+        Real dx = X[3 * j] - c.ox[e], dy = X[3 * j + 1] - c.oy[e], dz = X[3 * j + 2] - c.oz[e];
         dx -= L0 * std::nearbyint(dx * iL0);
         dy -= L1 * std::nearbyint(dy * iL1);
         dz -= L2 * std::nearbyint(dz * iL2);
