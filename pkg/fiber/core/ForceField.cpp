@@ -306,6 +306,41 @@ inline void ownerPositions(const BlockScratch& s, PairScratch& c, Index ne) {
   }
 }
 
+/// The partners' positions of the chunk's entries e < ne (X[3 cp[e]] ..) into c.dx, c.dy, c.dz.
+/// With AVX-512, eight entries at a time: each partner's x, y, z by one masked load of four
+/// lanes (the mask keeps the load within the array), and a transpose in registers, where
+/// the compiler's gather had made 24 loads and as many inserts. One thread pinned, force
+/// evaluations on a fixed state, before / after, ns per node-evaluation: alpha = 20 at
+/// 2 rho_c 17.52 / 16.49 and 17.76 / 17.49, at rho_c 10.82 / 10.50 and 10.61 / 10.34, at
+/// rho_c/2 7.95 / 7.66 and 7.91 / 7.71; alpha = 50 at 2 rho_c 10.07 / 9.65 and 10.05 / 9.37.
+inline void partnerPositions(const Real* X, const std::uint32_t* cp, PairScratch& c, Index ne) {
+  Index e = 0;
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+  const __m512i lo4 = _mm512_setr_epi64(0, 4, 8, 12, 1, 5, 9, 13), z4 = _mm512_setr_epi64(2, 6, 10, 14, 3, 7, 11, 15);
+  const __m512i first = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11), second = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
+  for (; e + 8 <= ne; e += 8) {
+    auto row = [&](int k) { return _mm256_maskz_loadu_pd(0x7, X + 3 * static_cast<std::int64_t>(cp[e + k])); };
+    // (the masked inserts: GCC 12 warns of the plain one's undefined source)
+    auto two = [&](int k) {
+      return _mm512_maskz_insertf64x4(0xFF, _mm512_maskz_insertf64x4(0xFF, _mm512_setzero_pd(), row(k), 0), row(k + 1), 1);
+    };
+    const __m512d r01 = two(0), r23 = two(2), r45 = two(4), r67 = two(6);
+    // lanes x0-3 y0-3 and x4-7 y4-7, then z0-3 and z4-7
+    const __m512d a = _mm512_permutex2var_pd(r01, lo4, r23), b = _mm512_permutex2var_pd(r45, lo4, r67);
+    const __m512d za = _mm512_permutex2var_pd(r01, z4, r23), zb = _mm512_permutex2var_pd(r45, z4, r67);
+    _mm512_store_pd(c.dx + e, _mm512_permutex2var_pd(a, first, b));
+    _mm512_store_pd(c.dy + e, _mm512_permutex2var_pd(a, second, b));
+    _mm512_store_pd(c.dz + e, _mm512_permutex2var_pd(za, first, zb));
+  }
+#endif
+  for (; e < ne; ++e) {
+    const Real* x = X + 3 * static_cast<std::int64_t>(cp[e]);
+    c.dx[e] = x[0];
+    c.dy[e] = x[1];
+    c.dz[e] = x[2];
+  }
+}
+
 /// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of every
 /// listed (non-consecutive) pair of the full list, in list order, into s.g. The full list
 /// lets each node write only its own force.
@@ -352,10 +387,10 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
     for (Index e = 0; e < ne; ++e) c.owner[e] = static_cast<std::uint8_t>(co[e] - lo8);
     if constexpr (Ortho) {
       ownerPositions(s, c, ne);
+      partnerPositions(X, cp, c, ne);
 #pragma omp simd
       for (Index e = 0; e < ne; ++e) {
-        const std::int64_t j = cp[e];
-        Real dx = X[3 * j] - c.ox[e], dy = X[3 * j + 1] - c.oy[e], dz = X[3 * j + 2] - c.oz[e];
+        Real dx = c.dx[e] - c.ox[e], dy = c.dy[e] - c.oy[e], dz = c.dz[e] - c.oz[e];
         dx -= L0 * std::nearbyint(dx * iL0);
         dy -= L1 * std::nearbyint(dy * iL1);
         dz -= L2 * std::nearbyint(dz * iL2);
