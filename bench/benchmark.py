@@ -16,6 +16,10 @@ FiberNetwork.random(seed=1), relaxed briefly with FIRE (realistic overlaps), it 
   bond/angle harmonic, fix nve = plain velocity Verlet with our dt): ns per atom-step from its
   "Loop time" (excludes its setup), serial `lmp` and `mpirun -np 2 lmp`, and its reported
   per-rank memory (summed over ranks) per atom;
+- 2t/1t: the two-thread speed-up, and its ceiling on this machine: two independent one-thread
+  runs at once, one pinned to each CPU (timePair), take a and b ns per node-step; two threads
+  cannot do more node-steps per second than both together, so 2t/1t <= t1 (1/a + 1/b) (on this
+  machine's virtual CPUs one of the two runs slows down while the other does not);
 - ratios LAMMPS/ours (> 1: ours faster) at equal core counts, of the medians of --repeats (3)
   timings of ours and LAMMPS taken in turn (the machine's speed drifts within minutes);
 - YADE: validation/yade_native.py (another engineer's native-YADE model), if present, called as
@@ -45,7 +49,7 @@ sys.path.insert(0, HERE)
 
 import yadefiber  # noqa: E402
 import yadefiber.lammps as ylmp  # noqa: E402
-from netio import writeNetworkNpz  # noqa: E402
+from netio import readNetworkNpz, writeNetworkNpz  # noqa: E402
 
 SOURCE = os.path.dirname(HERE)
 YADE_NATIVE = os.path.join(SOURCE, "validation", "yade_native.py")
@@ -60,14 +64,16 @@ def rssBytes():
     return 0
 
 
-def timeOurs(net, steps, threads, stats=None):
+def timeOurs(net, steps, threads, stats=None, afterWarmUp=None):
     """ns per node-step of QuenchedVerletIntegrator on a copy of net with `threads` threads;
     stats (a dict), when given, receives the neighbour-list builds of the timed steps and the
-    list skin at the end."""
+    list skin at the end; afterWarmUp, when given, is called between the warm-up and the timed run."""
     yadefiber.setNumThreads(threads)
     work = net.copy()
     integ = yadefiber.QuenchedVerletIntegrator(tolerance=0.0)
     integ.run(work, 10)                       # warm-up: neighbour list, caches, thread pool
+    if afterWarmUp is not None:
+        afterWarmUp()
     builds, mem0 = work.numNeighborBuilds, work.memoryBytes()
     t0 = time.perf_counter()
     res = integ.run(work, steps)
@@ -77,6 +83,48 @@ def timeOurs(net, steps, threads, stats=None):
         stats["listSkin"] = work.listSkin
         stats["peakBytes"] = max(mem0, work.memoryBytes()) + res.scratchBytes
     return 1e9 * wall / (steps * len(work.pos))
+
+
+def timePair(net, steps, workdir):
+    """What this machine gives two threads at best: two independent one-thread runs at once, each
+    pinned to one of the first two CPUs (child processes on the same network, released together
+    after their warm-ups); their ns per node-step [a, b], or None with fewer than two CPUs. The
+    node-steps per second of two threads are at most those of the two together, 1/a + 1/b: the
+    ceiling of the two-thread speed-up is t1 (1/a + 1/b), t1 a one-thread run alone."""
+    cpus = sorted(os.sched_getaffinity(0))[:2]
+    if len(cpus) < 2:
+        return None
+    npz = writeNetworkNpz(net, os.path.join(workdir, "pair.npz"))
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    procs = [subprocess.Popen([sys.executable, os.path.abspath(__file__), "--pair-child", npz, str(steps), str(c)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env) for c in cpus]
+    try:
+        for p in procs:
+            if p.stdout.readline().strip() != "ready":
+                raise RuntimeError("pair child failed before its timed run")
+        for p in procs:                       # both released at once
+            p.stdin.write("go\n")
+            p.stdin.flush()
+        return [float(p.communicate(timeout=600)[0].split()[-1]) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+
+
+def pairChild(npz, steps, cpu):
+    """The child of timePair: pinned to `cpu`, the network of `npz` timed with one thread once the
+    parent says go; prints "ready", then the ns per node-step."""
+    os.sched_setaffinity(0, {cpu})
+    d = readNetworkNpz(npz)
+    net = yadefiber.FiberNetwork(pos=d["pos"], fiberOffsets=d["fiberOffsets"], cellSize=tuple(d["cellSize"]),
+                                 D=float(d["D"]), KS=float(d["KS"]), KB=float(d["KB"]), KI=float(d["KI"]),
+                                 mass=float(d["mass"]))
+
+    def ready():
+        print("ready", flush=True)
+        sys.stdin.readline()
+    print(timeOurs(net, steps, 1, afterWarmUp=ready), flush=True)
 
 
 def runLammps(net, workdir, steps, nprocs, tablePoints):
@@ -140,7 +188,10 @@ def main(argv=None):
     ap.add_argument("--table-points", type=int, default=200001, help="LAMMPS Hertz table size")
     ap.add_argument("--repeats", type=int, default=3,
                     help="timings of ours and LAMMPS per network, interleaved; medians compared (default 3)")
+    ap.add_argument("--pair-child", nargs=3, metavar=("NPZ", "STEPS", "CPU"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.pair_child:
+        return pairChild(args.pair_child[0], int(args.pair_child[1]), int(args.pair_child[2]))
     alphas = [int(a) for a in args.alphas.split(",")]
     nFibers = 40 if args.quick else 400
     steps = args.steps or (200 if args.quick else 2000)
@@ -157,8 +208,8 @@ def main(argv=None):
           % ((yadefiber.__version__, nFibers, steps, fireSteps, args.repeats) + os.getloadavg()))
     if not haveYade:
         print("YADE: not available (%s)" % ("--no-yade" if args.no_yade else "no " + YADE_NATIVE))
-    head = ("alpha rho/rc     N | ours ns/node-step 1t   2t | B/node net peak 1t 2t  RSS | LAMMPS ns/atom-step 1p   2p "
-            "| B/atom | LAMMPS/ours 1   2 | YADE ns/body-step j1   j2")
+    head = ("alpha rho/rc     N | ours ns/node-step 1t   2t | 2t/1t ceil | B/node net peak 1t 2t  RSS "
+            "| LAMMPS ns/atom-step 1p   2p | B/atom | LAMMPS/ours 1   2 | YADE ns/body-step j1   j2")
     print(head)
     for alpha in alphas:
         for factor in (0.5, 1.0, 2.0):
@@ -170,11 +221,14 @@ def main(argv=None):
                    "contactsPerNode": None}
             # ours and LAMMPS interleaved, `repeats` times: the medians are compared (this machine's
             # speed drifts by tens of percent within minutes)
-            ours, lmp, peak = {1: [], 2: []}, {}, {1: {}, 2: {}}
+            ours, lmp, peak, pair = {1: [], 2: []}, {}, {1: {}, 2: {}}, []
             row["lammps_mem_per_atom"] = {}
             for rep in range(args.repeats):
                 for t in (1, 2):
                     ours[t].append(timeOurs(net, steps, t, peak[t]))
+                ab = timePair(net, steps, tmp)
+                if ab is not None:
+                    pair.append(ab)
                 if rep == 0:
                     row["memoryBytes_per_node"] = net.memoryBytes() / n
                     row["peakBytes_per_node"] = {t: peak[t]["peakBytes"] / n for t in (1, 2)}
@@ -186,7 +240,13 @@ def main(argv=None):
                         lmp.setdefault(p, []).append(ns)
             row["ours_ns"] = {t: float(np.median(v)) for t, v in ours.items()}
             row["lammps_ns"] = {p: float(np.median(v)) for p, v in lmp.items()}
-            row["samples"] = {"ours": ours, "lammps": lmp}
+            row["samples"] = {"ours": ours, "lammps": lmp, "pair": pair}
+            # the two-thread speed-up and its ceiling on this machine (two one-thread runs at once)
+            row["speedup_2t"] = row["ours_ns"][1] / row["ours_ns"][2]
+            if pair:
+                a, b = (float(np.median([p[k] for p in pair])) for k in (0, 1))
+                row["pair_ns"] = [a, b]
+                row["speedup_ceiling"] = row["ours_ns"][1] * (1 / a + 1 / b)
             row["yade_ns"] = {}
             if haveYade:
                 for j in (1, 2):
@@ -197,8 +257,9 @@ def main(argv=None):
             ratio = {k: row["lammps_ns"][k] / row["ours_ns"][k] for k in row["lammps_ns"]}
             row["ratio_lammps_over_ours"] = ratio
             out["rows"].append(row)
-            print("%5d %6.2f %6d | %20s %4s | %10s %7s %2s %4s | %22s %4s | %6s | %13s %3s | %20s %4s"
-                  % (alpha, factor, n, fmt(row["ours_ns"][1]), fmt(row["ours_ns"][2]),
+            print("%5d %6.2f %6d | %20s %4s | %5s %4s | %10s %7s %2s %4s | %22s %4s | %6s | %13s %3s | %20s %4s"
+                  % (alpha, factor, n, fmt(row["ours_ns"][1], "%.1f"), fmt(row["ours_ns"][2], "%.1f"),
+                     fmt(row["speedup_2t"], "%.2f"), fmt(row.get("speedup_ceiling"), "%.2f"),
                      fmt(row["memoryBytes_per_node"]), fmt(row["peakBytes_per_node"][1]),
                      fmt(row["peakBytes_per_node"][2]), fmt(row["rssGrowth_per_node"]),
                      fmt(row["lammps_ns"].get(1)), fmt(row["lammps_ns"].get(2)),
