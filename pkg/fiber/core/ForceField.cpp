@@ -199,7 +199,7 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
   }
 }
 
-/// List entries per chunk of the Hertz pass: the chunk's scratch (14 arrays, 28 KB) stays in
+/// List entries per chunk of the Hertz pass: the chunk's scratch (15 arrays, 27 KB) stays in
 /// cache beside the block's.
 constexpr Index kPairChunk = 256;
 
@@ -348,9 +348,9 @@ inline void partnerPositions(const Real* X, const std::uint32_t* cp, PairScratch
 /// The block's entries are taken in chunks of consecutive entries (the owner of each from
 /// the list: no loop per node, whose few and varying trips would be mispredicted), in four
 /// passes: (a) the pair vectors and r^2 of all entries, vectorized (the owners' positions
-/// taken from the block's, ownerPositions; the partners' gathered); (b) the touching entries (r < D) compacted without a branch (whether a
-/// listed pair touches is a coin toss near the transition: a branch on it would be
-/// mispredicted often); (c) the law for them, vectorized; (d) each node subtracts its pairs'
+/// taken from the block's, ownerPositions; the partners' loaded by partnerPositions); (b) the
+/// touching entries (r < D) compacted and packed without a branch (whether a listed pair
+/// touches is a coin toss near the transition: a branch on it would be mispredicted often); (c) the law for them, vectorized; (d) each node subtracts its pairs'
 /// forces, in list order (so the forces do not depend on the chunking; they agree with
 /// law::hertz to the last bits).
 template <bool Ortho>
