@@ -216,16 +216,17 @@ struct PairScratch {
 };
 
 /// Pass (b) of the Hertz pass: the chunk's touching entries e < ne (r2 < D2), in list order,
-/// packed into c.tOwner, c.fx, c.fy, c.fz (d), c.tr2 and c.tSign (-1 where the partner's place
-/// cp[e] lies below the owner's, ownerBase + c.owner[e]; places are in node order); returns
-/// their number. The law's pass then reads consecutive values: it had gathered six values
+/// with AVX-512 packed into c.tOwner, c.fx, c.fy, c.fz (d), c.tr2 and c.tSign (-1 where the
+/// partner's place cp[e] lies below the owner's, ownerBase + c.owner[e]; places are in node
+/// order); returns their number. The law's pass then reads consecutive values: it had gathered six values
 /// per touching entry through its place (one thread, alpha = 20 at 2 rho_c, 27.05 / 24.16 and
 /// 28.26 / 25.47 ns per node-evaluation, the same forces). Without a branch: whether a
 /// listed pair touches is a coin toss near the transition. With AVX-512, eight entries at a
 /// time by compresses under the comparison mask (the scalar loop, whose write index advances
-/// by r2 < D2, had taken about a ninth of a force evaluation there); without, the places
-/// first, then a gather of the values (packing in the scalar loop made an AVX2 build about
-/// 15 % slower at alpha = 20, 2 rho_c). The same selection (a NaN r2 touches in neither).
+/// by r2 < D2, had taken about a ninth of a force evaluation there); without, only their
+/// places, in c.sel, through which the law's pass then reads (packing in the scalar loop made
+/// an AVX2 build about 15 % slower at alpha = 20, 2 rho_c). The same selection (a NaN r2
+/// touches in neither).
 inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint32_t* cp, std::uint32_t ownerBase) {
   Index m = 0, e = 0;
 #if defined(__AVX512F__) && defined(__AVX512VL__)
@@ -249,12 +250,15 @@ inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint3
     m += __builtin_popcount(touch);
   }
 #endif
-  // the rest (all entries without AVX-512): their places in c.sel, then their values
+  // the rest (all entries without AVX-512): their places in c.sel; with AVX-512 then their
+  // values packed as above (without, the law's pass reads them through c.sel: a separate
+  // packing pass made an AVX2 build about 6 % slower at alpha = 20, 2 rho_c)
   const Index m0 = m;
   for (; e < ne; ++e) {
     c.sel[m] = static_cast<std::int32_t>(e);
     m += c.r2[e] < D2;
   }
+#if defined(__AVX512F__) && defined(__AVX512VL__)
 #pragma omp simd
   for (Index q = m0; q < m; ++q) {
     const Index k = c.sel[q];
@@ -265,6 +269,11 @@ inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint3
     c.tr2[q] = c.r2[k];
     c.tSign[q] = cp[k] < ownerBase + static_cast<std::uint32_t>(c.owner[k]) ? -1 : 1;
   }
+#else
+  (void)cp;
+  (void)ownerBase;
+  (void)m0;
+#endif
   return m;
 }
 
@@ -386,11 +395,8 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
 #pragma omp simd
     for (Index e = 0; e < ne; ++e) c.owner[e] = static_cast<std::uint8_t>(co[e] - lo8);
     if constexpr (Ortho) {
-      ownerPositions(s, c, ne);
-      partnerPositions(X, cp, c, ne);
-#pragma omp simd
-      for (Index e = 0; e < ne; ++e) {
-        Real dx = c.dx[e] - c.ox[e], dy = c.dy[e] - c.oy[e], dz = c.dz[e] - c.oz[e];
+      // the minimum image of x_j - x_i and its r^2 into entry e
+      auto pairVector = [&c, L0, L1, L2, iL0, iL1, iL2](Index e, Real dx, Real dy, Real dz) {
         dx -= L0 * std::nearbyint(dx * iL0);
         dy -= L1 * std::nearbyint(dy * iL1);
         dz -= L2 * std::nearbyint(dz * iL2);
@@ -398,7 +404,21 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
         c.dy[e] = dy;
         c.dz[e] = dz;
         c.r2[e] = dx * dx + dy * dy + dz * dz;
+      };
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+      ownerPositions(s, c, ne);
+      partnerPositions(X, cp, c, ne);
+#pragma omp simd
+      for (Index e = 0; e < ne; ++e) pairVector(e, c.dx[e] - c.ox[e], c.dy[e] - c.oy[e], c.dz[e] - c.oz[e]);
+#else
+      // (without AVX-512 the compiler's gathers, straight from the positions: the two passes
+      //  above made an AVX2 build 11 % slower at alpha = 20, 2 rho_c)
+#pragma omp simd
+      for (Index e = 0; e < ne; ++e) {
+        const std::int64_t i = lo - base + c.owner[e], j = cp[e];
+        pairVector(e, X[3 * j] - X[3 * i], X[3 * j + 1] - X[3 * i + 1], X[3 * j + 2] - X[3 * i + 2]);
       }
+#endif
     } else {
       for (Index e = 0; e < ne; ++e) {
         const Real* xi = X + 3 * (lo - base + c.owner[e]);
@@ -415,19 +435,30 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
     // (c) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
     //     pushed along +x, the direction flipping with the pair's order, or both nodes (each
     //     visiting the pair in the full list) would get the same push
-#pragma omp simd
-    for (Index q = 0; q < m; ++q) {
-      const Real r = std::sqrt(c.tr2[q]), delta = 1 - r * invD;  // delta >= 0: r <= D
+    auto law = [&c, invD, coef](Index q, Real r2, Real dx, Real dy, Real dz, Real sign) {
+      const Real r = std::sqrt(r2), delta = 1 - r * invD;  // delta >= 0: r <= D
       const Real g = coef * delta * std::sqrt(delta);
       const bool apart = r > 0;
       const Real ir = apart ? 1 / r : 0;
-      c.fx[q] = apart ? g * (c.fx[q] * ir) : g * c.tSign[q];
-      c.fy[q] = g * (c.fy[q] * ir);
-      c.fz[q] = g * (c.fz[q] * ir);
+      c.fx[q] = apart ? g * (dx * ir) : g * sign;
+      c.fy[q] = g * (dy * ir);
+      c.fz[q] = g * (dz * ir);
+    };
+#if defined(__AVX512F__) && defined(__AVX512VL__)
+#pragma omp simd
+    for (Index q = 0; q < m; ++q) law(q, c.tr2[q], c.fx[q], c.fy[q], c.fz[q], c.tSign[q]);
+    auto ownerOf = [&c](Index q) { return c.tOwner[q]; };  // of touching entry q
+#else
+#pragma omp simd
+    for (Index q = 0; q < m; ++q) {
+      const Index e = c.sel[q];
+      law(q, c.r2[e], c.dx[e], c.dy[e], c.dz[e], cp[e] < lo - base + c.owner[e] ? -1 : 1);  // (places in node order)
     }
+    auto ownerOf = [&c](Index q) { return c.owner[c.sel[q]]; };
+#endif
     // (d) in list order
     for (Index q = 0; q < m; ++q) {
-      const Index a = c.tOwner[q];
+      const Index a = ownerOf(q);
       s.gx[a] -= c.fx[q];
       s.gy[a] -= c.fy[q];
       s.gz[a] -= c.fz[q];
