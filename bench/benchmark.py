@@ -85,16 +85,16 @@ def timeOurs(net, steps, threads, stats=None, afterWarmUp=None):
     return 1e9 * wall / (steps * len(work.pos))
 
 
-def timePair(net, steps, workdir):
+def timePair(npz, steps):
     """What this machine gives two threads at best: two independent one-thread runs at once, each
-    pinned to one of the first two CPUs (child processes on the same network, released together
-    after their warm-ups); their ns per node-step [a, b], or None with fewer than two CPUs. The
-    node-steps per second of two threads are at most those of the two together, 1/a + 1/b: the
-    ceiling of the two-thread speed-up is t1 (1/a + 1/b), t1 a one-thread run alone."""
+    pinned to one of the first two CPUs (child processes on the network written to `npz` by
+    writeNetworkNpz, released together after their warm-ups); their ns per node-step [a, b], or
+    None with fewer than two CPUs. The node-steps per second of two threads are at most those of
+    the two together, 1/a + 1/b: the ceiling of the two-thread speed-up is t1 (1/a + 1/b), t1 a
+    one-thread run alone."""
     cpus = sorted(os.sched_getaffinity(0))[:2]
     if len(cpus) < 2:
         return None
-    npz = writeNetworkNpz(net, os.path.join(workdir, "pair.npz"))
     env = dict(os.environ, OMP_NUM_THREADS="1")
     procs = [subprocess.Popen([sys.executable, os.path.abspath(__file__), "--pair-child", npz, str(steps), str(c)],
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=env) for c in cpus]
@@ -222,11 +222,12 @@ def main(argv=None):
             # ours and LAMMPS interleaved, `repeats` times: the medians are compared (this machine's
             # speed drifts by tens of percent within minutes)
             ours, lmp, peak, pair = {1: [], 2: []}, {}, {1: {}, 2: {}}, []
+            pairNpz = writeNetworkNpz(net, os.path.join(tmp, "pair_a%d_r%g.npz" % (alpha, factor)))
             row["lammps_mem_per_atom"] = {}
             for rep in range(args.repeats):
                 for t in (1, 2):
                     ours[t].append(timeOurs(net, steps, t, peak[t]))
-                ab = timePair(net, steps, tmp)
+                ab = timePair(pairNpz, steps)
                 if ab is not None:
                     pair.append(ab)
                 if rep == 0:

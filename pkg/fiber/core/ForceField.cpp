@@ -24,8 +24,10 @@
 
 #include <algorithm>
 
-#if defined(__AVX512F__)
+#if defined(__AVX512F__) && defined(__AVX512VL__)
 #include <immintrin.h>
+// the Hertz pass's AVX-512 forms (without: portable loops, the same forces)
+#define YADEFIBER_FF_AVX512 1
 #endif
 
 namespace yadefiber {
@@ -215,13 +217,18 @@ struct PairScratch {
   alignas(64) Real ox[kPairChunk], oy[kPairChunk], oz[kPairChunk];  // the owner's position
 };
 
+/// The direction (+1 or -1) in which the law pushes the partner of a coincident pair (r = 0),
+/// from the places of partner and owner (places are in node order): opposite for the pair's
+/// two entries, or both nodes would get the same push.
+inline Real coincidentPush(std::uint32_t partner, std::uint32_t owner) { return partner < owner ? -1 : 1; }
+
 /// Pass (b) of the Hertz pass: the chunk's touching entries e < ne (r2 < D2), in list order,
 /// with AVX-512 packed into c.tOwner, c.fx, c.fy, c.fz (d), c.tr2 and c.tSign (-1 where the
 /// partner's place cp[e] lies below the owner's, ownerBase + c.owner[e]; places are in node
-/// order); returns their number. The law's pass then reads consecutive values: it had gathered six values
-/// per touching entry through its place (one thread, alpha = 20 at 2 rho_c, 27.05 / 24.16 and
-/// 28.26 / 25.47 ns per node-evaluation, the same forces). Without a branch: whether a
-/// listed pair touches is a coin toss near the transition. With AVX-512, eight entries at a
+/// order; coincidentPush); returns their number. The law's pass then reads consecutive values:
+/// it had gathered six values per touching entry through its place (one thread, alpha = 20 at
+/// 2 rho_c, 27.05 / 24.16 and 28.26 / 25.47 ns per node-evaluation, the same forces). Without
+/// a branch: whether a listed pair touches is a coin toss near the transition. With AVX-512, eight entries at a
 /// time by compresses under the comparison mask (the scalar loop, whose write index advances
 /// by r2 < D2, had taken about a ninth of a force evaluation there); without, only their
 /// places, in c.sel, through which the law's pass then reads (packing in the scalar loop made
@@ -229,7 +236,7 @@ struct PairScratch {
 /// touches in neither).
 inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint32_t* cp, std::uint32_t ownerBase) {
   Index m = 0, e = 0;
-#if defined(__AVX512F__) && defined(__AVX512VL__)
+#if defined(YADEFIBER_FF_AVX512)
   const __m512d d2 = _mm512_set1_pd(D2), plus = _mm512_set1_pd(1), minus = _mm512_set1_pd(-1);
   const __m256i base = _mm256_set1_epi32(ownerBase);
   // (8 values stored from m: m <= e, so within the chunk; registers compressed, then stored
@@ -258,7 +265,7 @@ inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint3
     c.sel[m] = static_cast<std::int32_t>(e);
     m += c.r2[e] < D2;
   }
-#if defined(__AVX512F__) && defined(__AVX512VL__)
+#if defined(YADEFIBER_FF_AVX512)
 #pragma omp simd
   for (Index q = m0; q < m; ++q) {
     const Index k = c.sel[q];
@@ -267,7 +274,7 @@ inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint3
     c.fy[q] = c.dy[k];
     c.fz[q] = c.dz[k];
     c.tr2[q] = c.r2[k];
-    c.tSign[q] = cp[k] < ownerBase + static_cast<std::uint32_t>(c.owner[k]) ? -1 : 1;
+    c.tSign[q] = coincidentPush(cp[k], ownerBase + static_cast<std::uint32_t>(c.owner[k]));
   }
 #else
   (void)cp;
@@ -287,7 +294,7 @@ inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint3
 /// and 7.93 / 7.73.
 inline void ownerPositions(const BlockScratch& s, PairScratch& c, Index ne) {
   Index e = 0;
-#if defined(__AVX512F__)
+#if defined(YADEFIBER_FF_AVX512)
   for (; e + 8 <= ne; e += 8) {
     // (the masked forms of the conversion and the gathers: GCC 12 warns of the others'
     //  undefined sources)
@@ -324,7 +331,7 @@ inline void ownerPositions(const BlockScratch& s, PairScratch& c, Index ne) {
 /// rho_c/2 7.95 / 7.66 and 7.91 / 7.71; alpha = 50 at 2 rho_c 10.07 / 9.65 and 10.05 / 9.37.
 inline void partnerPositions(const Real* X, const std::uint32_t* cp, PairScratch& c, Index ne) {
   Index e = 0;
-#if defined(__AVX512F__) && defined(__AVX512VL__)
+#if defined(YADEFIBER_FF_AVX512)
   const __m512i lo4 = _mm512_setr_epi64(0, 4, 8, 12, 1, 5, 9, 13), z4 = _mm512_setr_epi64(2, 6, 10, 14, 3, 7, 11, 15);
   const __m512i first = _mm512_setr_epi64(0, 1, 2, 3, 8, 9, 10, 11), second = _mm512_setr_epi64(4, 5, 6, 7, 12, 13, 14, 15);
   for (; e + 8 <= ne; e += 8) {
@@ -356,12 +363,13 @@ inline void partnerPositions(const Real* X, const std::uint32_t* cp, PairScratch
 ///
 /// The block's entries are taken in chunks of consecutive entries (the owner of each from
 /// the list: no loop per node, whose few and varying trips would be mispredicted), in four
-/// passes: (a) the pair vectors and r^2 of all entries, vectorized (the owners' positions
-/// taken from the block's, ownerPositions; the partners' loaded by partnerPositions); (b) the
-/// touching entries (r < D) compacted and packed without a branch (whether a listed pair
-/// touches is a coin toss near the transition: a branch on it would be mispredicted often); (c) the law for them, vectorized; (d) each node subtracts its pairs'
-/// forces, in list order (so the forces do not depend on the chunking; they agree with
-/// law::hertz to the last bits).
+/// passes: (a) the pair vectors and r^2 of all entries, vectorized (with AVX-512 the owners'
+/// positions taken from the block's, ownerPositions, and the partners' loaded by
+/// partnerPositions; else gathered); (b) the touching entries (r < D) compacted without a
+/// branch (whether a listed pair touches is a coin toss near the transition: a branch on it
+/// would be mispredicted often), with AVX-512 packed; (c) the law for them, vectorized; (d) each
+/// node subtracts its pairs' forces, in list order (so the forces do not depend on the
+/// chunking; they agree with law::hertz to the last bits).
 template <bool Ortho>
 void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const PositionView& view, Index lo, Index hi,
                  BlockScratch& s, PairScratch& c) {
@@ -405,7 +413,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
         c.dz[e] = dz;
         c.r2[e] = dx * dx + dy * dy + dz * dz;
       };
-#if defined(__AVX512F__) && defined(__AVX512VL__)
+#if defined(YADEFIBER_FF_AVX512)
       ownerPositions(s, c, ne);
       partnerPositions(X, cp, c, ne);
 #pragma omp simd
@@ -433,8 +441,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
     // (b)
     const Index m = compactTouching(c, ne, D2, cp, static_cast<std::uint32_t>(lo - base));
     // (c) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
-    //     pushed along +x, the direction flipping with the pair's order, or both nodes (each
-    //     visiting the pair in the full list) would get the same push
+    //     pushed along +x or -x (coincidentPush)
     auto law = [&c, invD, coef](Index q, Real r2, Real dx, Real dy, Real dz, Real sign) {
       const Real r = std::sqrt(r2), delta = 1 - r * invD;  // delta >= 0: r <= D
       const Real g = coef * delta * std::sqrt(delta);
@@ -444,7 +451,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       c.fy[q] = g * (dy * ir);
       c.fz[q] = g * (dz * ir);
     };
-#if defined(__AVX512F__) && defined(__AVX512VL__)
+#if defined(YADEFIBER_FF_AVX512)
 #pragma omp simd
     for (Index q = 0; q < m; ++q) law(q, c.tr2[q], c.fx[q], c.fy[q], c.fz[q], c.tSign[q]);
     auto ownerOf = [&c](Index q) { return c.tOwner[q]; };  // of touching entry q
@@ -452,7 +459,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
 #pragma omp simd
     for (Index q = 0; q < m; ++q) {
       const Index e = c.sel[q];
-      law(q, c.r2[e], c.dx[e], c.dy[e], c.dz[e], cp[e] < lo - base + c.owner[e] ? -1 : 1);  // (places in node order)
+      law(q, c.r2[e], c.dx[e], c.dy[e], c.dz[e], coincidentPush(cp[e], static_cast<std::uint32_t>(lo - base + c.owner[e])));
     }
     auto ownerOf = [&c](Index q) { return c.owner[c.sel[q]]; };
 #endif
