@@ -141,7 +141,7 @@ void FiberNetwork::updateNeighbors(bool forceRebuild) {
     else if (checksSinceBuild_ > kSlowRebuild)
       listSkin_ = std::max(skin_, listSkin_ / kSkinGrowth);
   }
-  nlist_.build(pos, cell_, links_, params_.D, listSkin_);
+  nlist_.build(pos, cell_, links_, params_.D, listSkin_, &arena_);
   checksSinceBuild_ = 0;
   checkedTop2_ = moved_ = 0;
   boundKnown_ = tracking_;

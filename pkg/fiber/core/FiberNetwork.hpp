@@ -151,6 +151,8 @@ class FiberNetwork {
 
   /// Scratch per fiber for deterministic reductions (sum in fiber order).
   std::vector<Real>& fiberScratch() { return scratch_; }
+  /// Scratch lent in turn to the list builds and the integrators' split runs (ScratchArena).
+  ScratchArena& scratchArena() { return arena_; }
 
  private:
   PeriodicCell cell_;
@@ -165,6 +167,7 @@ class FiberNetwork {
   Index numChecks_ = 0;
   Real checkedTop2_ = 0, moved_ = 0;  // top-two displacement sum at the last check; reports since
   std::vector<Real> scratch_;
+  ScratchArena arena_;
   std::vector<Index> fixed_;
   std::vector<std::pair<Index, Vec3>> external_;
   void applyConstraints();

@@ -237,6 +237,9 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   // unbounded here, makes the next update check), so that the neighbour list's staleness
   // pass is skipped while the drifts provably left it fresh
   DisplacementTracking tracking(net);
+  // the list builds and the split runs borrow one block of scratch in turn, kept for the run
+  ScratchArena::Hold keepScratch(net.scratchArena());
+  net.scratchArena().takePeak();  // (from here: the block of this call)
   net.computeForces();
   afterForces(0, dt0, downhillDt(start.dt, start.nPos));
   state_ = start;
@@ -307,8 +310,14 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   Index failBad = -1;          // and the node an instability named, with its drift
   Vec3 failDrift = Vec3::Zero();
   bool failForces = false;     // or a non-finite sum after a force evaluation
+  // a split run that ended on a stale list rebuilds it for its pending force evaluation, whose
+  // updateNeighbors that build was, and the next split run starts with that evaluation (no
+  // evaluation on the shared arrays between split runs)
+  bool rebuilt = false;
   while (!res.converged && res.steps < maxSteps) {
-    if (pendingForces) {
+    const bool resume = pendingForces && rebuilt;
+    rebuilt = false;
+    if (pendingForces && !(resume && split && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck()))) {
       pendingForces = false;
       net.computeForces();
       ++res.steps;
@@ -328,7 +337,10 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       {
         const auto [t, nt] = teamPlace();
         if (nt == numThreads) {
-          if (t == 0) started = true;
+          if (t == 0) {
+            started = true;
+            pendingForces = false;  // (resume: this run evaluates them first)
+          }
           domains.load(t, net);
           const Index lo = domains.firstNode(t), hi = domains.endNode(t);
           const Index b0 = lo / kBlock, b1 = (hi + kBlock - 1) / kBlock;  // its node-sum blocks
@@ -341,74 +353,76 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
           ThreadDomains::Bound bound = bound0;
           double seconds = 0;  // its part of the steps, barriers excluded (ThreadDomains::timed)
           using Clock = std::chrono::steady_clock;
-          for (;;) {
-            const Index stepNow = done;
-            const bool backedOff = decide(sumsL.P, hL, alphaL, nPosL, stepsL);
-            const Real back = backedOff ? 0.5 * lastDrift : 0;
-            if (backedOff) {
+          for (bool first = true;; first = false) {
+            if (!(resume && first)) {  // (else the run starts at the pending force evaluation)
+              const Index stepNow = done;
+              const bool backedOff = decide(sumsL.P, hL, alphaL, nPosL, stepsL);
+              const Real back = backedOff ? 0.5 * lastDrift : 0;
+              if (backedOff) {
+                for (Index b = b0; b < b1; ++b) {
+                  backOffBlock(Xo + 3 * (b * kBlock - lo), V + 3 * b * kBlock, vBack.data() + 3 * b * kBlock,
+                               blockLen(b), back);
+                  restBlocks[b] = nodeSums(V, F, hL * invM, b * kBlock, std::min(n, (b + 1) * kBlock));
+                }
+  #pragma omp barrier
+                NodeSums rest;
+                for (const NodeSums& u : restBlocks) rest += u;
+                sumsL.W2 = rest.W2;
+                sumsL.maxW2 = rest.maxW2;
+              }
+              const auto driftStart = Clock::now();
+              const DriftPlan dp = planDrift(sumsL, alphaL, hL);
+              const Real hx = dp.hx, vmax = dp.vmax;
+              lastDrift = hx;
+              FireSlot& mine = slots[t];
+              mine.bad = -1;
               for (Index b = b0; b < b1; ++b) {
-                backOffBlock(Xo + 3 * (b * kBlock - lo), V + 3 * b * kBlock, vBack.data() + 3 * b * kBlock, blockLen(b),
-                             back);
-                restBlocks[b] = nodeSums(V, F, hL * invM, b * kBlock, std::min(n, (b + 1) * kBlock));
+                const Index i0 = b * kBlock, i1 = std::min(n, (b + 1) * kBlock);
+                const Index beyond = kickMixDrift(Xo + 3 * (i0 - lo), V + 3 * i0, F + 3 * i0, 3 * (i1 - i0), hL * invM,
+                                                  1 - alphaL, dp.mixF, hx, safe, guard);
+                if (beyond > 0 && mine.bad < 0) mine.bad = firstBadDrift(V, i0, i1, hx, jump2);
               }
-#pragma omp barrier
-              NodeSums rest;
-              for (const NodeSums& u : restBlocks) rest += u;
-              sumsL.W2 = rest.W2;
-              sumsL.maxW2 = rest.maxW2;
-            }
-            const auto driftStart = Clock::now();
-            const DriftPlan dp = planDrift(sumsL, alphaL, hL);
-            const Real hx = dp.hx, vmax = dp.vmax;
-            lastDrift = hx;
-            FireSlot& mine = slots[t];
-            mine.bad = -1;
-            for (Index b = b0; b < b1; ++b) {
-              const Index i0 = b * kBlock, i1 = std::min(n, (b + 1) * kBlock);
-              const Index beyond = kickMixDrift(Xo + 3 * (i0 - lo), V + 3 * i0, F + 3 * i0, 3 * (i1 - i0), hL * invM,
-                                                1 - alphaL, dp.mixF, hx, safe, guard);
-              if (beyond > 0 && mine.bad < 0) mine.bad = firstBadDrift(V, i0, i1, hx, jump2);
-            }
-            if (mine.bad >= 0) mine.dBad = hx * net.vel[mine.bad];
-            domains.publish(t, 0);
-            seconds += std::chrono::duration<double>(Clock::now() - driftStart).count();
-#pragma omp barrier
-            Index bad = -1;
-            Vec3 dBad = Vec3::Zero();
-            for (int u = 0; u < numThreads && bad < 0; ++u)
-              if (slots[u].bad >= 0) {
-                bad = slots[u].bad;
-                dBad = slots[u].dBad;
+              if (mine.bad >= 0) mine.dBad = hx * net.vel[mine.bad];
+              domains.publish(t, 0);
+              seconds += std::chrono::duration<double>(Clock::now() - driftStart).count();
+  #pragma omp barrier
+              Index bad = -1;
+              Vec3 dBad = Vec3::Zero();
+              for (int u = 0; u < numThreads && bad < 0; ++u)
+                if (slots[u].bad >= 0) {
+                  bad = slots[u].bad;
+                  dBad = slots[u].dBad;
+                }
+              if (t == 0) {  // the state after this step's decisions
+                state_.dt = hL;
+                state_.alpha = alphaL;
+                state_.nPos = nPosL;
+                state_.lastDrift = lastDrift;
+                sums = sumsL;
               }
-            if (t == 0) {  // the state after this step's decisions
-              state_.dt = hL;
-              state_.alpha = alphaL;
-              state_.nPos = nPosL;
-              state_.lastDrift = lastDrift;
-              sums = sumsL;
-            }
-            if (bad >= 0) {
-              for (Index b = b0; b < b1; ++b)
-                undoDrift(Xo + 3 * (b * kBlock - lo), V + 3 * b * kBlock,
-                          backedOff ? vBack.data() + 3 * b * kBlock : nullptr, blockLen(b), hx, back, guard);
-              if (t == 0) {
-                failBad = bad;
-                failDrift = dBad;
-                res.steps = stepNow;
+              if (bad >= 0) {
+                for (Index b = b0; b < b1; ++b)
+                  undoDrift(Xo + 3 * (b * kBlock - lo), V + 3 * b * kBlock,
+                            backedOff ? vBack.data() + 3 * b * kBlock : nullptr, blockLen(b), hx, back, guard);
+                if (t == 0) {
+                  failBad = bad;
+                  failDrift = dBad;
+                  res.steps = stepNow;
+                }
+                break;
               }
-              break;
-            }
-            ThreadDomains::report(t, net, bound, backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax);
-            domains.refresh(t, 0);
-            // the force evaluation's updateNeighbors; a stale list ends the split run before it
-            // (the loop below rebuilds it and evaluates the forces)
-            if (!domains.updateNeighbors(t, net, bound)) {
-              if (t == 0) {
-                pendingForces = true;
-                res.steps = done;
-                state_.steps = stepsL;
+              ThreadDomains::report(t, net, bound, backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax);
+              domains.refresh(t, 0);
+              // the force evaluation's updateNeighbors; a stale list ends the split run before it
+              // (the loop below rebuilds it and evaluates the forces)
+              if (!domains.updateNeighbors(t, net, bound)) {
+                if (t == 0) {
+                  pendingForces = true;
+                  res.steps = done;
+                  state_.steps = stepsL;
+                }
+                break;
               }
-              break;
             }
             const auto forceStart = Clock::now();
             computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), view);
@@ -436,6 +450,11 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
           domains.timed(t, seconds, done - steps0);
         }
       }
+      if (started && pendingForces) {  // the list is rebuilt without restoring its entries first
+        domains.releaseCopies();
+        net.updateNeighbors();
+        rebuilt = true;
+      }
       domains.release();  // the run ended on a stale list (or the call ends): the plan is spent
       if (started) {
         domains.rebalance(threadShares);
@@ -446,6 +465,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
         }
         continue;
       }
+      if (pendingForces) continue;  // (no team: the shared evaluation above takes them)
     }
     const Index step = res.steps;
     const bool backedOff = decide(sums.P, h, alpha, nPos, state_.steps);
@@ -494,6 +514,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   }
   res.scratchBytes = (blocks.capacity() + restBlocks.capacity()) * sizeof(NodeSums) + vBack.capacity() * sizeof(Real) +
                      beyondSafe.capacity() * sizeof(Index) + slots.capacity() * sizeof(FireSlot) +
+                     net.scratchArena().takePeak() +  // (borrowed in turn by the two below)
                      std::max(domains.peakBytes(), net.takeListScratchPeak());  // (not held at once)
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;

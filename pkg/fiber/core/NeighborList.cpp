@@ -95,7 +95,7 @@ NeighborList::Staleness NeighborList::judge(const Displacements& d, Real* top2) 
 }
 
 void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-                         const std::vector<std::uint8_t>& links, Real cutoff, Real skin) {
+                         const std::vector<std::uint8_t>& links, Real cutoff, Real skin, ScratchArena* arena) {
   cell.requireCutoff(cutoff, "interaction cutoff D");
   if (pos.size() >= std::numeric_limits<std::uint32_t>::max())
     throwBadParameter("number of nodes", std::to_string(pos.size()), "must be below 2^32 - 1");
@@ -112,7 +112,7 @@ void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
   }
   usedCells_ = nb.minCoeff() >= 3;
   if (usedCells_)
-    buildCells(pos, cell, links, rl, nb);
+    buildCells(pos, cell, links, rl, nb, arena);
   else
     buildBrute(pos, cell, links, rl * rl);
   // the owner of every entry, for loops over all entries of a node range (no inner loop per
@@ -519,7 +519,7 @@ inline std::uint32_t* scanBins(BinArrays a, const std::uint32_t* start, std::siz
 
 void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& cell,
                               const std::vector<std::uint8_t>& links, Real rl,
-                              const Eigen::Vector3i& nb) {
+                              const Eigen::Vector3i& nb, ScratchArena* arena) {
   const Index n = static_cast<Index>(pos.size());
   const bool parallel = n >= kParallelMinNodes;
   const Mat3& h = cell.hSize();
@@ -576,10 +576,10 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   //    bins count as their sources; running sums then give the start of every bin. The
   //    wrapped positions are stored in bin order, so that a bin's candidates are read
   //    contiguously, as three arrays x, y, z for the vector loop; ghost bins copy theirs.
-  // (build scratch, freed at the end of the build: the start of every bin of the padded grid,
-  // the nodes and their wrapped positions in bin order, ghosts included)
+  // (build scratch, freed or given back at the end of the build: the start of every bin of
+  // the padded grid, the nodes and their wrapped positions in bin order, ghosts included)
   std::vector<std::uint32_t> binStart(nPadded + 1, 0), binNodes;
-  std::vector<Real> binX, binY, binZ;
+  ScratchArena::Lease binPositions;
   for (Index i = 0; i < n; ++i) offsets_[i + 1] |= static_cast<std::uint64_t>(binStart[offsets_[i + 1] + 1]++) << 32;
   forEachGhostBlock([&](std::size_t dst, std::size_t src, std::size_t count, int, int) {
     std::copy_n(binStart.begin() + src + 1, count, binStart.begin() + dst + 1);
@@ -598,9 +598,12 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
         "with the periodic copies of the cell list (" + std::to_string(nEntries) + ") must be below 2^32 - 8");
   }
   binNodes.resize(nEntries + kBinPad);
-  binX.resize(nEntries + kBinPad);
-  binY.resize(nEntries + kBinPad);
-  binZ.resize(nEntries + kBinPad);
+  // three arrays of nEntries + kBinPad, each 64-byte aligned, the pads zero (read, not used)
+  const std::size_t stride = (nEntries + kBinPad + 7) / 8 * 8;
+  Real* const binX = binPositions.take(arena, 3 * stride);
+  Real* const binY = binX + stride;
+  Real* const binZ = binY + stride;
+  for (Real* a : {binX, binY, binZ}) std::fill(a + nEntries, a + stride, 0.0);
   // (in parallel only in large networks: the threads' nodes share bins, and in a small one
   //  most lines of the binned arrays are written by both, each passing between the cores;
   //  two threads / one: 8000 nodes 0.059 / 0.020 ms, 1e5 0.79 / 0.66, 1e6 9.6 / 18.0)
@@ -623,7 +626,7 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
       binZ[k] = binZ[j] + shift[2];
     }
   });
-  const BinArrays bins{binX.data(), binY.data(), binZ.data(), binNodes.data()};
+  const BinArrays bins{binX, binY, binZ, binNodes.data()};
   // 3. the candidates of node i: the nodes of the 27 bins around its own (scanBins), their
   //    separation from i their position minus x_i.
   const std::uint32_t* const start = binStart.data();
@@ -703,7 +706,7 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   // the storage is reused by the next build, which asks for 1.1 times this list
   trimCapacity(neighbors_);
   std::size_t scratch = binStart.capacity() * sizeof(std::uint32_t) + binNodes.capacity() * sizeof(std::uint32_t) +
-                        (binX.capacity() + binY.capacity() + binZ.capacity()) * sizeof(Real);
+                        binPositions.ownBytes();
   for (const std::size_t b : bufferBytes) scratch += b;
   scratchPeak_ = std::max(scratchPeak_, scratch);
 }

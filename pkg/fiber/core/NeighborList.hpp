@@ -2,6 +2,7 @@
 #pragma once
 
 #include "PeriodicCell.hpp"
+#include "ScratchArena.hpp"
 
 namespace yadefiber {
 
@@ -20,9 +21,10 @@ namespace yadefiber {
 /// skin, or the cell matrix changed.
 class NeighborList {
  public:
-  /// links[i]: bit 0 set when node i has a predecessor on its fiber, bit 1 a successor.
+  /// links[i]: bit 0 set when node i has a predecessor on its fiber, bit 1 a successor. The
+  /// binned positions are borrowed from arena when one is given (ScratchArena).
   void build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-             const std::vector<std::uint8_t>& links, Real cutoff, Real skin);
+             const std::vector<std::uint8_t>& links, Real cutoff, Real skin, ScratchArena* arena = nullptr);
   /// Fresh: usable. Moved: nodes moved too far. Reset: never built, other nodes or a new cell.
   enum class Staleness { Fresh, Moved, Reset };
   /// top2, when given and the list is Fresh, receives the sum of the two largest
@@ -73,7 +75,7 @@ class NeighborList {
   void buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& cell,
                   const std::vector<std::uint8_t>& links, Real rl2);
   void buildCells(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-                  const std::vector<std::uint8_t>& links, Real rl, const Eigen::Vector3i& nb);
+                  const std::vector<std::uint8_t>& links, Real rl, const Eigen::Vector3i& nb, ScratchArena* arena);
 
   std::vector<std::uint64_t> offsets_;
   std::vector<std::uint32_t> neighbors_;

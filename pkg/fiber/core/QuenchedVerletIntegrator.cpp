@@ -143,6 +143,9 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // only this run moves the nodes: the fused pass reports its largest drift, so that the
   // neighbour list's staleness pass is skipped while the drifts provably left it fresh
   DisplacementTracking tracking(net);
+  // the list builds and the split runs borrow one block of scratch in turn, kept for the run
+  ScratchArena::Hold keepScratch(net.scratchArena());
+  net.scratchArena().takePeak();  // (from here: the block of this call)
   net.computeForces();
   // Whether a node with velocity v and force f (3 doubles each) may take the coming drift
   // h (v + h/(2m) f): its length is at most D/2 (false for a non-finite force or velocity:
@@ -200,8 +203,9 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
 #endif
   const bool split = direct && numThreads > 1 && n >= kParallelMinNodes && splitSteps &&
                      (n + kForceBlock - 1) / kForceBlock >= numThreads;
-  // (the split runs double-buffer their private copies; the steps between them, one per list
-  // rebuild, take the separate passes in place and need no second network-sized buffer)
+  // (the split runs double-buffer their private copies; the steps outside them, the first one
+  // and those a team smaller than asked for takes, use the separate passes in place and need
+  // no second network-sized buffer)
   const bool sinkShared = direct && !split;
   std::vector<Vec3> spare(sinkShared ? n : 0);
   const Vec3* const ownPos = net.pos.data();
@@ -279,13 +283,19 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   ThreadDomains domains;
   std::vector<Index> blockBad;  // the in-place steps' bad nodes per update block
   std::vector<StatsSlot> slots(split ? 2 * numThreads : 0);
+  // a split run that ended on a stale list rebuilds it for the coming step, whose
+  // updateNeighbors that build was, and the next split run takes that step (no step on the
+  // shared arrays between split runs)
+  bool rebuilt = false;
   while (!res.converged && res.steps < maxSteps) {
+    const bool checked = rebuilt;  // this step's updateNeighbors was that rebuild
+    rebuilt = false;
     if (split && drifted && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
       if (!domains.matches(net, numThreads, 1, 2)) domains.plan(net, numThreads, 1, 2, threadShares);
       const ThreadDomains::Bound bound0 = ThreadDomains::bound(net);
       const Index steps0 = res.steps;
       Index stepsDone = steps0;
-      bool lastNext = true, started = false;
+      bool lastNext = true, started = false, endedStale = false;
       UpdateStats last;
 #pragma omp parallel num_threads(numThreads)
       {
@@ -298,10 +308,13 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
           Index steps = steps0;
           int parity = 0;
           double seconds = 0;  // its part of the steps (ThreadDomains::timed)
-          for (;;) {
+          for (bool check = !checked;; check = true) {
             // this step's updateNeighbors; a stale list ends the split run before the step
-            // (the loop below rebuilds it)
-            if (!domains.updateNeighbors(t, net, bound)) break;
+            // (it is rebuilt below)
+            if (check && !domains.updateNeighbors(t, net, bound)) {
+              if (t == 0) endedStale = true;
+              break;
+            }
             const auto start = std::chrono::steady_clock::now();
             const bool next = steps + 1 < maxSteps;
             // forces and update as in the shared step below, on the thread's copies: node i
@@ -339,8 +352,13 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
           domains.timed(t, seconds, steps - steps0);
         }
       }
+      if (endedStale) {  // the list is rebuilt without restoring its entries first
+        domains.releaseCopies();
+        net.updateNeighbors();
+        rebuilt = true;
+      }
       domains.release();  // the run ended on a stale list (or the call ends): the plan is spent
-      if (started && stepsDone > steps0) {  // (else the list went stale before the first step)
+      if (started && stepsDone > steps0) {
         domains.rebalance(threadShares);
         res.steps = stepsDone;
         drifted = lastNext;
@@ -348,6 +366,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         if (last.bad > 0) undoAndFail(lastNext);
         continue;
       }
+      if (rebuilt) continue;  // (the list went stale before the first step)
     }
     if (!drifted) {
       Real* Xa = X();
@@ -424,8 +443,11 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     }
   }
   if (tolerance <= 0 && res.steps > 0) res.residual = residualAfter(lastMaxF2);
-  // the most held at once: the split runs' copies are released before a list build
-  res.scratchBytes = spare.capacity() * sizeof(Vec3) + std::max(domains.peakBytes(), net.takeListScratchPeak());
+  // the most held at once: the scratch block the list builds and the split runs' copies borrow
+  // in turn, and the larger of the two's other scratch (the copies are given back before a
+  // list build)
+  res.scratchBytes = spare.capacity() * sizeof(Vec3) + net.scratchArena().takePeak() +
+                     std::max(domains.peakBytes(), net.takeListScratchPeak());
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }

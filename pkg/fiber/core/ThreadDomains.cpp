@@ -25,6 +25,7 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
   };
   peak_ = std::max(peak_, bytes());
   std::vector<Domain>(T).swap(d_);  // (fresh arrays: no capacity kept from a larger plan)
+  copies_.reset();
   const double total = cost(nBlocks);
   const bool byShares = static_cast<Index>(shares.size()) == T;
   double upTo = 0;  // the shares of threads 0 .. t
@@ -104,8 +105,7 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
       for (const std::uint32_t j : d.far) slotOf[j] = -1;
       // (own nodes 16-byte aligned, for the streaming stores of an integrator's drifts)
       d.pad = (d.lo - d.base) % 2;
-      d.P[0].assign(3 * (inRange + nFar) + d.pad, 0);
-      if (buffers > 1) d.P[1].assign(3 * (inRange + nFar) + d.pad, 0);
+      d.copyDoubles = 3 * (inRange + nFar) + d.pad;
     }
 #pragma omp barrier
     for (int u = t; u < T; u += nt) {
@@ -122,13 +122,27 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
           d.exported.push_back(static_cast<std::uint32_t>(i));
         }
       d.exported.shrink_to_fit();
-      d.exportStore.assign(8 * d.exported.size() + 8, 0);
-      const auto at = reinterpret_cast<std::uintptr_t>(d.exportStore.data());
-      d.exports = d.exportStore.data() + ((64 - at % 64) % 64) / sizeof(Real);
     }
 #pragma omp barrier
-    for (int u = t; u < T; u += nt)
-      for (Ghost& g : d_[u].ghosts) g.source = static_cast<std::uint32_t>(exportSlot_[g.source]);
+    // (3) one block for every domain's copies and exports, each part 64-byte aligned
+#pragma omp single
+    {
+      auto whole = [](std::size_t doubles) { return (doubles + 7) / 8 * 8; };
+      std::size_t total = 0;
+      for (const Domain& d : d_) total += buffers * whole(d.copyDoubles) + 8 * d.exported.size();
+      Real* at = copies_.take(&net.scratchArena(), total);
+      for (Domain& d : d_) {
+        for (int b = 0; b < buffers; ++b, at += whole(d.copyDoubles)) d.P[b] = at;
+        d.exports = at;
+        at += 8 * d.exported.size();
+      }
+    }
+    for (int u = t; u < T; u += nt) {
+      Domain& d = d_[u];
+      for (int b = 0; b < buffers; ++b) std::fill(d.P[b], d.P[b] + d.copyDoubles, 0.0);
+      std::fill(d.exports, d.exports + 8 * d.exported.size(), 0.0);
+      for (Ghost& g : d.ghosts) g.source = static_cast<std::uint32_t>(exportSlot_[g.source]);
+    }
   }
   // the plan's scratch (8 bytes per node and thread) is not kept between plans
   std::vector<std::int32_t>().swap(exportSlot_);
@@ -265,9 +279,21 @@ void ThreadDomains::restoreList() {
   }
 }
 
+void ThreadDomains::releaseCopies() {
+  peak_ = std::max(peak_, bytes());
+  copies_.reset();
+  for (Domain& d : d_) {
+    d.P[0] = d.P[1] = d.exports = nullptr;
+    std::vector<Ghost>().swap(d.ghosts);
+    std::vector<std::uint32_t>().swap(d.exported);
+  }
+  build_ = -1;
+}
+
 void ThreadDomains::release() {
   peak_ = std::max(peak_, bytes());
   restoreList();
+  copies_.reset();
   for (Domain& d : d_) d = Domain();
   build_ = -1;
 }
@@ -275,10 +301,10 @@ void ThreadDomains::release() {
 std::size_t ThreadDomains::bytes() const {
   std::size_t b = exportSlot_.capacity() * sizeof(std::int32_t);
   for (const auto& v : slotScratch_) b += v.capacity() * sizeof(std::int32_t);
+  b += copies_.ownBytes();
   for (const Domain& d : d_)
-    b += (d.P[0].capacity() + d.P[1].capacity()) * sizeof(Real) + d.far.capacity() * sizeof(std::uint32_t) +
-         d.ghosts.capacity() * sizeof(Ghost) + d.exported.capacity() * sizeof(std::uint32_t) +
-         d.exportStore.capacity() * sizeof(Real);
+    b += d.far.capacity() * sizeof(std::uint32_t) + d.ghosts.capacity() * sizeof(Ghost) +
+         d.exported.capacity() * sizeof(std::uint32_t);
   return b;
 }
 

@@ -27,7 +27,11 @@ namespace yadefiber {
 /// (ascending), then its nodes with the two on either side, then the ghosts above, so that the
 /// order of two places is the order of their nodes (the Hertz pass pushes coincident nodes
 /// apart by that order). release() gives the list back its node indices; in between, the
-/// network's forces must not be computed (a list build in between is fine: it is not touched).
+/// network's forces must not be computed (a list build in between is fine: it is not touched,
+/// and builds in memory of its own while the copies hold the network's scratch block).
+///
+/// All copies and export buffers of a plan are one block borrowed from the network's
+/// ScratchArena, which the list builds borrow in between (an integrator's run keeps it).
 ///
 /// With two buffers, every thread keeps two copies of the same layout: the force pass reads
 /// the current one while the update writes the drifted own nodes into the other (an
@@ -122,6 +126,13 @@ class ThreadDomains {
   /// rebuilt, so a split run that ended on a stale list releases it: the list build's scratch
   /// is then not held together with the private copies.
   void release();
+  /// For a split run that ended on a stale list, before the list is rebuilt: frees the private
+  /// copies and the export buffers (so that the build's scratch is not held together with
+  /// them) and keeps only what restoring the list needs. The rebuild then overwrites the
+  /// renumbered entries, and release() after it has nothing to restore (it still restores a
+  /// list that was not rebuilt, e.g. when the build threw). Saves the restoring pass over the
+  /// entries at every rebuild of a run.
+  void releaseCopies();
 
  private:
   struct Ghost {
@@ -136,21 +147,24 @@ class ThreadDomains {
     Index rangeSlots() const { return hi - lo + 4; }  // then nodes lo - 2 .. hi + 1, then the ghosts above
     double cost = 0;
     std::uint64_t first = 0, end = 0;      // the list entries of nodes lo .. hi-1
-    std::vector<Real> P[2];                // private positions, 3 per slot (P[1]: two buffers only)
+    Real* P[2] = {nullptr, nullptr};       // private positions, 3 per slot (P[1]: two buffers only)
     Index pad = 0;                         // doubles before slot 0: the own nodes 16-byte aligned
-    Real* copy(int b) { return P[b].data() + pad; }
-    const Real* copy(int b) const { return P[b].data() + pad; }
+    std::size_t copyDoubles = 0;           // of each copy, pad included
+    Real* copy(int b) { return P[b] + pad; }
+    const Real* copy(int b) const { return P[b] + pad; }
     int cur = 0;                           // the current copy
     std::vector<std::uint32_t> far;        // the nodes of the ghost slots below, then above, the range
     std::vector<Ghost> ghosts;
     std::vector<std::uint32_t> exported;   // own nodes other threads read, ascending
-    std::vector<Real> exportStore;         // 2 parities x 4 doubles per exported node, padded to align
-    Real* exports = nullptr;               // 64-byte aligned start in exportStore
+    Real* exports = nullptr;               // 2 parities x 4 doubles per exported node, 64-byte aligned
   };
   struct alignas(64) CheckSlot {  // a thread's part of a staleness pass, on a line of its own
     NeighborList::Displacements d;
   };
   std::vector<Domain> d_;
+  // every domain's copies and exports, in one block borrowed from the network's scratch arena
+  // (the list builds borrow it in between: ScratchArena)
+  ScratchArena::Lease copies_;
   std::vector<CheckSlot> checks_;
   std::vector<double> busy_, work_;       // per thread: seconds and cost timed since the last rebalance
   std::vector<std::int32_t> exportSlot_;  // per node: its place in its owner's exports, or -1
