@@ -50,8 +50,8 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
     while (j >= d_[t].hi) ++t;
     return t;
   };
-  exportSlot_.resize(n);
-  if (static_cast<Index>(slotScratch_.size()) < T) slotScratch_.resize(T);
+  farBits_.resize(T);
+  exportBits_.resize(T);
   // In parallel, one thread per domain (the phases are separated by barriers): (1) the partner
   // slots and the ghost nodes of each domain; (2) each owner lists, in ascending order, the
   // nodes of its range that other domains read (its exports); (3) each domain finds its
@@ -61,35 +61,30 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
     const auto [t, nt] = teamPlace();
     for (int u = t; u < T; u += nt) {
       Domain& d = d_[u];
-      std::vector<std::int32_t>& slotOf = slotScratch_[u];
-      if (static_cast<Index>(slotOf.size()) != n) slotOf.assign(n, -1);
       d.first = off[d.lo];
       d.end = off[d.hi];
       const Index haloLo = d.lo - 2, haloHi = d.hi + 2;  // its nodes and the two on either side
       d.base = haloLo;
       if (d.lo == d.hi) continue;
-      // the partners beyond that range, each once, ascending (marked, then collected by a scan
-      // of the nodes); the slots: those below the range, the range, those above
-      Index nFar = 0;
+      // the partners beyond that range, each once, ascending (marked in a bitmap, then listed
+      // by a scan of its words); the slots: those below the range, the range, those above
+      NodeBits& far = farBits_[u];
+      far.reset(0, n);
       for (std::uint64_t k = d.first; k < d.end; ++k) {
         const Index j = nb[k];
-        if ((j < haloLo || j >= haloHi) && slotOf[j] < 0) {
-          slotOf[j] = 0;
-          ++nFar;
-        }
+        far.mark(j, (j < haloLo) | (j >= haloHi));
       }
+      const Index nFar = far.countAndRank();
       d.far.reserve(nFar);
-      for (Index j = 0; j < haloLo; ++j)
-        if (slotOf[j] == 0) d.far.push_back(static_cast<std::uint32_t>(j));
-      d.below = static_cast<Index>(d.far.size());
-      for (Index j = haloHi; j < n; ++j)
-        if (slotOf[j] == 0) d.far.push_back(static_cast<std::uint32_t>(j));
+      far.members(d.far);
+      d.below = std::lower_bound(d.far.begin(), d.far.end(), static_cast<std::uint32_t>(std::max<Index>(0, haloLo))) -
+                d.far.begin();
       d.base = haloLo - d.below;
       const Index inRange = d.rangeSlots();  // haloHi - haloLo
-      for (Index q = 0; q < nFar; ++q) slotOf[d.far[q]] = static_cast<std::int32_t>(q < d.below ? q : q + inRange);
-      for (std::uint64_t k = d.first; k < d.end; ++k) {
-        const Index j = nb[k];
-        nb[k] = static_cast<std::uint32_t>(j >= haloLo && j < haloHi ? j - d.base : slotOf[j]);
+      const Index below = d.below, base = d.base;
+      for (std::uint64_t k = d.first; k < d.end; ++k) {  // (no branch: rank() holds for any node)
+        const Index j = nb[k], q = far.rank(j);
+        nb[k] = static_cast<std::uint32_t>(j >= haloLo && j < haloHi ? j - base : (q < below ? q : q + inRange));
       }
       // the ghosts (the range's nodes of other threads and the partners beyond it) in ascending
       // order of the node, hence of owner and node: the exports are ascending in the node, so
@@ -102,7 +97,6 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
       for (Index j = std::max<Index>(0, haloLo); j < d.lo; ++j) ghost(j, j - d.base);
       for (Index j = d.hi; j < std::min(n, haloHi); ++j) ghost(j, j - d.base);
       for (Index q = d.below; q < nFar; ++q) ghost(d.far[q], q + inRange);
-      for (const std::uint32_t j : d.far) slotOf[j] = -1;
       // (own nodes 16-byte aligned, for the streaming stores of an integrator's drifts)
       d.pad = (d.lo - d.base) % 2;
       d.copyDoubles = 3 * (inRange + nFar) + d.pad;
@@ -110,18 +104,15 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
 #pragma omp barrier
     for (int u = t; u < T; u += nt) {
       Domain& d = d_[u];
-      for (Index i = d.lo; i < d.hi; ++i) exportSlot_[i] = -1;
+      NodeBits& ex = exportBits_[u];
+      ex.reset(d.lo, d.hi - d.lo);
       for (int v = 0; v < T; ++v)
         if (v != u)
           for (const Ghost& g : d_[v].ghosts)
-            if (g.owner == u) exportSlot_[g.source] = 0;
+            if (g.owner == u) ex.mark(g.source, true);
       d.exported.clear();
-      for (Index i = d.lo; i < d.hi; ++i)
-        if (exportSlot_[i] >= 0) {
-          exportSlot_[i] = static_cast<std::int32_t>(d.exported.size());
-          d.exported.push_back(static_cast<std::uint32_t>(i));
-        }
-      d.exported.shrink_to_fit();
+      d.exported.reserve(ex.countAndRank());
+      ex.members(d.exported);
     }
 #pragma omp barrier
     // (3) one block for every domain's copies and exports, each part 64-byte aligned
@@ -141,12 +132,12 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
       Domain& d = d_[u];
       for (int b = 0; b < buffers; ++b) std::fill(d.P[b], d.P[b] + d.copyDoubles, 0.0);
       std::fill(d.exports, d.exports + 8 * d.exported.size(), 0.0);
-      for (Ghost& g : d.ghosts) g.source = static_cast<std::uint32_t>(exportSlot_[g.source]);
+      for (Ghost& g : d.ghosts) g.source = static_cast<std::uint32_t>(exportBits_[g.owner].rank(g.source));
     }
   }
-  // the plan's scratch (8 bytes per node and thread) is not kept between plans
-  std::vector<std::int32_t>().swap(exportSlot_);
-  std::vector<std::vector<std::int32_t>>().swap(slotScratch_);
+  // the plan's scratch (bitmaps: 1.5 bits per node and thread) is not kept between plans
+  std::vector<NodeBits>().swap(farBits_);
+  std::vector<NodeBits>().swap(exportBits_);
   checks_.assign(T, CheckSlot());
   if (static_cast<Index>(busy_.size()) != T) {
     busy_.assign(T, 0.0);
@@ -159,6 +150,22 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
   granule_ = granule;
   build_ = net.neighbors().numBuilds();
   n_ = n;
+}
+
+Index ThreadDomains::NodeBits::countAndRank() {
+  before_.resize(bits_.size());
+  std::uint32_t c = 0;
+  for (std::size_t w = 0; w < bits_.size(); ++w) {
+    before_[w] = c;
+    c += static_cast<std::uint32_t>(__builtin_popcountll(bits_[w]));
+  }
+  return c;
+}
+
+void ThreadDomains::NodeBits::members(std::vector<std::uint32_t>& out) const {
+  for (std::size_t w = 0; w < bits_.size(); ++w)
+    for (std::uint64_t b = bits_[w]; b != 0; b &= b - 1)
+      out.push_back(static_cast<std::uint32_t>(lo_ + 64 * static_cast<Index>(w) + __builtin_ctzll(b)));
 }
 
 PositionView ThreadDomains::view(int t) const {
@@ -299,8 +306,9 @@ void ThreadDomains::release() {
 }
 
 std::size_t ThreadDomains::bytes() const {
-  std::size_t b = exportSlot_.capacity() * sizeof(std::int32_t);
-  for (const auto& v : slotScratch_) b += v.capacity() * sizeof(std::int32_t);
+  std::size_t b = 0;
+  for (const auto& v : farBits_) b += v.bytes();
+  for (const auto& v : exportBits_) b += v.bytes();
   b += copies_.ownBytes();
   for (const Domain& d : d_)
     b += d.far.capacity() * sizeof(std::uint32_t) + d.ghosts.capacity() * sizeof(Ghost) +

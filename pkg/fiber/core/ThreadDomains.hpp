@@ -167,8 +167,34 @@ class ThreadDomains {
   ScratchArena::Lease copies_;
   std::vector<CheckSlot> checks_;
   std::vector<double> busy_, work_;       // per thread: seconds and cost timed since the last rebalance
-  std::vector<std::int32_t> exportSlot_;  // per node: its place in its owner's exports, or -1
-  std::vector<std::vector<std::int32_t>> slotScratch_;  // per domain, per node: its slot, or -1 (plan)
+  /// A set of nodes lo .. lo + size - 1 as a bitmap, with the number of members before every
+  /// word: members are marked without a branch, listed in ascending order by a scan of the
+  /// words, and the rank of a member (its place in that order) is one popcount.
+  class NodeBits {
+   public:
+    void reset(Index lo, Index size) {
+      lo_ = lo;
+      bits_.assign((size + 63) / 64, 0);
+    }
+    void mark(Index j, bool on) {
+      const Index k = j - lo_;
+      bits_[k >> 6] |= static_cast<std::uint64_t>(on) << (k & 63);
+    }
+    Index countAndRank();  // the ranks of the words (after marking); the number of members
+    Index rank(Index j) const {
+      const Index k = j - lo_;
+      return before_[k >> 6] + __builtin_popcountll(bits_[k >> 6] & ((std::uint64_t(1) << (k & 63)) - 1));
+    }
+    void members(std::vector<std::uint32_t>& out) const;  // appended, ascending
+    std::size_t bytes() const { return bits_.capacity() * 8 + before_.capacity() * 4; }
+
+   private:
+    Index lo_ = 0;
+    std::vector<std::uint64_t> bits_;
+    std::vector<std::uint32_t> before_;
+  };
+  // the plan's scratch, per domain: its partners beyond its range; its exports
+  std::vector<NodeBits> farBits_, exportBits_;
   int numThreads_ = 0, buffers_ = 1;
   Index granule_ = 1;
   Real* own(int t, int b) { return d_[t].copy(b) + 3 * (d_[t].lo - d_[t].base); }
