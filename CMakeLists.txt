@@ -22,8 +22,12 @@ set(FIBER_PY_SUFFIX "${Python3_VERSION_MAJOR}${Python3_VERSION_MINOR}")
 find_package(Boost 1.74 REQUIRED COMPONENTS python${FIBER_PY_SUFFIX} numpy${FIBER_PY_SUFFIX})
 
 # -fno-math-errno: the core never reads errno, and without it std::sqrt in a loop does not
-# vectorize (it might have to set errno)
-add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-math-errno)
+# vectorize (it might have to set errno). -fno-trapping-math: nor does it enable floating-point
+# traps or read the exception flags; without it GCC does not vectorize a select between
+# floating-point values computed in every lane (it will not speculate an operation that might
+# trap) unless the target has masked operations: the bonded pass of an AVX2 build ran scalar,
+# 15.1 against 3.4 ns per node of the native (AVX-512) build. Neither flag changes a value.
+add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-math-errno -fno-trapping-math)
 if(FIBER_NATIVE AND NOT FIBER_SANITIZE)
   add_compile_options(-march=native)
 endif()
