@@ -73,10 +73,9 @@ struct BlockScratch {
   // successor), else 0; triple slot k is bent where both its bonds k, k+1 are. 64-bit, not
   // the network's bytes: mixed with doubles, bytes make the vectorizer unpack 32 lanes at once.
   alignas(64) std::int64_t bonded[kBonds];
-  // |p x q|^2 and p.q of the triple's bonds p, q; K_B phi / |p x q| with its deflection
-  // angle phi = pi - theta; the forces on its first (fa) and last (fb) node (-(fa + fb) on
-  // the middle one)
-  alignas(64) Real y2[kTriples], xd[kTriples], c[kTriples];
+  // the forces of the triple on its first (fa) and last (fb) node (-(fa + fb) on the middle
+  // one); 1 where the triple is beyond the series (computed again with atan2), else 0
+  alignas(64) Real slow[kTriples];
   alignas(64) Real fax[kTriples], fay[kTriples], faz[kTriples], fbx[kTriples], fby[kTriples], fbz[kTriples];
   // bonded force on node lo + k; then, the Hertz forces subtracted, its force (and at
   // f[3 k ..] for a sink)
@@ -146,49 +145,43 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
   // phi/|p x q| only. For the nearly straight triples (0 <= y <= x/8 with y = |p x q|,
   // x = p.q: nearly all of them in a network near equilibrium) law::atanSeries gives
   // phi = t + t^3 P(t^2), t = y/x, hence phi/y = (1 + t^2 P(t^2))/x with t^2 = y^2/x^2: one
-  // division, no square root. Triples beyond the series get c = -1 and, only in blocks that
-  // have any, the scalar atan2 pass; triples that are not bent (fiber ends) get c = 0.
-  Index nSlow = 0;
-#pragma omp simd reduction(+ : nSlow)
-  for (Index k = tb; k < te; ++k) {
-    const Real mx = s.py[k] * s.pz[k + 1] - s.pz[k] * s.py[k + 1];
-    const Real my = s.pz[k] * s.px[k + 1] - s.px[k] * s.pz[k + 1];
-    const Real mz = s.px[k] * s.py[k + 1] - s.py[k] * s.px[k + 1];
-    const Real y2 = mx * mx + my * my + mz * mz;
-    const Real xd = s.px[k] * s.px[k + 1] + s.py[k] * s.py[k + 1] + s.pz[k] * s.pz[k + 1];
-    const Real ix = 1 / xd, t2 = y2 * (ix * ix);
-    s.y2[k] = y2;
-    s.xd[k] = xd;
-    const bool bent = (s.bonded[k] & s.bonded[k + 1]) != 0;
-    const bool straight = (xd > 0) & (t2 <= 1.0 / 64);
-    s.c[k] = !bent ? 0 : (straight ? KB * (1 + t2 * law::atanSeriesTail(t2)) * ix : -1);
-    nSlow += bent & !straight;
-  }
-  if (nSlow > 0)
-    for (Index k = tb; k < te; ++k)
-      if (s.c[k] < 0) {
-        const Real y = std::sqrt(s.y2[k]);
-        s.c[k] = KB * std::atan2(y, s.xd[k]) / y;  // y > 0 where used (below)
-      }
-
-  // With m = p x q (= -(a x b)): fa = c/|p|^2 p x m on node c-1 and fb = c/|q|^2 q x m on
-  // node c+1 (c = K_B phi/|m|), i.e. law::bend's -K_B phi/|a| (n x a^) and
-  // -K_B phi/|b| (b^ x n); zero for triples that are not bent and those with m = 0 (exactly
-  // straight or folded), as the law has it (|m| > 0 implies p, q != 0).
-#pragma omp simd
-  for (Index k = tb; k < te; ++k) {
+  // division, no square root. With m = p x q (= -(a x b)): fa = c/|p|^2 p x m on node c-1 and
+  // fb = c/|q|^2 q x m on node c+1 (c = K_B phi/|m|), i.e. law::bend's -K_B phi/|a| (n x a^)
+  // and -K_B phi/|b| (b^ x n); zero for triples that are not bent (fiber ends) and those with
+  // m = 0 (exactly straight or folded), as the law has it (|m| > 0 implies p, q != 0).
+  // One pass computes every triple so; the triples beyond the series are counted and, only
+  // in blocks that have any, computed again with the scalar atan2 (two passes with c stored
+  // between them were 1.5-3 % slower per force evaluation at alpha = 20, rho_c/2 and 2 rho_c,
+  // one thread pinned: 7.22 / 7.04 and 15.65 / 15.44 ns, the same forces).
+  auto bendAt = [&s, KB](Index k, bool slow) {
     const Real ax = s.px[k], ay = s.py[k], az = s.pz[k];
     const Real bx = s.px[k + 1], by = s.py[k + 1], bz = s.pz[k + 1];
     const Real mx = ay * bz - az * by, my = az * bx - ax * bz, mz = ax * by - ay * bx;
-    const bool use = ((s.bonded[k] & s.bonded[k + 1]) != 0) & (s.y2[k] > 0);
-    const Real ga = use ? s.c[k] * s.ir2[k] : 0, gb = use ? s.c[k] * s.ir2[k + 1] : 0;
+    const Real y2 = mx * mx + my * my + mz * mz;
+    const Real xd = ax * bx + ay * by + az * bz;
+    const Real ix = 1 / xd, t2 = y2 * (ix * ix);
+    const bool bent = (s.bonded[k] & s.bonded[k + 1]) != 0;
+    const bool straight = (xd > 0) & (t2 <= 1.0 / 64);
+    const Real c = slow ? KB * std::atan2(std::sqrt(y2), xd) / std::sqrt(y2)  // (y > 0 where used)
+                        : KB * (1 + t2 * law::atanSeriesTail(t2)) * ix;
+    const bool use = bent & (y2 > 0);
+    const Real ga = use ? c * s.ir2[k] : 0, gb = use ? c * s.ir2[k + 1] : 0;
     s.fax[k] = ga * (ay * mz - az * my);
     s.fay[k] = ga * (az * mx - ax * mz);
     s.faz[k] = ga * (ax * my - ay * mx);
     s.fbx[k] = gb * (by * mz - bz * my);
     s.fby[k] = gb * (bz * mx - bx * mz);
     s.fbz[k] = gb * (bx * my - by * mx);
-  }
+    const bool beyond = bent & !straight;
+    s.slow[k] = beyond ? 1 : 0;
+    return beyond;
+  };
+  Index nSlow = 0;
+#pragma omp simd reduction(+ : nSlow)
+  for (Index k = tb; k < te; ++k) nSlow += bendAt(k, false);
+  if (nSlow > 0)
+    for (Index k = tb; k < te; ++k)
+      if (s.slow[k] != 0) bendAt(k, true);
 
   // Gather: node i = lo + k gets +s of bond i-1, -s of bond i, fb of triple i-1,
   // -(fa + fb) of triple i and fa of triple i+1, always added in this order.
