@@ -709,3 +709,48 @@ TEST(Relaxation, SplitThreadFireReportsAnInstabilityAsTheSharedArraysDo) {
     expectSameRun(one, runFire(threads, true, 1.0, 1e-6, 3000, 0.5, 300));
   }
 }
+
+// A run called from inside a parallel region (a user's or a host program's threads, nesting
+// off) is given a team of one thread for its split runs while it was planned for more: it then
+// takes every step on the shared arrays, with the bits of a one-thread run (FIRE with its list
+// rebuilds, then quenched Verlet), in every calling thread.
+TEST(Relaxation, RunsGivenASmallerTeamThanPlannedTakeTheSharedSteps) {
+  const int before = omp_get_max_threads();
+  const int levels = omp_get_max_active_levels();
+  auto net = randomNetwork(160, 20, 0.3, 5, FiberParams());
+  auto relax = [](FiberNetwork& w) {
+    FireIntegrator f;
+    f.tolerance = 1e-6;
+    const RelaxResult r = f.run(w, 400);
+    QuenchedVerletIntegrator().run(w, 200);
+    return r.steps;
+  };
+  omp_set_num_threads(1);
+  FiberNetwork one = *net;
+  const Index steps = relax(one);
+  const Index builds = one.neighbors().numBuilds();
+  ASSERT_GT(builds, 5) << "few list builds: the rebuilds are not tested";
+  omp_set_num_threads(2);
+  omp_set_max_active_levels(1);
+  std::vector<FiberNetwork> copies(2, *net);
+  std::vector<Index> got(2, -1);
+  int team = 0;
+#pragma omp parallel num_threads(2)
+  {
+    const int t = omp_get_thread_num();
+    if (t == 0) team = omp_get_num_threads();
+    got[t] = relax(copies[t]);
+  }
+  omp_set_max_active_levels(levels);
+  omp_set_num_threads(before);
+  ASSERT_EQ(team, 2) << "no outer team: the smaller inner team is not tested";
+  for (int t = 0; t < 2; ++t) {
+    SCOPED_TRACE("calling thread " + std::to_string(t));
+    EXPECT_EQ(got[t], steps);
+    EXPECT_EQ(copies[t].neighbors().numBuilds(), builds);
+    for (Index i = 0; i < one.numNodes(); ++i) {
+      ASSERT_EQ(copies[t].pos[i], one.pos[i]) << "node " << i;
+      ASSERT_EQ(copies[t].vel[i], one.vel[i]) << "node " << i;
+    }
+  }
+}
