@@ -353,7 +353,7 @@ def test_relax_result_reports_the_scratch_of_the_call():
     """scratchBytes, the most scratch a call held at once: one thread, a fixed-budget quenched
     Verlet holds a second position buffer (24 bytes per node); with a tolerance (separate
     passes, in place) it holds none, unless the call builds the neighbour list, whose bins
-    (every node once: its index and x, y, z, 28 bytes) are freed after the build; two threads
+    (every node once: its index and x, y, z, 28 bytes) are held for the call only; two threads
     in split runs hold private position copies (two per thread: at least 48 bytes per node)."""
     before = yadefiber.numThreads()
     try:

@@ -108,9 +108,11 @@ void exportIntegrators() {
       .def_readonly("wallTime", &RelaxResult::wallTime, "Wall time of the call, seconds.")
       .def_readonly("scratchBytes", &RelaxResult::scratchBytes,
                     "The most bytes of scratch the call held at once, on top of the network's memoryBytes(): "
-                    "a second position buffer (fixed-budget quenched Verlet, one thread), block sums, and the "
-                    "larger of the threads' private position copies (split runs) and of a neighbour-list "
-                    "build's bins (freed after every build; never held together).")
+                    "a second position buffer (fixed-budget quenched Verlet, one thread), block sums, the "
+                    "one scratch block that the threads' private position copies (split runs) and the "
+                    "neighbour-list builds' binned positions borrow in turn (kept for the call, freed at its "
+                    "end), and the larger of the two's other scratch (ghost tables; bins, a thread's part of "
+                    "the list).")
       .def("__repr__", +[](const RelaxResult& r) {
         return "RelaxResult(steps=" + std::to_string(r.steps) + ", residual=" + formatReal(r.residual) +
                ", converged=" + (r.converged ? "True" : "False") + ", wallTime=" + formatReal(r.wallTime) + ")";
