@@ -1,5 +1,5 @@
 // The scratch block that list builds and split runs borrow in turn (ScratchArena), and the
-// split runs' rebuild without restoring the list first (ThreadDomains::releaseCopies).
+// split runs' rebuild without restoring the list first (ThreadDomains::rebuildList).
 #include "FireIntegrator.hpp"
 #include "NetworkGenerator.hpp"
 #include "QuenchedVerletIntegrator.hpp"
@@ -17,7 +17,8 @@ bool aligned64(const Real* p) { return reinterpret_cast<std::uintptr_t>(p) % 64 
 
 // One borrower at a time; a block given back is freed unless the arena is held, and then the
 // next borrower gets the same block (no fresh pages) unless it needs more; a lease falls back
-// to memory of its own while the block is lent; a copy starts empty.
+// to memory of its own while the block is lent; a copy starts empty; a hold that ends while the
+// block is lent does not free it.
 TEST(ScratchArena, LendsOneBlockInTurnAndKeepsItOnlyWhileHeld) {
   ScratchArena a;
   Real* p = a.take(1000);
@@ -58,6 +59,18 @@ TEST(ScratchArena, LendsOneBlockInTurnAndKeepsItOnlyWhileHeld) {
   }
   EXPECT_EQ(a.bytes(), 0u) << "the last hold did not free the block";
   EXPECT_GE(a.takePeak(), 5000 * sizeof(Real));
+  {  // a hold that ends while the block is lent leaves it to its borrower, who frees it
+    ScratchArena::Lease late;
+    Real* q = nullptr;
+    {
+      ScratchArena::Hold hold(a);
+      q = late.take(&a, 300);
+    }
+    ASSERT_GE(a.bytes(), 300 * sizeof(Real)) << "the hold freed a lent block";
+    for (int k = 0; k < 300; ++k) q[k] = k;  // (still usable)
+    late.reset();
+    EXPECT_EQ(a.bytes(), 0u) << "the borrower's return did not free an unheld block";
+  }
 }
 
 // A split plan borrows the network's block for its copies and counts only memory of its own; a

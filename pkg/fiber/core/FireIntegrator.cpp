@@ -364,7 +364,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
                                blockLen(b), back);
                   restBlocks[b] = nodeSums(V, F, hL * invM, b * kBlock, std::min(n, (b + 1) * kBlock));
                 }
-  #pragma omp barrier
+#pragma omp barrier
                 NodeSums rest;
                 for (const NodeSums& u : restBlocks) rest += u;
                 sumsL.W2 = rest.W2;
@@ -385,7 +385,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
               if (mine.bad >= 0) mine.dBad = hx * net.vel[mine.bad];
               domains.publish(t, 0);
               seconds += std::chrono::duration<double>(Clock::now() - driftStart).count();
-  #pragma omp barrier
+#pragma omp barrier
               Index bad = -1;
               Vec3 dBad = Vec3::Zero();
               for (int u = 0; u < numThreads && bad < 0; ++u)
@@ -414,7 +414,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
               ThreadDomains::report(t, net, bound, backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax);
               domains.refresh(t, 0);
               // the force evaluation's updateNeighbors; a stale list ends the split run before it
-              // (the loop below rebuilds it and evaluates the forces)
+              // (the list is rebuilt after the run, and the next one evaluates the forces first)
               if (!domains.updateNeighbors(t, net, bound)) {
                 if (t == 0) {
                   pendingForces = true;
@@ -451,8 +451,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
         }
       }
       if (started && pendingForces) {  // the list is rebuilt without restoring its entries first
-        domains.releaseCopies();
-        net.updateNeighbors();
+        domains.rebuildList(net);
         rebuilt = true;
       }
       domains.release();  // the run ended on a stale list (or the call ends): the plan is spent

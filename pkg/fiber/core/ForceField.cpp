@@ -221,12 +221,12 @@ inline Real coincidentPush(std::uint32_t partner, std::uint32_t owner) { return 
 /// order; coincidentPush); returns their number. The law's pass then reads consecutive values:
 /// it had gathered six values per touching entry through its place (one thread, alpha = 20 at
 /// 2 rho_c, 27.05 / 24.16 and 28.26 / 25.47 ns per node-evaluation, the same forces). Without
-/// a branch: whether a listed pair touches is a coin toss near the transition. With AVX-512, eight entries at a
-/// time by compresses under the comparison mask (the scalar loop, whose write index advances
-/// by r2 < D2, had taken about a ninth of a force evaluation there); without, only their
-/// places, in c.sel, through which the law's pass then reads (packing in the scalar loop made
-/// an AVX2 build about 15 % slower at alpha = 20, 2 rho_c). The same selection (a NaN r2
-/// touches in neither).
+/// a branch: whether a listed pair touches is a coin toss near the transition. With AVX-512,
+/// eight entries at a time by compresses under the comparison mask (the scalar loop, whose
+/// write index advances by r2 < D2, had taken about a ninth of a force evaluation there);
+/// without, only their places, in c.sel, through which the law's pass then reads (packing in
+/// the scalar loop made an AVX2 build about 15 % slower at alpha = 20, 2 rho_c). The same
+/// selection (a NaN r2 touches in neither).
 inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint32_t* cp, std::uint32_t ownerBase) {
   Index m = 0, e = 0;
 #if defined(YADEFIBER_FF_AVX512)

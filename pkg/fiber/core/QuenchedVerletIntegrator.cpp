@@ -353,8 +353,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         }
       }
       if (endedStale) {  // the list is rebuilt without restoring its entries first
-        domains.releaseCopies();
-        net.updateNeighbors();
+        domains.rebuildList(net);
         rebuilt = true;
       }
       domains.release();  // the run ended on a stale list (or the call ends): the plan is spent

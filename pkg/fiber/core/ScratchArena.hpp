@@ -44,7 +44,7 @@ class ScratchArena {
   /// The borrower is done with the block: it is freed unless the arena is held.
   void giveBack() {
     lent_ = false;
-    if (holds_ == 0) std::vector<Real>().swap(v_);
+    freeIfIdle();
   }
   /// Bytes of the block (kept or lent).
   std::size_t bytes() const { return v_.capacity() * sizeof(Real); }
@@ -96,7 +96,8 @@ class ScratchArena {
     Hold(const Hold&) = delete;
     Hold& operator=(const Hold&) = delete;
     ~Hold() {
-      if (--a_.holds_ == 0 && !a_.lent_) std::vector<Real>().swap(a_.v_);
+      --a_.holds_;
+      a_.freeIfIdle();
     }
 
    private:
@@ -108,6 +109,9 @@ class ScratchArena {
   static Real* aligned(Real* p) {
     const auto at = reinterpret_cast<std::uintptr_t>(p) / sizeof(Real);
     return p + (kAlign - at % kAlign) % kAlign;
+  }
+  void freeIfIdle() {  // neither held nor lent: the block is freed
+    if (holds_ == 0 && !lent_) std::vector<Real>().swap(v_);
   }
   std::vector<Real> v_;
   std::size_t peak_ = 0;

@@ -286,7 +286,7 @@ void ThreadDomains::restoreList() {
   }
 }
 
-void ThreadDomains::releaseCopies() {
+void ThreadDomains::rebuildList(FiberNetwork& net) {
   peak_ = std::max(peak_, bytes());
   copies_.reset();
   for (Domain& d : d_) {
@@ -295,6 +295,7 @@ void ThreadDomains::releaseCopies() {
     std::vector<std::uint32_t>().swap(d.exported);
   }
   build_ = -1;
+  net.updateNeighbors();
 }
 
 void ThreadDomains::release() {

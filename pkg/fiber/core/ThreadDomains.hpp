@@ -126,13 +126,13 @@ class ThreadDomains {
   /// rebuilt, so a split run that ended on a stale list releases it: the list build's scratch
   /// is then not held together with the private copies.
   void release();
-  /// For a split run that ended on a stale list, before the list is rebuilt: frees the private
-  /// copies and the export buffers (so that the build's scratch is not held together with
-  /// them) and keeps only what restoring the list needs. The rebuild then overwrites the
-  /// renumbered entries, and release() after it has nothing to restore (it still restores a
-  /// list that was not rebuilt, e.g. when the build threw). Saves the restoring pass over the
-  /// entries at every rebuild of a run.
-  void releaseCopies();
+  /// For a split run that ended on a stale list: frees the private copies and the export
+  /// buffers (so that the build's scratch is not held together with them), keeping only what
+  /// restoring the list needs, and rebuilds the network's list (net.updateNeighbors()), which
+  /// overwrites the renumbered entries: release() after it has nothing to restore (it still
+  /// restores a list that was not rebuilt, e.g. when the build threw). Saves the restoring pass
+  /// over the entries at every rebuild of a run.
+  void rebuildList(FiberNetwork& net);
 
  private:
   struct Ghost {
