@@ -473,8 +473,26 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
   const Index n = net.numNodes();
   BlockScratch s;
   PairScratch c;
+  // In networks of at least kLargeNetworkNodes the next block's positions and list entries
+  // (partners, owner bytes) are prefetched before this block is computed. The hardware
+  // prefetcher sees each array read in bursts of one block, a microsecond apart, and runs too
+  // little ahead: one thread pinned, 1e6 nodes in a compression increment (alpha = 20,
+  // rho_c/2), with / without, ns per node-step 12.85 / 15.09 (together with the velocity
+  // prefetch of quenched Verlet's update, 12.32); at 1.4e5 and 3e5 nodes 10-14 % less. At 1e4
+  // nodes (in L2) it cost 6 %.
+  const bool large = n >= kLargeNetworkNodes;
+  const std::uint64_t* nbOff = net.neighbors().offsets().data();
+  const std::uint8_t* own = net.neighbors().owners().data();
   for (Index b = b0; b < b1; ++b) {
     const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
+    if (large && b + 1 < b1) {
+      const Index nhi = std::min(n, hi + kBlock);
+      const Real* Xb = view.X + 3 * (hi - view.base);
+      for (Index k = 0; k < 3 * (nhi - hi); k += 8) __builtin_prefetch(Xb + k);
+      const std::uint64_t e0 = nbOff[hi], e1 = nbOff[nhi];
+      for (std::uint64_t k = e0; k < e1; k += 16) __builtin_prefetch(view.partners + (k - view.firstEntry));
+      for (std::uint64_t k = e0; k < e1; k += 64) __builtin_prefetch(own + k);
+    }
     bondedForces(net, view, lo, hi, s);
     hertzForces(net, minImage, view, lo, hi, s, c);
     Real* F = sink.fn ? s.f : net.force.data()->data() + 3 * lo;

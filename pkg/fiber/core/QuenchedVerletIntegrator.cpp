@@ -251,6 +251,12 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     }
   };
   auto updateBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, bool next) {
+    // (beyond the caches the next block's velocities are prefetched for writing, like the
+    //  force pass's positions: 1e6 nodes, one thread, 12.85 -> 12.32 ns per node-step)
+    if (streamDrifts) {
+      const Index pe = 3 * std::min(n, hi + (hi - lo));
+      for (Index k = 3 * hi; k < pe; k += 8) __builtin_prefetch(V + k, 1);
+    }
     const UpdateStats st = kickQuench(V + 3 * lo, Fb, hi - lo, half, h, jump2, quenchOn);
     if (next) driftBlock(lo, hi, Fb, Xc, Xn, st.bad);
     return st;
