@@ -6,7 +6,10 @@ For each alpha and rho in (0.5, 1, 2) rho_c (rho_c = 4.6/alpha), N_F = 400 fiber
 FiberNetwork.random(seed=1), relaxed briefly with FIRE (realistic overlaps), it prints:
 
 - ours: ns per node-step of QuenchedVerletIntegrator.run(net, steps) (forces, integration and
-  neighbour-list upkeep amortised; wall time of the run call) with 1 and 2 threads;
+  neighbour-list upkeep amortised; wall time of the run call) with 1 and 2 threads; the
+  one-thread run of each repeat pinned to one CPU, the first two CPUs in turn by repeat, and
+  LAMMPS's serial run of that repeat to the same CPU (this machine's two virtual CPUs differ in
+  speed by up to a third and change over the day; unpinned, a run lands on either);
   memory per node: net.memoryBytes()/N (the network: node arrays, topology, neighbour list),
   the peak during the timed run with 1 and 2 threads (the larger of the copy's memoryBytes()
   before and after the run, plus the run's scratchBytes: a second position buffer, the threads' private copies and remapped list), and
@@ -64,10 +67,32 @@ def rssBytes():
     return 0
 
 
-def timeOurs(net, steps, threads, stats=None, afterWarmUp=None):
+class pinnedTo:
+    """Within the block, the calling thread runs on CPU `cpu` only (None: no change)."""
+
+    def __init__(self, cpu):
+        self.cpu = cpu
+
+    def __enter__(self):
+        if self.cpu is not None:
+            self.saved = os.sched_getaffinity(0)
+            os.sched_setaffinity(0, {self.cpu})
+
+    def __exit__(self, *exc):
+        if self.cpu is not None:
+            os.sched_setaffinity(0, self.saved)
+
+
+def timeOurs(net, steps, threads, stats=None, afterWarmUp=None, cpu=None):
     """ns per node-step of QuenchedVerletIntegrator on a copy of net with `threads` threads;
     stats (a dict), when given, receives the neighbour-list builds of the timed steps and the
-    list skin at the end; afterWarmUp, when given, is called between the warm-up and the timed run."""
+    list skin at the end; afterWarmUp, when given, is called between the warm-up and the timed run;
+    cpu, when given (one thread only), the CPU the run is pinned to."""
+    with pinnedTo(cpu):
+        return _timeOurs(net, steps, threads, stats, afterWarmUp)
+
+
+def _timeOurs(net, steps, threads, stats, afterWarmUp):
     yadefiber.setNumThreads(threads)
     work = net.copy()
     integ = yadefiber.QuenchedVerletIntegrator(tolerance=0.0)
@@ -127,13 +152,16 @@ def pairChild(npz, steps, cpu):
     print(timeOurs(net, steps, 1, afterWarmUp=ready), flush=True)
 
 
-def runLammps(net, workdir, steps, nprocs, tablePoints):
-    """(ns per atom-step from LAMMPS's loop time, memory bytes per atom summed over ranks)."""
+def runLammps(net, workdir, steps, nprocs, tablePoints, cpu=None):
+    """(ns per atom-step from LAMMPS's loop time, memory bytes per atom summed over ranks); cpu, when
+    given (serial runs), the CPU the run is pinned to (taskset)."""
     ylmp.export(net, workdir, pairStyle="table", angleStyle="harmonic", tablePoints=tablePoints, steps=steps,
                 thermoEvery=steps, dumpForces=False)
     cmd = ["lmp", "-in", "in.fiber", "-log", "log.lammps", "-screen", "none"]
     if nprocs > 1:
         cmd = ["mpirun", "--allow-run-as-root", "--oversubscribe", "-np", str(nprocs)] + cmd
+    elif cpu is not None and shutil.which("taskset"):
+        cmd = ["taskset", "-c", str(cpu)] + cmd
     env = dict(os.environ, OMP_NUM_THREADS="1")
     r = subprocess.run(cmd, cwd=workdir, env=env, capture_output=True, text=True)
     with open(os.path.join(workdir, "log.lammps")) as f:
@@ -200,12 +228,15 @@ def main(argv=None):
     haveLammps = shutil.which("lmp") is not None and not args.no_lammps
     haveMpi = shutil.which("mpirun") is not None
     haveYade = os.path.exists(YADE_NATIVE) and shutil.which("yade") is not None and not args.no_yade
+    serialCpus = sorted(os.sched_getaffinity(0))[:2]
     tmp = tempfile.mkdtemp(prefix="fiberbench")
     out = {"quick": args.quick, "steps": steps, "nFibers": nFibers, "repeats": args.repeats, "loadavg_start": os.getloadavg(),
            "version": yadefiber.__version__, "rows": [], "scaling": []}
     print("yade-fiber %s benchmark: N_F=%d, %d timed steps, FIRE %d steps first, medians of %d interleaved timings "
-          "of ours and LAMMPS; load average %.2f %.2f %.2f"
-          % ((yadefiber.__version__, nFibers, steps, fireSteps, args.repeats) + os.getloadavg()))
+          "of ours and LAMMPS (serial runs of a repeat both pinned to cpu %s); load average %.2f %.2f %.2f"
+          % ((yadefiber.__version__, nFibers, steps, fireSteps, args.repeats,
+              ", ".join(str(serialCpus[r % len(serialCpus)]) for r in range(args.repeats)) if serialCpus else "-")
+             + os.getloadavg()))
     if not haveYade:
         print("YADE: not available (%s)" % ("--no-yade" if args.no_yade else "no " + YADE_NATIVE))
     head = ("alpha rho/rc     N | ours ns/node-step 1t   2t | 2t/1t ceil | B/node net peak 1t 2t  RSS "
@@ -221,12 +252,17 @@ def main(argv=None):
                    "contactsPerNode": None}
             # ours and LAMMPS interleaved, `repeats` times: the medians are compared (this machine's
             # speed drifts by tens of percent within minutes)
-            ours, lmp, peak, pair = {1: [], 2: []}, {}, {1: {}, 2: {}}, []
+            ours, lmp, peak, pair, serialCpu = {1: [], 2: []}, {}, {1: {}, 2: {}}, [], []
             pairNpz = writeNetworkNpz(net, os.path.join(tmp, "pair_a%d_r%g.npz" % (alpha, factor)))
             row["lammps_mem_per_atom"] = {}
             for rep in range(args.repeats):
+                # the serial runs of a repeat, ours and LAMMPS's, on the same CPU, the CPUs taken in
+                # turn: this machine's two virtual CPUs differ in speed by up to a third, and an
+                # unpinned run lands on either
+                cpu = serialCpus[rep % len(serialCpus)] if serialCpus else None
+                serialCpu.append(cpu)
                 for t in (1, 2):
-                    ours[t].append(timeOurs(net, steps, t, peak[t]))
+                    ours[t].append(timeOurs(net, steps, t, peak[t], cpu=cpu if t == 1 else None))
                 ab = timePair(pairNpz, steps)
                 if ab is not None:
                     pair.append(ab)
@@ -237,11 +273,12 @@ def main(argv=None):
                 if haveLammps:
                     for p in ((1, 2) if haveMpi else (1,)):
                         d = os.path.join(tmp, "lmp_a%d_r%g_p%d" % (alpha, factor, p))
-                        ns, row["lammps_mem_per_atom"][p] = runLammps(net, d, steps, p, args.table_points)
+                        ns, row["lammps_mem_per_atom"][p] = runLammps(net, d, steps, p, args.table_points,
+                                                                      cpu=cpu if p == 1 else None)
                         lmp.setdefault(p, []).append(ns)
             row["ours_ns"] = {t: float(np.median(v)) for t, v in ours.items()}
             row["lammps_ns"] = {p: float(np.median(v)) for p, v in lmp.items()}
-            row["samples"] = {"ours": ours, "lammps": lmp, "pair": pair}
+            row["samples"] = {"ours": ours, "lammps": lmp, "pair": pair, "serial_cpu": serialCpu}
             # the two-thread speed-up and its ceiling on this machine (two one-thread runs at once)
             row["speedup_2t"] = row["ours_ns"][1] / row["ours_ns"][2]
             if pair:
