@@ -31,6 +31,7 @@ FiberNetwork.random(seed=1), relaxed briefly with FIRE (realistic overlaps), it 
 
 Then the linear-scaling rows: ns per node-step at ~1e4 and ~1e6 nodes (1e6 only without --quick),
 unrelaxed and in a compression increment, with the neighbour-list builds and the list skin; the
+sizes are timed in turn, in 3 rounds, and the medians of the rounds compared; in a round the
 small network's 100 steps (about a millisecond) are timed 21 times and the median taken.
 This is a script that prints numbers, not a test. The machine is shared: the load average is
 printed with the results, read the numbers with it.
@@ -311,43 +312,57 @@ def main(argv=None):
     # linear scaling: same alpha (20), rho = rho_c/2, ~1e4 and ~1e6 nodes, both prepared and timed
     # alike, in two states: 'unrelaxed' (the same FIRE steps from the random placement: fast nodes
     # somewhere at every step, the list goes stale often) and 'increment' (relaxed by FIRE to 1e-4,
-    # then one 3 % compression increment: the state a compression spends its time in)
+    # then one 3 % compression increment: the state a compression spends its time in). The sizes
+    # are timed in turn, `rounds` times, and the medians compared: the large network's cost is
+    # set by memory, which other tenants of the host share, and it drifts by tens of percent
+    # within minutes.
     prep = 50 if args.quick else 200
     sizes = [(500, 100)] + ([] if args.quick else [(50000, 100)])
+    rounds = 1 if args.quick else 3
     print("linear scaling (alpha=20, rho=rho_c/2; unrelaxed: FIRE %d steps first; increment: FIRE to 1e-4, "
-          "then rho x 1.03; below 1e5 nodes the median of 21 timings):" % prep)
+          "then rho x 1.03; the sizes timed in turn, medians of %d rounds; below 1e5 nodes a round is the "
+          "median of 21 timings):" % (prep, rounds))
     print("      N | state     | ours ns/node-step 1t   2t | list builds 1t 2t | list skin/D | steps | B/node")
+    states = []  # (state, net, steps, prep result, memoryBytes per node) by size, then state
     for nf, nsteps in sizes:
         net, _ = buildNetwork(nf, 20, 0.5 * 4.6 / 20, prep)
         nsteps = nsteps if not args.quick else 50
-        for state in ("unrelaxed", "increment"):
-            if state == "increment":
-                res = yadefiber.FireIntegrator(tolerance=1e-4).run(net, 2000 if args.quick else 30000)
-                net.scaleCell(1.03 ** (-1.0 / 3.0), mode="fibers")
-                net.vel[:] = 0.0
-            stats = {1: {}, 2: {}}
+        states.append(("unrelaxed", net.copy(), nsteps, None, net.memoryBytes() / len(net.pos)))
+        res = yadefiber.FireIntegrator(tolerance=1e-4).run(net, 2000 if args.quick else 30000)
+        net.scaleCell(1.03 ** (-1.0 / 3.0), mode="fibers")
+        net.vel[:] = 0.0
+        states.append(("increment", net, nsteps, res, net.memoryBytes() / len(net.pos)))
+    samples = [{1: [], 2: []} for _ in states]
+    stats = [{1: {}, 2: {}} for _ in states]
+    for _ in range(rounds):
+        for k, (state, net, nsteps, _, _) in enumerate(states):
             # 100 steps of 1e4 nodes take about a millisecond, too short to time once on a shared
             # machine: the small network is timed `repeats` times (each on a fresh copy of the
             # same state) and the median taken; the large one (seconds) once
             repeats = 21 if len(net.pos) < 100000 else 1
-            rec = {"N": len(net.pos), "state": state, "steps": nsteps, "repeats": repeats,
-                   "ours_ns": {t: float(np.median([timeOurs(net, nsteps, t, stats[t]) for _ in range(repeats)]))
-                               for t in (1, 2)},
-                   "rebuilds": {t: stats[t]["rebuilds"] for t in (1, 2)}, "listSkin": stats[1]["listSkin"],
-                   "memoryBytes_per_node": net.memoryBytes() / len(net.pos)}
-            if state == "increment":
-                rec["prep_residual"], rec["prep_steps"] = res.residual, res.steps
-            out["scaling"].append(rec)
-            print("%7d | %-9s | %20s %4s | %14d %2d | %11.2f | %5d | %6.0f" % (
-                rec["N"], state, fmt(rec["ours_ns"][1]), fmt(rec["ours_ns"][2]), rec["rebuilds"][1],
-                rec["rebuilds"][2], rec["listSkin"], nsteps, rec["memoryBytes_per_node"]), flush=True)
-        del net
+            for t in (1, 2):
+                samples[k][t].append(float(np.median([timeOurs(net, nsteps, t, stats[k][t]) for _ in range(repeats)])))
+    for k, (state, net, nsteps, res, mem) in enumerate(states):
+        rec = {"N": len(net.pos), "state": state, "steps": nsteps, "rounds": rounds, "samples": samples[k],
+               "ours_ns": {t: float(np.median(samples[k][t])) for t in (1, 2)},
+               "rebuilds": {t: stats[k][t]["rebuilds"] for t in (1, 2)}, "listSkin": stats[k][1]["listSkin"],
+               "memoryBytes_per_node": mem}
+        if res is not None:
+            rec["prep_residual"], rec["prep_steps"] = res.residual, res.steps
+        out["scaling"].append(rec)
+        print("%7d | %-9s | %20s %4s | %14d %2d | %11.2f | %5d | %6.0f" % (
+            rec["N"], state, fmt(rec["ours_ns"][1]), fmt(rec["ours_ns"][2]), rec["rebuilds"][1],
+            rec["rebuilds"][2], rec["listSkin"], nsteps, rec["memoryBytes_per_node"]), flush=True)
+    del states
     for state in ("unrelaxed", "increment"):
         rs = [r for r in out["scaling"] if r["state"] == state]
         if len(rs) == 2:
-            print("%s: cost at %d nodes / cost at %d nodes = %.2f (1 thread), %.2f (2 threads); target <= 1.5"
+            byRound = {t: " ".join("%.2f" % (b / a) for a, b in zip(rs[0]["samples"][t], rs[1]["samples"][t]))
+                       for t in (1, 2)}
+            print("%s: cost at %d nodes / cost at %d nodes = %.2f (1 thread), %.2f (2 threads); target <= 1.5; "
+                  "by round %s (1 thread), %s (2 threads)"
                   % (state, rs[1]["N"], rs[0]["N"], rs[1]["ours_ns"][1] / rs[0]["ours_ns"][1],
-                     rs[1]["ours_ns"][2] / rs[0]["ours_ns"][2]))
+                     rs[1]["ours_ns"][2] / rs[0]["ours_ns"][2], byRound[1], byRound[2]))
     out["loadavg_end"] = os.getloadavg()
     print("load average at the end: %.2f %.2f %.2f" % os.getloadavg())
     shutil.rmtree(tmp, ignore_errors=True)
