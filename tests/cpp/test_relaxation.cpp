@@ -231,8 +231,9 @@ TEST(Relaxation, CrossingFibersPressedTogetherReachHertzBalance) {
 // buffer swaps (large enough to run threaded; one thread, and two in split runs; quenching
 // and not).
 // From kLargeNetworkNodes on, the fused steps stream their drifts to the other position buffer
-// (and the force pass prefetches, a list build bins in parallel): the same bits as the
-// separate passes, at one thread and in split runs at two.
+// (and the force pass prefetches the Hertz partners and the next block's positions and list
+// entries, the update the next block's velocities, a list build bins in parallel): the same
+// bits as the separate passes, at one thread and in split runs at two.
 TEST(Relaxation, FusedStepsOfALargeNetworkEqualSeparatePasses) {
   const int before = omp_get_max_threads();
   const Index fibers = kLargeNetworkNodes / 20 + 1;
