@@ -31,8 +31,10 @@ FiberNetwork.random(seed=1), relaxed briefly with FIRE (realistic overlaps), it 
 
 Then the linear-scaling rows: ns per node-step at ~1e4 and ~1e6 nodes (1e6 only without --quick),
 unrelaxed and in a compression increment, with the neighbour-list builds and the list skin; the
-sizes are timed in turn, in 3 rounds, and the medians of the rounds compared; in a round the
-small network's 100 steps (about a millisecond) are timed 21 times and the median taken.
+sizes are timed in turn, in 3 rounds (the one-thread runs of a round pinned to one CPU, the
+CPUs in turn), and the medians of the rounds compared; in a round the small network's 100 steps
+(about a millisecond) are timed 21 times and the median taken. A table of the ratios repeat by
+repeat follows the main table.
 This is a script that prints numbers, not a test. The machine is shared: the load average is
 printed with the results, read the numbers with it.
 """
@@ -295,6 +297,9 @@ def main(argv=None):
                         row.setdefault("yade_error", {})[j] = why
             ratio = {k: row["lammps_ns"][k] / row["ours_ns"][k] for k in row["lammps_ns"]}
             row["ratio_lammps_over_ours"] = ratio
+            # the same ratios repeat by repeat (ours and LAMMPS's serial runs of a repeat on one CPU)
+            row["by_repeat"] = {"lammps_over_ours": {k: [a / b for a, b in zip(v, ours[k])] for k, v in lmp.items()},
+                                "speedup_2t": [a / b for a, b in zip(ours[1], ours[2])]}
             out["rows"].append(row)
             print("%5d %6.2f %6d | %20s %4s | %5s %4s | %10s %7s %2s %4s | %22s %4s | %6s | %13s %3s | %20s %4s"
                   % (alpha, factor, n, fmt(row["ours_ns"][1], "%.1f"), fmt(row["ours_ns"][2], "%.1f"),
@@ -309,6 +314,15 @@ def main(argv=None):
                 print("   YADE -j%d failed: %s" % (j, why))
             del net
 
+    print("by repeat (the serial runs of a repeat on the CPU named): alpha rho/rc | cpu | LAMMPS/ours 1 2 | 2t/1t")
+    for row in out["rows"]:
+        br = row["by_repeat"]
+        for r, cpu in enumerate(row["samples"]["serial_cpu"]):
+            print("%5d %6.2f | %3s | %13s %4s | %5.2f" % (
+                row["alpha"], row["rho_over_rhoc"], "-" if cpu is None else cpu,
+                fmt(br["lammps_over_ours"][1][r] if 1 in br["lammps_over_ours"] else None, "%.2f"),
+                fmt(br["lammps_over_ours"][2][r] if 2 in br["lammps_over_ours"] else None, "%.2f"),
+                br["speedup_2t"][r]))
     # linear scaling: same alpha (20), rho = rho_c/2, ~1e4 and ~1e6 nodes, both prepared and timed
     # alike, in two states: 'unrelaxed' (the same FIRE steps from the random placement: fast nodes
     # somewhere at every step, the list goes stale often) and 'increment' (relaxed by FIRE to 1e-4,
@@ -320,8 +334,9 @@ def main(argv=None):
     sizes = [(500, 100)] + ([] if args.quick else [(50000, 100)])
     rounds = 1 if args.quick else 3
     print("linear scaling (alpha=20, rho=rho_c/2; unrelaxed: FIRE %d steps first; increment: FIRE to 1e-4, "
-          "then rho x 1.03; the sizes timed in turn, medians of %d rounds; below 1e5 nodes a round is the "
-          "median of 21 timings):" % (prep, rounds))
+          "then rho x 1.03; the sizes timed in turn, medians of %d rounds, the one-thread runs of a round on cpu "
+          "%s; below 1e5 nodes a round is the median of 21 timings):"
+          % (prep, rounds, ", ".join(str(serialCpus[r % len(serialCpus)]) for r in range(rounds)) if serialCpus else "-"))
     print("      N | state     | ours ns/node-step 1t   2t | list builds 1t 2t | list skin/D | steps | B/node")
     states = []  # (state, net, steps, prep result, memoryBytes per node) by size, then state
     for nf, nsteps in sizes:
@@ -334,14 +349,17 @@ def main(argv=None):
         states.append(("increment", net, nsteps, res, net.memoryBytes() / len(net.pos)))
     samples = [{1: [], 2: []} for _ in states]
     stats = [{1: {}, 2: {}} for _ in states]
-    for _ in range(rounds):
+    for r in range(rounds):
+        # (the one-thread runs of a round, of both sizes, on one CPU, the CPUs in turn by round)
+        cpu = serialCpus[r % len(serialCpus)] if serialCpus else None
         for k, (state, net, nsteps, _, _) in enumerate(states):
             # 100 steps of 1e4 nodes take about a millisecond, too short to time once on a shared
             # machine: the small network is timed `repeats` times (each on a fresh copy of the
             # same state) and the median taken; the large one (seconds) once
             repeats = 21 if len(net.pos) < 100000 else 1
             for t in (1, 2):
-                samples[k][t].append(float(np.median([timeOurs(net, nsteps, t, stats[k][t]) for _ in range(repeats)])))
+                samples[k][t].append(float(np.median([timeOurs(net, nsteps, t, stats[k][t], cpu=cpu if t == 1 else None)
+                                                      for _ in range(repeats)])))
     for k, (state, net, nsteps, res, mem) in enumerate(states):
         rec = {"N": len(net.pos), "state": state, "steps": nsteps, "rounds": rounds, "samples": samples[k],
                "ours_ns": {t: float(np.median(samples[k][t])) for t in (1, 2)},
