@@ -169,7 +169,6 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
   const auto t0 = std::chrono::steady_clock::now();
-  net.takeListScratchPeak();  // (from here: the list builds of this call)
   const Real dt0 = initialTimeStep(net), dtMax = dtMaxRatio * dt0, dtMin = dtMinRatio * dt0;
   const Real invM = 1.0 / net.params().mass;
   const Real D = net.params().D, stepCap = dmax * D, jump2 = 0.25 * D * D;  // jump limit (D/2)^2
@@ -238,8 +237,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   // pass is skipped while the drifts provably left it fresh
   DisplacementTracking tracking(net);
   // the list builds and the split runs borrow one block of scratch in turn, kept for the run
-  ScratchArena::Hold keepScratch(net.scratchArena());
-  net.scratchArena().takePeak();  // (from here: the block of this call)
+  RunScratch scratch(net);
   net.computeForces();
   afterForces(0, dt0, downhillDt(start.dt, start.nPos));
   state_ = start;
@@ -513,8 +511,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   }
   res.scratchBytes = (blocks.capacity() + restBlocks.capacity()) * sizeof(NodeSums) + vBack.capacity() * sizeof(Real) +
                      beyondSafe.capacity() * sizeof(Index) + slots.capacity() * sizeof(FireSlot) +
-                     net.scratchArena().takePeak() +  // (borrowed in turn by the two below)
-                     std::max(domains.peakBytes(), net.takeListScratchPeak());  // (not held at once)
+                     scratch.peakBytes(domains);
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }

@@ -126,7 +126,6 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
   const auto t0 = std::chrono::steady_clock::now();
-  net.takeListScratchPeak();  // (from here: the list builds of this call)
   const Real h = timeStep(net);
   const Real half = 0.5 * h / net.params().mass;
   const Real jump2 = 0.25 * net.params().D * net.params().D;  // (D/2)^2
@@ -144,8 +143,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // neighbour list's staleness pass is skipped while the drifts provably left it fresh
   DisplacementTracking tracking(net);
   // the list builds and the split runs borrow one block of scratch in turn, kept for the run
-  ScratchArena::Hold keepScratch(net.scratchArena());
-  net.scratchArena().takePeak();  // (from here: the block of this call)
+  RunScratch scratch(net);
   net.computeForces();
   // Whether a node with velocity v and force f (3 doubles each) may take the coming drift
   // h (v + h/(2m) f): its length is at most D/2 (false for a non-finite force or velocity:
@@ -448,11 +446,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
     }
   }
   if (tolerance <= 0 && res.steps > 0) res.residual = residualAfter(lastMaxF2);
-  // the most held at once: the scratch block the list builds and the split runs' copies borrow
-  // in turn, and the larger of the two's other scratch (the copies are given back before a
-  // list build)
-  res.scratchBytes = spare.capacity() * sizeof(Vec3) + net.scratchArena().takePeak() +
-                     std::max(domains.peakBytes(), net.takeListScratchPeak());
+  // the most held at once: the second buffer, and what the list builds and the split runs held
+  res.scratchBytes = spare.capacity() * sizeof(Vec3) + scratch.peakBytes(domains);
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }

@@ -206,4 +206,26 @@ class ThreadDomains {
   void restoreList();
 };
 
+/// An integrator's run's account of the scratch that its neighbour-list builds and its split
+/// runs (ThreadDomains) use: from construction to the end of the run the network's scratch
+/// block is held (kept between the two borrowers, freed at the end), and the peaks of both
+/// count from construction.
+class RunScratch {
+ public:
+  explicit RunScratch(FiberNetwork& net) : net_(net), hold_(net.scratchArena()) {
+    net_.takeListScratchPeak();
+    net_.scratchArena().takePeak();
+  }
+  /// The most of that scratch held at once since construction: the block, which the two borrow
+  /// in turn, and the larger of the two's other scratch (the split runs' copies are given back
+  /// before a list build).
+  std::size_t peakBytes(const ThreadDomains& domains) {
+    return net_.scratchArena().takePeak() + std::max(domains.peakBytes(), net_.takeListScratchPeak());
+  }
+
+ private:
+  FiberNetwork& net_;
+  ScratchArena::Hold hold_;
+};
+
 }  // namespace yadefiber
