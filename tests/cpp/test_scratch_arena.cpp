@@ -110,16 +110,21 @@ TEST(ScratchArena, SplitPlansAndListBuildsBorrowTheNetworksBlockInTurn) {
   EXPECT_EQ(arena.bytes(), block) << "the build took a new block";
 }
 
-// The integrators hold the arena for their run only: after a run on two threads (split runs,
-// list builds in between) the network holds no scratch, and the run's scratch figure counts
-// the block.
+// The integrators hold the arena for their run only: during a run on two threads (split runs,
+// list builds in between) the block is kept between its borrowers, so that it is allocated
+// again only when one needs more, not at every build and plan; after the run the network holds
+// no scratch, and the run's scratch figure counts the block.
 TEST(ScratchArena, IntegratorRunsFreeTheBlockAtTheEnd) {
   const int before = omp_get_max_threads();
   omp_set_num_threads(2);
   auto net = randomNetwork(160, 20, 0.3, 5, FiberParams());
   const Index builds = net->neighbors().numBuilds();
+  const std::size_t allocated = net->scratchArena().allocations();
   const RelaxResult fire = FireIntegrator().run(*net, 300);
-  EXPECT_GT(net->neighbors().numBuilds(), builds + 3) << "few builds: the lending is not tested";
+  const Index fireBuilds = net->neighbors().numBuilds() - builds;
+  EXPECT_GT(fireBuilds, 3) << "few builds: the lending is not tested";
+  EXPECT_LE(net->scratchArena().allocations() - allocated, static_cast<std::size_t>(fireBuilds) / 2)
+      << "the block was not kept between its borrowers during the run";
   EXPECT_EQ(net->scratchArena().bytes(), 0u);
   const Index n = net->numNodes();
   EXPECT_GE(fire.scratchBytes, 24 * static_cast<std::size_t>(n)) << "the copies are not counted";

@@ -36,6 +36,7 @@ class ScratchArena {
     if (v_.size() < n + kAlign) {
       std::vector<Real>().swap(v_);  // (freed first: never the old and the new block at once)
       v_.resize(n + kAlign);
+      ++allocations_;
       peak_ = std::max(peak_, bytes());
     }
     lent_ = true;
@@ -46,6 +47,8 @@ class ScratchArena {
     lent_ = false;
     freeIfIdle();
   }
+  /// How many blocks were allocated since construction (a copy starts at 0).
+  std::size_t allocations() const { return allocations_; }
   /// Bytes of the block (kept or lent).
   std::size_t bytes() const { return v_.capacity() * sizeof(Real); }
   /// The largest block since the last call (for memory accounting: the borrowers count only
@@ -114,7 +117,7 @@ class ScratchArena {
     if (holds_ == 0 && !lent_) std::vector<Real>().swap(v_);
   }
   std::vector<Real> v_;
-  std::size_t peak_ = 0;
+  std::size_t peak_ = 0, allocations_ = 0;
   bool lent_ = false;
   int holds_ = 0;
 };
