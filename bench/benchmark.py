@@ -231,14 +231,21 @@ def main(argv=None):
     haveLammps = shutil.which("lmp") is not None and not args.no_lammps
     haveMpi = shutil.which("mpirun") is not None
     haveYade = os.path.exists(YADE_NATIVE) and shutil.which("yade") is not None and not args.no_yade
-    serialCpus = sorted(os.sched_getaffinity(0))[:2]
+    serialCpus = sorted(os.sched_getaffinity(0))[:2]  # (never empty)
+
+    def serialCpu(r):
+        """The CPU of the serial runs of repeat (or round) r: the first two CPUs in turn."""
+        return serialCpus[r % len(serialCpus)]
+
+    def serialCpuNames(count):
+        return ", ".join(str(serialCpu(r)) for r in range(count))
     tmp = tempfile.mkdtemp(prefix="fiberbench")
     out = {"quick": args.quick, "steps": steps, "nFibers": nFibers, "repeats": args.repeats, "loadavg_start": os.getloadavg(),
            "version": yadefiber.__version__, "rows": [], "scaling": []}
     print("yade-fiber %s benchmark: N_F=%d, %d timed steps, FIRE %d steps first, medians of %d interleaved timings "
           "of ours and LAMMPS (serial runs of a repeat both pinned to cpu %s); load average %.2f %.2f %.2f"
           % ((yadefiber.__version__, nFibers, steps, fireSteps, args.repeats,
-              ", ".join(str(serialCpus[r % len(serialCpus)]) for r in range(args.repeats)) if serialCpus else "-")
+              serialCpuNames(args.repeats))
              + os.getloadavg()))
     if not haveYade:
         print("YADE: not available (%s)" % ("--no-yade" if args.no_yade else "no " + YADE_NATIVE))
@@ -255,15 +262,15 @@ def main(argv=None):
                    "contactsPerNode": None}
             # ours and LAMMPS interleaved, `repeats` times: the medians are compared (this machine's
             # speed drifts by tens of percent within minutes)
-            ours, lmp, peak, pair, serialCpu = {1: [], 2: []}, {}, {1: {}, 2: {}}, [], []
+            ours, lmp, peak, pair, cpusUsed = {1: [], 2: []}, {}, {1: {}, 2: {}}, [], []
             pairNpz = writeNetworkNpz(net, os.path.join(tmp, "pair_a%d_r%g.npz" % (alpha, factor)))
             row["lammps_mem_per_atom"] = {}
             for rep in range(args.repeats):
                 # the serial runs of a repeat, ours and LAMMPS's, on the same CPU, the CPUs taken in
                 # turn: this machine's two virtual CPUs differ in speed by up to a third, and an
                 # unpinned run lands on either
-                cpu = serialCpus[rep % len(serialCpus)] if serialCpus else None
-                serialCpu.append(cpu)
+                cpu = serialCpu(rep)
+                cpusUsed.append(cpu)
                 for t in (1, 2):
                     ours[t].append(timeOurs(net, steps, t, peak[t], cpu=cpu if t == 1 else None))
                 ab = timePair(pairNpz, steps)
@@ -281,7 +288,7 @@ def main(argv=None):
                         lmp.setdefault(p, []).append(ns)
             row["ours_ns"] = {t: float(np.median(v)) for t, v in ours.items()}
             row["lammps_ns"] = {p: float(np.median(v)) for p, v in lmp.items()}
-            row["samples"] = {"ours": ours, "lammps": lmp, "pair": pair, "serial_cpu": serialCpu}
+            row["samples"] = {"ours": ours, "lammps": lmp, "pair": pair, "serial_cpu": cpusUsed}
             # the two-thread speed-up and its ceiling on this machine (two one-thread runs at once)
             row["speedup_2t"] = row["ours_ns"][1] / row["ours_ns"][2]
             if pair:
@@ -318,8 +325,8 @@ def main(argv=None):
     for row in out["rows"]:
         br = row["by_repeat"]
         for r, cpu in enumerate(row["samples"]["serial_cpu"]):
-            print("%5d %6.2f | %3s | %13s %4s | %5.2f" % (
-                row["alpha"], row["rho_over_rhoc"], "-" if cpu is None else cpu,
+            print("%5d %6.2f | %3d | %13s %4s | %5.2f" % (
+                row["alpha"], row["rho_over_rhoc"], cpu,
                 fmt(br["lammps_over_ours"][1][r] if 1 in br["lammps_over_ours"] else None, "%.2f"),
                 fmt(br["lammps_over_ours"][2][r] if 2 in br["lammps_over_ours"] else None, "%.2f"),
                 br["speedup_2t"][r]))
@@ -336,7 +343,7 @@ def main(argv=None):
     print("linear scaling (alpha=20, rho=rho_c/2; unrelaxed: FIRE %d steps first; increment: FIRE to 1e-4, "
           "then rho x 1.03; the sizes timed in turn, medians of %d rounds, the one-thread runs of a round on cpu "
           "%s; below 1e5 nodes a round is the median of 21 timings):"
-          % (prep, rounds, ", ".join(str(serialCpus[r % len(serialCpus)]) for r in range(rounds)) if serialCpus else "-"))
+          % (prep, rounds, serialCpuNames(rounds)))
     print("      N | state     | ours ns/node-step 1t   2t | list builds 1t 2t | list skin/D | steps | B/node")
     states = []  # (state, net, steps, prep result, memoryBytes per node) by size, then state
     for nf, nsteps in sizes:
@@ -351,7 +358,7 @@ def main(argv=None):
     stats = [{1: {}, 2: {}} for _ in states]
     for r in range(rounds):
         # (the one-thread runs of a round, of both sizes, on one CPU, the CPUs in turn by round)
-        cpu = serialCpus[r % len(serialCpus)] if serialCpus else None
+        cpu = serialCpu(r)
         for k, (state, net, nsteps, _, _) in enumerate(states):
             # 100 steps of 1e4 nodes take about a millisecond, too short to time once on a shared
             # machine: the small network is timed `repeats` times (each on a fresh copy of the
