@@ -69,13 +69,45 @@ std::uint64_t mostPartners(const NeighborList& nl) {
   return m;
 }
 
-std::set<std::pair<Index, Index>> listedPairs(const FiberNetwork& net) {
+/// The ordered pairs (i, j) of a list: its entries, and for a half list their mirror images
+/// too. An entry j <= i of a half list is given as (-1, -1), which no brute-force set holds.
+std::set<std::pair<Index, Index>> listedPairs(const NeighborList& nl) {
   std::set<std::pair<Index, Index>> s;
-  const auto& off = net.neighbors().offsets();
-  const auto& nb = net.neighbors().neighbors();
-  for (Index i = 0; i < net.numNodes(); ++i)
-    for (std::uint64_t k = off[i]; k < off[i + 1]; ++k) s.emplace(i, static_cast<Index>(nb[k]));
+  const auto& off = nl.offsets();
+  const auto& nb = nl.neighbors();
+  for (Index i = 0; i + 1 < static_cast<Index>(off.size()); ++i)
+    for (std::uint64_t k = off[i]; k < off[i + 1]; ++k) {
+      const Index j = nb[k];
+      if (!nl.half()) {
+        s.emplace(i, j);
+      } else if (j > i) {
+        s.emplace(i, j);
+        s.emplace(j, i);
+      } else {
+        s.emplace(-1, -1);
+      }
+    }
   return s;
+}
+std::set<std::pair<Index, Index>> listedPairs(const FiberNetwork& net) { return listedPairs(net.neighbors()); }
+
+/// Ordered pairs a list without duplicates gives: its entries, twice for a half list.
+std::size_t distinctPairs(const NeighborList& nl) { return (nl.half() ? 2 : 1) * nl.neighbors().size(); }
+
+/// Both kinds of list (half and full) built afresh on the network's state, with the skin in use,
+/// against the brute-force pairs.
+void expectBothKindsEqual(const FiberNetwork& net, const std::set<std::pair<Index, Index>>& expected) {
+  for (bool half : {false, true}) {
+    SCOPED_TRACE(half ? "half list" : "full list");
+    NeighborList nl;
+    nl.build(net.pos, net.cell(), net.links(), net.params().D, net.neighbors().skin(), nullptr, half);
+    ASSERT_EQ(nl.half(), half);
+    ASSERT_EQ(nl.listCutoff(), net.neighbors().listCutoff());
+    const auto listed = listedPairs(nl);
+    EXPECT_EQ(listed.size(), distinctPairs(nl)) << "duplicate entries";
+    EXPECT_TRUE(listed == expected) << "listed " << listed.size() << " pairs, brute force " << expected.size();
+    EXPECT_TRUE(ascending(nl));
+  }
 }
 
 }  // namespace
@@ -120,9 +152,10 @@ TEST(NeighborList, EqualsBruteForceOnRandomPeriodicConfigurations) {
     const auto expected = brutePairs(*net, rl);
     const auto listed = listedPairs(*net);
     EXPECT_FALSE(expected.empty());
-    EXPECT_EQ(listed.size(), net->neighbors().neighbors().size()) << "duplicate entries";
+    EXPECT_EQ(listed.size(), distinctPairs(net->neighbors())) << "duplicate entries";
     EXPECT_TRUE(listed == expected) << "listed " << listed.size() << " pairs, brute force " << expected.size();
     EXPECT_TRUE(ascending(net->neighbors()));
+    expectBothKindsEqual(*net, expected);
   }
 }
 
@@ -184,34 +217,81 @@ TEST(NeighborList, EqualsBruteForceInTriclinicCellsWithDenseClumps) {
     ASSERT_TRUE(net.neighbors().usedCellList());
     const auto expected = brutePairs(net, net.neighbors().listCutoff());
     const auto listed = listedPairs(net);
-    EXPECT_EQ(listed.size(), net.neighbors().neighbors().size()) << "duplicate entries";
+    EXPECT_EQ(listed.size(), distinctPairs(net.neighbors())) << "duplicate entries";
     EXPECT_TRUE(listed == expected) << "listed " << listed.size() << " pairs, brute force " << expected.size();
     EXPECT_TRUE(ascending(net.neighbors()));
-    EXPECT_GT(mostPartners(net.neighbors()), 32u) << "the test missed the long lists";
+    expectBothKindsEqual(net, expected);
+    NeighborList full;
+    full.build(net.pos, net.cell(), net.links(), net.params().D, net.neighbors().skin());
+    EXPECT_GT(mostPartners(full), 32u) << "the test missed the long lists";
   }
 }
 
 TEST(NeighborList, SameListForAnyNumberOfThreads) {
   // large enough to be listed in parallel (kParallelMinNodes), built twice per thread count
-  // (the second build reuses the storage of the first)
+  // (the second build reuses the storage of the first), both kinds
   auto net = randomNetwork(300, 12, 0.2, 51, FiberParams());
   ASSERT_GE(net->numNodes(), kParallelMinNodes);
-  auto list = [&](int threads) {
+  for (bool half : {false, true}) {
+    SCOPED_TRACE(half ? "half list" : "full list");
+    NeighborList nl;
+    auto list = [&](int threads) {
 #ifdef _OPENMP
-    const int before = omp_get_max_threads();
-    omp_set_num_threads(threads);
+      const int before = omp_get_max_threads();
+      omp_set_num_threads(threads);
 #endif
-    net->updateNeighbors(true);
-    net->updateNeighbors(true);
+      for (int k = 0; k < 2; ++k) nl.build(net->pos, net->cell(), net->links(), 1.0, 0.3, nullptr, half);
 #ifdef _OPENMP
-    omp_set_num_threads(before);
+      omp_set_num_threads(before);
 #endif
-    return std::make_pair(net->neighbors().offsets(), net->neighbors().neighbors());
-  };
-  const auto one = list(1);
-  EXPECT_TRUE(ascending(net->neighbors()));
-  EXPECT_GT(one.second.size(), 0u);
-  for (int t : {2, 3}) EXPECT_TRUE(list(t) == one) << t << " threads";
+      return std::make_pair(nl.offsets(), nl.neighbors());
+    };
+    const auto one = list(1);
+    EXPECT_TRUE(ascending(nl));
+    EXPECT_GT(one.second.size(), 0u);
+    for (int t : {2, 3}) EXPECT_TRUE(list(t) == one) << t << " threads";
+  }
+}
+
+// The list kind follows the thread count of the force pass (FiberNetwork::halfListWanted):
+// a half list when it runs on one thread (one OpenMP thread, or a network below
+// kParallelMinNodes) over fewer than kLargeNetworkNodes, else the full list; a list of the
+// other kind is rebuilt.
+TEST(NeighborList, HalfListForOneThreadFullListForSeveral) {
+#ifdef _OPENMP
+  const int before = omp_get_max_threads();
+  auto net = randomNetwork(300, 12, 0.2, 52, FiberParams());
+  auto small = randomNetwork(40, 12, 0.2, 53, FiberParams());
+  ASSERT_GE(net->numNodes(), kParallelMinNodes);
+  ASSERT_LT(small->numNodes(), kParallelMinNodes);
+  omp_set_num_threads(1);
+  net->trackDisplacements(true);  // (the drift bound of an integrator's run: no node moves)
+  net->updateNeighbors();
+  EXPECT_TRUE(net->neighbors().half());
+  const Index builds = net->neighbors().numBuilds();
+  net->updateNeighbors();
+  EXPECT_EQ(net->neighbors().numBuilds(), builds) << "a fresh list of the right kind was rebuilt";
+  EXPECT_TRUE(net->listFreshWithin(0, 0));
+  omp_set_num_threads(2);
+  EXPECT_FALSE(net->listFreshWithin(0, 0)) << "a list of the other kind counted as fresh";
+  net->updateNeighbors();
+  EXPECT_FALSE(net->neighbors().half());
+  EXPECT_EQ(net->neighbors().numBuilds(), builds + 1);
+  net->trackDisplacements(false);
+  small->updateNeighbors();
+  EXPECT_TRUE(small->neighbors().half()) << "a small network's pass runs on one thread";
+  omp_set_num_threads(1);
+  net->updateNeighbors();
+  EXPECT_TRUE(net->neighbors().half());
+  EXPECT_EQ(net->neighbors().numBuilds(), builds + 2);
+  auto large = randomNetwork(kLargeNetworkNodes / 20 + 1, 20, 0.1, 54, FiberParams());
+  ASSERT_GE(large->numNodes(), kLargeNetworkNodes);
+  large->updateNeighbors();
+  EXPECT_FALSE(large->neighbors().half()) << "a large network at one thread";
+  omp_set_num_threads(before);
+#else
+  GTEST_SKIP() << "without OpenMP every list is a half list";
+#endif
 }
 
 TEST(NeighborList, StaysFreshWhileTheTwoLargestDisplacementsAddUpToLessThanTheSkin) {
@@ -265,7 +345,7 @@ TEST(NeighborList, RebuildsBeforeAnUnlistedPairComesWithinTheCutoff) {
   net->pos[1].x() -= 0.51 * skin;
   ASSERT_LT((net->pos[1] - net->pos[0]).norm(), p.D);
   net->updateNeighbors();
-  ASSERT_EQ(net->neighbors().neighbors().size(), 2u) << "the approaching pair was not listed";
+  ASSERT_EQ(distinctPairs(net->neighbors()), 2u) << "the approaching pair was not listed";
   net->computeForces();
   EXPECT_LT(net->force[0].x(), 0) << "no Hertz repulsion: the pair was missed";
 }

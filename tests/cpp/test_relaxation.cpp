@@ -493,8 +493,20 @@ struct SplitRun {
   std::vector<Index> steps;
   Index builds = 0, checks = 0;
   std::string error;
-  std::vector<std::uint32_t> list;  // the neighbour list at the end (split runs renumber it)
+  std::vector<std::pair<Index, Index>> list;  // the listed pairs i < j at the end (split runs renumber
+                                               // the list; one thread's is a half list)
 };
+
+/// The pairs i < j of the network's list, in list order.
+std::vector<std::pair<Index, Index>> upperPairs(const FiberNetwork& net) {
+  std::vector<std::pair<Index, Index>> p;
+  const auto& off = net.neighbors().offsets();
+  const auto& nb = net.neighbors().neighbors();
+  for (Index i = 0; i < net.numNodes(); ++i)
+    for (std::uint64_t k = off[i]; k < off[i + 1]; ++k)
+      if (static_cast<Index>(nb[k]) > i) p.emplace_back(i, nb[k]);
+  return p;
+}
 
 /// `calls` run() calls of `integrator` on threads threads, on randomNetwork(160, 20, 0.3, seed)
 /// after fireFirst default FIRE steps.
@@ -520,7 +532,7 @@ SplitRun splitRun(int threads, Integrator integrator, Index steps, int calls, un
   r.vel = net->vel;
   r.builds = net->neighbors().numBuilds() - builds0;
   r.checks = net->numNeighborChecks() - checks0;
-  r.list = net->neighbors().neighbors();
+  r.list = upperPairs(*net);
   return r;
 }
 
@@ -564,16 +576,28 @@ SplitRun runFire(int threads, bool split, Real dmax, Real tolerance, Index steps
 // forces of the shared arrays bitwise, thread by thread, also for two coincident nodes of
 // different threads (each a ghost of the other's thread): the Hertz pass pushes those apart
 // along x in the direction given by the order of the two nodes, which the places of the
-// ghosts must keep. After release() the list holds its node indices again.
+// ghosts must keep. After release() the list holds its node indices again. The shared
+// arrays' forces are those of one thread (through a half list, each pair's force given to
+// both nodes, those of later blocks owed) and of two threads (the full list, blocks in
+// parallel): the same bits.
 TEST(Relaxation, SplitDomainsGiveTheForcesOfTheSharedArraysBitwise) {
+  const int before = omp_get_max_threads();
   auto net = randomNetwork(160, 20, 0.3, 5, FiberParams());
   FireIntegrator().run(*net, 50);
   const Index n = net->numNodes(), a = 10, b = n - 10;  // fibers 0 and 159
   const Vec3 shift = net->pos[a] - net->pos[b];
   for (Index j = net->fiberOffsets()[159]; j < n; ++j) net->pos[j] += shift;
   net->pos[b] = net->pos[a];
+  omp_set_num_threads(1);
   net->computeForces();
+  ASSERT_TRUE(net->neighbors().half());
+  const std::vector<Vec3> one = net->force;
+  omp_set_num_threads(2);
+  net->computeForces();
+  omp_set_num_threads(before);
+  ASSERT_FALSE(net->neighbors().half());
   const std::vector<Vec3> shared = net->force;
+  for (Index i = 0; i < n; ++i) ASSERT_EQ(one[i], shared[i]) << "node " << i << ": the half list's forces differ";
   const std::vector<std::uint32_t> list = net->neighbors().neighbors();
   // the push of the coincident pair (1.25 K_I / D each, opposite) dominates their x forces
   const Real push = 1.25 * net->params().KI / net->params().D;

@@ -78,6 +78,8 @@ TEST(ScratchArena, LendsOneBlockInTurnAndKeepsItOnlyWhileHeld) {
 // values), and release() after that build leaves the new list alone. Held, the block survives
 // the release and the next build borrows it: its own scratch then holds no positions.
 TEST(ScratchArena, SplitPlansAndListBuildsBorrowTheNetworksBlockInTurn) {
+  const int before = omp_get_max_threads();
+  omp_set_num_threads(2);  // (a split plans on the full list of several threads)
   auto net = randomNetwork(160, 20, 0.3, 5, FiberParams());
   FireIntegrator().run(*net, 50);
   const Index n = net->numNodes();
@@ -108,6 +110,7 @@ TEST(ScratchArena, SplitPlansAndListBuildsBorrowTheNetworksBlockInTurn) {
       << "the binned positions of the build while the block was lent were not its own, or those of the next "
          "build were";
   EXPECT_EQ(arena.bytes(), block) << "the build took a new block";
+  omp_set_num_threads(before);
 }
 
 // The integrators hold the arena for their run only: during a run on two threads (split runs,

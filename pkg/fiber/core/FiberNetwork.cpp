@@ -116,13 +116,14 @@ Real FiberNetwork::kineticEnergy() const {
 
 void FiberNetwork::updateNeighbors(bool forceRebuild) {
   NeighborList::Staleness st = NeighborList::Staleness::Reset;
+  const bool half = halfListWanted();  // a list of the other kind is Reset
   if (!forceRebuild) {
     if (listFreshWithin(checkedTop2_, moved_)) {
       ++checksSinceBuild_;
       return;
     }
     Real top2 = 0;
-    st = nlist_.staleness(pos, cell_, &top2);
+    st = nlist_.half() == half ? nlist_.staleness(pos, cell_, &top2) : NeighborList::Staleness::Reset;
     if (st == NeighborList::Staleness::Fresh) {
       recordFreshCheck(top2);
       return;
@@ -141,7 +142,7 @@ void FiberNetwork::updateNeighbors(bool forceRebuild) {
     else if (checksSinceBuild_ > kSlowRebuild)
       listSkin_ = std::max(skin_, listSkin_ / kSkinGrowth);
   }
-  nlist_.build(pos, cell_, links_, params_.D, listSkin_, &arena_);
+  nlist_.build(pos, cell_, links_, params_.D, listSkin_, &arena_, half);
   checksSinceBuild_ = 0;
   checkedTop2_ = moved_ = 0;
   boundKnown_ = tracking_;

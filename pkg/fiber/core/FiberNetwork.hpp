@@ -24,6 +24,23 @@ struct Energies {
   Real total() const { return stretch + bend + contact; }
 };
 
+/// The forces a force pass over a half neighbour list (each pair listed once, at its lower
+/// node) owes the upper nodes of the pairs in blocks it has not computed yet: per target block
+/// of kForceBlock nodes, (node, force) in the order the pass found them, which is the
+/// ascending order of the lower nodes. Kept between passes so that no pass allocates.
+struct OwedForces {
+  struct Entry {
+    std::uint32_t node;
+    Real f[3];
+  };
+  std::vector<std::vector<Entry>> toBlock;
+  std::size_t bytes() const {
+    std::size_t b = toBlock.capacity() * sizeof(std::vector<Entry>);
+    for (const auto& v : toBlock) b += v.capacity() * sizeof(Entry);
+    return b;
+  }
+};
+
 /// How nodes follow a change of the cell matrix (see FiberNetwork::deformCell).
 enum class AffineMode {
   FiberCentres,  ///< each fiber translated rigidly; its centre of mass follows the affine map
@@ -90,7 +107,15 @@ class FiberNetwork {
   Real checkedTop2() const { return checkedTop2_; }
   /// Whether updateNeighbors would skip its pass over the nodes, were the last check's top-two
   /// sum `top2` and the reports since it to sum to `moved` (the bound alone: no node is read).
-  bool listFreshWithin(Real top2, Real moved) const { return boundKnown_ && top2 + 2 * moved <= freshLimit(); }
+  bool listFreshWithin(Real top2, Real moved) const {
+    return boundKnown_ && nlist_.half() == halfListWanted() && top2 + 2 * moved <= freshLimit();
+  }
+  /// The list kind a force pass started here takes: a half list (NeighborList::build's half)
+  /// when the pass runs on one thread (passOnOneThread) over fewer than kLargeNetworkNodes,
+  /// which then gives every pair's force to both nodes; else the full list, whose blocks
+  /// threads compute independently (and whose pass over a large network reads no forces owed
+  /// from far blocks). updateNeighbors rebuilds a list of the other kind.
+  bool halfListWanted() const { return numNodes() < kLargeNetworkNodes && passOnOneThread(numNodes()); }
   /// The largest top2 + 2 moved that listFreshWithin accepts (slack 1e-9: the bound is exact
   /// arithmetic, positions are rounded at every step).
   Real freshLimit() const { return (1 - 1e-9) * nlist_.skin(); }
@@ -151,6 +176,9 @@ class FiberNetwork {
 
   /// Scratch per fiber for deterministic reductions (sum in fiber order).
   std::vector<Real>& fiberScratch() { return scratch_; }
+  /// The forces a pass over a half list owes the nodes of blocks not yet computed (ForceField.cpp).
+  OwedForces& owedForces() { return owed_; }
+  std::size_t owedForcesBytes() const { return owed_.bytes(); }
   /// Scratch lent in turn to the list builds and the integrators' split runs (ScratchArena).
   ScratchArena& scratchArena() { return arena_; }
 
@@ -167,6 +195,7 @@ class FiberNetwork {
   Index numChecks_ = 0;
   Real checkedTop2_ = 0, moved_ = 0;  // top-two displacement sum at the last check; reports since
   std::vector<Real> scratch_;
+  OwedForces owed_;
   ScratchArena arena_;
   std::vector<Index> fixed_;
   std::vector<std::pair<Index, Vec3>> external_;

@@ -23,6 +23,7 @@
 #include "ForceLaws.hpp"
 
 #include <algorithm>
+#include <stdexcept>
 
 #if defined(__AVX512F__) && defined(__AVX512VL__)
 #include <immintrin.h>
@@ -200,12 +201,13 @@ constexpr Index kPairChunk = 256;
 
 /// Scratch of one chunk of consecutive list entries, structure of arrays: the pair vector
 /// d = minImage(x_j - x_i), r^2 and the owner i (its place in the block) of every entry; then
-/// the touching entries (r < D), packed: their owners, d (overwritten by the force on j), r^2
-/// and the direction (+1 or -1) in which a coincident pair pushes; sel: places, for packing
-/// without AVX-512.
+/// the touching entries (r < D), packed: their owners and partners' places, d (overwritten by
+/// the force on j), r^2 and the direction (+1 or -1) in which a coincident pair pushes; sel:
+/// places, for packing without AVX-512.
 struct PairScratch {
   alignas(64) Real dx[kPairChunk], dy[kPairChunk], dz[kPairChunk], r2[kPairChunk];
   alignas(64) std::int32_t owner[kPairChunk], tOwner[kPairChunk], sel[kPairChunk];
+  alignas(64) std::uint32_t tPartner[kPairChunk];
   alignas(64) Real fx[kPairChunk], fy[kPairChunk], fz[kPairChunk], tr2[kPairChunk], tSign[kPairChunk];
   alignas(64) Real ox[kPairChunk], oy[kPairChunk], oz[kPairChunk];  // the owner's position
 };
@@ -216,7 +218,7 @@ struct PairScratch {
 inline Real coincidentPush(std::uint32_t partner, std::uint32_t owner) { return partner < owner ? -1 : 1; }
 
 /// Pass (b) of the Hertz pass: the chunk's touching entries e < ne (r2 < D2), in list order,
-/// with AVX-512 packed into c.tOwner, c.fx, c.fy, c.fz (d), c.tr2 and c.tSign (-1 where the
+/// with AVX-512 packed into c.tOwner, c.tPartner, c.fx, c.fy, c.fz (d), c.tr2 and c.tSign (-1 where the
 /// partner's place cp[e] lies below the owner's, ownerBase + c.owner[e]; places are in node
 /// order; coincidentPush); returns their number. The law's pass then reads consecutive values:
 /// it had gathered six values per touching entry through its place (one thread, alpha = 20 at
@@ -227,6 +229,7 @@ inline Real coincidentPush(std::uint32_t partner, std::uint32_t owner) { return 
 /// without, only their places, in c.sel, through which the law's pass then reads (packing in
 /// the scalar loop made an AVX2 build about 15 % slower at alpha = 20, 2 rho_c). The same
 /// selection (a NaN r2 touches in neither).
+template <bool Partners>
 inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint32_t* cp, std::uint32_t ownerBase) {
   Index m = 0, e = 0;
 #if defined(YADEFIBER_FF_AVX512)
@@ -242,6 +245,8 @@ inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint3
     const __m256i place = _mm256_add_epi32(base, owner);
     const __m256i partner = _mm256_loadu_si256(reinterpret_cast<const __m256i*>(cp + e));
     _mm256_storeu_si256(reinterpret_cast<__m256i*>(c.tOwner + m), _mm256_maskz_compress_epi32(touch, owner));
+    if constexpr (Partners)
+      _mm256_storeu_si256(reinterpret_cast<__m256i*>(c.tPartner + m), _mm256_maskz_compress_epi32(touch, partner));
     pack(c.fx, touch, _mm512_load_pd(c.dx + e));
     pack(c.fy, touch, _mm512_load_pd(c.dy + e));
     pack(c.fz, touch, _mm512_load_pd(c.dz + e));
@@ -263,6 +268,7 @@ inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint3
   for (Index q = m0; q < m; ++q) {
     const Index k = c.sel[q];
     c.tOwner[q] = c.owner[k];
+    if constexpr (Partners) c.tPartner[q] = cp[k];
     c.fx[q] = c.dx[k];
     c.fy[q] = c.dy[k];
     c.fz[q] = c.dz[k];
@@ -350,6 +356,29 @@ inline void partnerPositions(const Real* X, const std::uint32_t* cp, PairScratch
   }
 }
 
+/// Owe node j (of a later block) the force f (OwedForces), after those found before.
+inline void owe(OwedForces& o, Index j, Real fx, Real fy, Real fz) {
+  std::vector<OwedForces::Entry>& v = o.toBlock[j / kBlock];
+  OwedForces::Entry& e = v.emplace_back();  // (fields stored one by one: an entry built aside
+  e.node = static_cast<std::uint32_t>(j);   //  and copied whole is read back as one wide load
+  e.f[0] = fx;                              //  that waits for its narrow stores)
+  e.f[1] = fy;
+  e.f[2] = fz;
+}
+
+/// The forces owed to the nodes of block b (lo ..) added to their bonded forces s.g, in the
+/// order they were found; the block's list emptied (its storage kept).
+inline void settleOwed(OwedForces& o, Index b, Index lo, BlockScratch& s) {
+  std::vector<OwedForces::Entry>& v = o.toBlock[b];
+  for (const OwedForces::Entry& x : v) {
+    const Index k = static_cast<Index>(x.node) - lo;
+    s.gx[k] += x.f[0];
+    s.gy[k] += x.f[1];
+    s.gz[k] += x.f[2];
+  }
+  v.clear();
+}
+
 /// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of every
 /// listed (non-consecutive) pair of the full list, in list order, into s.g. The full list
 /// lets each node write only its own force.
@@ -362,10 +391,12 @@ inline void partnerPositions(const Real* X, const std::uint32_t* cp, PairScratch
 /// branch (whether a listed pair touches is a coin toss near the transition: a branch on it
 /// would be mispredicted often), with AVX-512 packed; (c) the law for them, vectorized; (d) each
 /// node subtracts its pairs' forces, in list order (so the forces do not depend on the
-/// chunking; they agree with law::hertz to the last bits).
+/// chunking; they agree with law::hertz to the last bits). With a half list (owed not null:
+/// one thread, the blocks in order) each pair's force goes to both nodes, the partner's owed
+/// to its block when that comes later.
 template <bool Ortho>
 void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const PositionView& view, Index lo, Index hi,
-                 BlockScratch& s, PairScratch& c) {
+                 BlockScratch& s, PairScratch& c, OwedForces* owed) {
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
   const std::uint8_t* own = net.neighbors().owners().data();  // owner i = lo + (own - lo) mod 256
   const Real D = net.params().D, D2 = D * D, invD = 1 / D, coef = 1.25 * net.params().KI / D;
@@ -432,7 +463,8 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       }
     }
     // (b)
-    const Index m = compactTouching(c, ne, D2, cp, static_cast<std::uint32_t>(lo - base));
+    const Index m = owed ? compactTouching<true>(c, ne, D2, cp, static_cast<std::uint32_t>(lo - base))
+                         : compactTouching<false>(c, ne, D2, cp, static_cast<std::uint32_t>(lo - base));
     // (c) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
     //     pushed along +x or -x (coincidentPush)
     auto law = [&c, invD, coef](Index q, Real r2, Real dx, Real dy, Real dz, Real sign) {
@@ -448,6 +480,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
 #pragma omp simd
     for (Index q = 0; q < m; ++q) law(q, c.tr2[q], c.fx[q], c.fy[q], c.fz[q], c.tSign[q]);
     auto ownerOf = [&c](Index q) { return c.tOwner[q]; };  // of touching entry q
+    auto partnerOf = [&c](Index q) { return c.tPartner[q]; };
 #else
 #pragma omp simd
     for (Index q = 0; q < m; ++q) {
@@ -455,13 +488,35 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       law(q, c.r2[e], c.dx[e], c.dy[e], c.dz[e], coincidentPush(cp[e], static_cast<std::uint32_t>(lo - base + c.owner[e])));
     }
     auto ownerOf = [&c](Index q) { return c.owner[c.sel[q]]; };
+    auto partnerOf = [&c, cp](Index q) { return cp[c.sel[q]]; };
 #endif
     // (d) in list order
+    if (!owed) {
+      for (Index q = 0; q < m; ++q) {
+        const Index a = ownerOf(q);
+        s.gx[a] -= c.fx[q];
+        s.gy[a] -= c.fy[q];
+        s.gz[a] -= c.fz[q];
+      }
+      continue;
+    }
+    // a half list: the pair's force also to the partner j > i (g_j - (-f) = g_j + f exactly:
+    // the full list's entry of j gives -f bitwise, since d and the law are odd in d), at once
+    // when j is in the block, else owed to j's block. Every node thus gets its pairs in the
+    // full list's order: the lower partners ascending (owed ones from earlier blocks first),
+    // then its own entries.
     for (Index q = 0; q < m; ++q) {
-      const Index a = ownerOf(q);
+      const Index a = ownerOf(q), j = static_cast<Index>(partnerOf(q)) + base;
       s.gx[a] -= c.fx[q];
       s.gy[a] -= c.fy[q];
       s.gz[a] -= c.fz[q];
+      if (j < hi) {
+        s.gx[j - lo] += c.fx[q];
+        s.gy[j - lo] += c.fy[q];
+        s.gz[j - lo] += c.fz[q];
+      } else {
+        owe(*owed, j, c.fx[q], c.fy[q], c.fz[q]);
+      }
     }
   }
 }
@@ -483,6 +538,16 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
   const bool large = n >= kLargeNetworkNodes;
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
   const std::uint8_t* own = net.neighbors().owners().data();
+  // a half list: one pass over all blocks in order (a thread's share of a full list else)
+  OwedForces* owed = nullptr;
+  if (net.neighbors().half()) {
+    const Index nBlocks = (n + kBlock - 1) / kBlock;
+    if (b0 != 0 || b1 != nBlocks || view.base != 0)
+      throw std::logic_error("force pass over a half neighbour list: not one pass over all blocks");
+    owed = &net.owedForces();
+    owed->toBlock.resize(nBlocks);
+    for (auto& v : owed->toBlock) v.clear();  // (empty but after a pass that threw)
+  }
   for (Index b = b0; b < b1; ++b) {
     const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
     if (large && b + 1 < b1) {
@@ -494,7 +559,8 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
       for (std::uint64_t k = e0; k < e1; k += 64) __builtin_prefetch(own + k);
     }
     bondedForces(net, view, lo, hi, s);
-    hertzForces(net, minImage, view, lo, hi, s, c);
+    if (owed) settleOwed(*owed, b, lo, s);
+    hertzForces(net, minImage, view, lo, hi, s, c, owed);
     Real* F = sink.fn ? s.f : net.force.data()->data() + 3 * lo;
     for (Index k = 0; k < hi - lo; ++k) {
       F[3 * k] = s.gx[k];
@@ -516,7 +582,7 @@ void evaluateForces(FiberNetwork& net) {
   const Index n = net.numNodes(), nBlocks = (n + kBlock - 1) / kBlock;
   const PositionView view{net.pos.data()->data(), 0, net.neighbors().neighbors().data(), 0,
                           net.neighbors().neighbors().size()};
-#pragma omp parallel if (n >= kParallelMinNodes)
+#pragma omp parallel if (n >= kParallelMinNodes && !net.neighbors().half())
   {
     const auto [t, nt] = teamPlace();
     forcesOnBlocks<Ortho>(net, nBlocks * t / nt, nBlocks * (t + 1) / nt, view, BlockSink());

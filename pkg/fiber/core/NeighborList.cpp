@@ -95,7 +95,8 @@ NeighborList::Staleness NeighborList::judge(const Displacements& d, Real* top2) 
 }
 
 void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-                         const std::vector<std::uint8_t>& links, Real cutoff, Real skin, ScratchArena* arena) {
+                         const std::vector<std::uint8_t>& links, Real cutoff, Real skin, ScratchArena* arena,
+                         bool half) {
   cell.requireCutoff(cutoff, "interaction cutoff D");
   if (pos.size() >= std::numeric_limits<std::uint32_t>::max())
     throwBadParameter("number of nodes", std::to_string(pos.size()), "must be below 2^32 - 1");
@@ -112,9 +113,10 @@ void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
   }
   usedCells_ = nb.minCoeff() >= 3;
   if (usedCells_)
-    buildCells(pos, cell, links, rl, nb, arena);
+    buildCells(pos, cell, links, rl, nb, arena, half);
   else
-    buildBrute(pos, cell, links, rl * rl);
+    buildBrute(pos, cell, links, rl * rl, half);
+  half_ = half;
   // the owner of every entry, for loops over all entries of a node range (no inner loop per
   // node, whose few and varying trips would be mispredicted)
   const Index n = static_cast<Index>(pos.size());
@@ -129,14 +131,14 @@ void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
 }
 
 void NeighborList::buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-                              const std::vector<std::uint8_t>& links, Real rl2) {
+                              const std::vector<std::uint8_t>& links, Real rl2, bool half) {
   const Index n = static_cast<Index>(pos.size());
   offsets_.assign(n + 1, 0);
   std::vector<std::uint32_t> count(n, 0);
 #pragma omp parallel for schedule(dynamic, 64) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i) {
     std::uint32_t c = 0;
-    for (Index j = 0; j < n; ++j) {
+    for (Index j = half ? i + 1 : 0; j < n; ++j) {
       if (j == i || consecutive(i, j, links)) continue;
       if (cell.minImage(pos[j] - pos[i]).squaredNorm() < rl2) ++c;
     }
@@ -147,7 +149,7 @@ void NeighborList::buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& 
 #pragma omp parallel for schedule(dynamic, 64) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i) {
     std::uint64_t k = offsets_[i];
-    for (Index j = 0; j < n; ++j) {
+    for (Index j = half ? i + 1 : 0; j < n; ++j) {
       if (j == i || consecutive(i, j, links)) continue;
       if (cell.minImage(pos[j] - pos[i]).squaredNorm() < rl2) neighbors_[k++] = static_cast<std::uint32_t>(j);
     }
@@ -165,8 +167,8 @@ struct BinArrays {
 constexpr std::size_t kBinPad = 7;
 
 /// The nodes never listed as partners of node i: i itself and its neighbours on its fiber,
-/// the interval [lo, lo + span] (from i - 1 or i to i + 1 or i), tested as one unsigned
-/// comparison j - lo <= span.
+/// the interval [lo, lo + span] (from i - 1 or i to i + 1 or i; in a half list from 0),
+/// tested as one unsigned comparison j - lo <= span.
 struct Excluded {
   std::uint32_t lo, span;
 };
@@ -519,7 +521,7 @@ inline std::uint32_t* scanBins(BinArrays a, const std::uint32_t* start, std::siz
 
 void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& cell,
                               const std::vector<std::uint8_t>& links, Real rl,
-                              const Eigen::Vector3i& nb, ScratchArena* arena) {
+                              const Eigen::Vector3i& nb, ScratchArena* arena, bool half) {
   const Index n = static_cast<Index>(pos.size());
   const bool parallel = n >= kParallelMinNodes;
   const Mat3& h = cell.hSize();
@@ -678,7 +680,9 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
       if (fill + maxRoom > buf.size() && fill + room(i) > buf.size()) grow(fill + room(i));
       std::uint32_t* const first = buf.data() + fill;
       const std::uint8_t l = links[i];
-      const Excluded ex{static_cast<std::uint32_t>(i) - (l & 1), static_cast<std::uint32_t>((l & 1) + ((l >> 1) & 1))};
+      // (a half list excludes every j <= i as well: the interval [0, i or i + 1])
+      const std::uint32_t ui = static_cast<std::uint32_t>(i), next = (l >> 1) & 1;
+      const Excluded ex = half ? Excluded{0, ui + next} : Excluded{ui - (l & 1), (l & 1) + next};
       test.setShift(-pos0_[i]);
       std::uint32_t* const last = scanBins(bins, start, offsets_[i + 1], row, layer, test, first);
       const std::size_t k = finishPartners(first, static_cast<std::size_t>(last - first), ex);

@@ -22,9 +22,11 @@ namespace yadefiber {
 class NeighborList {
  public:
   /// links[i]: bit 0 set when node i has a predecessor on its fiber, bit 1 a successor. The
-  /// binned positions are borrowed from arena when one is given (ScratchArena).
-  void build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-             const std::vector<std::uint8_t>& links, Real cutoff, Real skin, ScratchArena* arena = nullptr);
+  /// binned positions are borrowed from arena when one is given (ScratchArena). half: list
+  /// only the partners j > i of every node i (each pair once), for a force pass that takes
+  /// the blocks in order on one thread and gives each pair's force to both of its nodes.
+  void build(const std::vector<Vec3>& pos, const PeriodicCell& cell, const std::vector<std::uint8_t>& links,
+             Real cutoff, Real skin, ScratchArena* arena = nullptr, bool half = false);
   /// Fresh: usable. Moved: nodes moved too far. Reset: never built, other nodes or a new cell.
   enum class Staleness { Fresh, Moved, Reset };
   /// top2, when given and the list is Fresh, receives the sum of the two largest
@@ -58,6 +60,8 @@ class NeighborList {
   Real listCutoff() const { return cutoff_ + skin_; }
   Real skin() const { return skin_; }
   Index numBuilds() const { return numBuilds_; }
+  /// Whether the list holds only the partners j > i of every node i (build's half).
+  bool half() const { return half_; }
   bool usedCellList() const { return usedCells_; }
   bool empty() const { return offsets_.empty(); }
   /// Bytes held by the list (for memory accounting).
@@ -73,9 +77,10 @@ class NeighborList {
 
  private:
   void buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-                  const std::vector<std::uint8_t>& links, Real rl2);
+                  const std::vector<std::uint8_t>& links, Real rl2, bool half);
   void buildCells(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-                  const std::vector<std::uint8_t>& links, Real rl, const Eigen::Vector3i& nb, ScratchArena* arena);
+                  const std::vector<std::uint8_t>& links, Real rl, const Eigen::Vector3i& nb, ScratchArena* arena,
+                  bool half);
 
   std::vector<std::uint64_t> offsets_;
   std::vector<std::uint32_t> neighbors_;
@@ -88,6 +93,7 @@ class NeighborList {
   Index numBuilds_ = 0;
   std::size_t scratchPeak_ = 0;
   bool usedCells_ = false;
+  bool half_ = false;
 };
 
 /// True when nodes i and j (i != j) are consecutive on one fiber, i.e. excluded from the

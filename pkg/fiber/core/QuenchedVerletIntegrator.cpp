@@ -389,7 +389,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       const auto& nb = net.neighbors().neighbors();
       const PositionView view{Xc, 0, nb.data(), 0, nb.size()};
       const Index nForceBlocks = (n + kForceBlock - 1) / kForceBlock;
-#pragma omp parallel if (n >= kParallelMinNodes)
+#pragma omp parallel if (n >= kParallelMinNodes && !net.neighbors().half())
       {
         const auto [t, nt] = teamPlace();
         UpdateStats mine;

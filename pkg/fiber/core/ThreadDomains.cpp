@@ -1,6 +1,7 @@
 #include "ThreadDomains.hpp"
 
 #include <algorithm>
+#include <stdexcept>
 
 #if defined(__SSE2__)
 #include <emmintrin.h>
@@ -10,6 +11,8 @@ namespace yadefiber {
 
 void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int buffers,
                          const std::vector<double>& shares) {
+  if (net.neighbors().half())
+    throw std::logic_error("ThreadDomains::plan: the network's neighbour list is a half list (one thread's)");
   restoreList();
   const Index n = net.numNodes(), T = numThreads, nBlocks = (n + kForceBlock - 1) / kForceBlock;
   const Index g = granule, nGroups = (nBlocks + g - 1) / g;

@@ -17,6 +17,15 @@ TeamPlace teamPlace() {
 #endif
 }
 
+bool passOnOneThread(Index n) {
+  if (n < kParallelMinNodes) return true;
+#ifdef _OPENMP
+  return !omp_in_parallel() && omp_get_max_threads() == 1;
+#else
+  return true;
+#endif
+}
+
 std::string formatReal(Real v) {
   // shortest of 15 or 17 significant digits that reads back as v (1.9, not 1.8999999999999999)
   for (int digits : {15, 17}) {

@@ -33,6 +33,10 @@ struct TeamPlace {
 };
 TeamPlace teamPlace();
 
+/// Whether a pass over n nodes started here runs on one thread: n below kParallelMinNodes,
+/// or outside a parallel region with one OpenMP thread (inside one, no).
+bool passOnOneThread(Index n);
+
 /// Thrown when a relaxation or dynamics run becomes numerically unstable
 /// (non-finite force or position, or a node jumping more than D/2 in one step).
 /// Translated to yadefiber.InstabilityError in Python.
