@@ -8,7 +8,9 @@
 // order, then the Hertz pairs of the full neighbour list (node i adds only to its own force).
 // A block writes only its own nodes and recomputes the few bonds and triples it shares with
 // its neighbours, and the block boundaries do not depend on the thread count: the forces are
-// bitwise identical for any thread count and schedule.
+// bitwise identical for any thread count and schedule. A pass on one thread may take a half
+// list instead (each pair once, its force given to both nodes in the full list's order; see
+// hertzForces): the same bits.
 //
 // Energies and the virial (asked for rarely: energy(), stress(), pressure()) are summed in a
 // separate pass per fiber with the scalar laws, then over fibers in fiber order: also
