@@ -492,26 +492,18 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
     auto ownerOf = [&c](Index q) { return c.owner[c.sel[q]]; };
     auto partnerOf = [&c, cp](Index q) { return cp[c.sel[q]]; };
 #endif
-    // (d) in list order
-    if (!owed) {
-      for (Index q = 0; q < m; ++q) {
-        const Index a = ownerOf(q);
-        s.gx[a] -= c.fx[q];
-        s.gy[a] -= c.fy[q];
-        s.gz[a] -= c.fz[q];
-      }
-      continue;
-    }
-    // a half list: the pair's force also to the partner j > i (g_j - (-f) = g_j + f exactly:
-    // the full list's entry of j gives -f bitwise, since d and the law are odd in d), at once
-    // when j is in the block, else owed to j's block. Every node thus gets its pairs in the
-    // full list's order: the lower partners ascending (owed ones from earlier blocks first),
-    // then its own entries.
+    // (d) in list order. With a half list the pair's force also goes to the partner j > i
+    // (g_j - (-f) = g_j + f exactly: the full list's entry of j gives -f bitwise, since d and
+    // the law are odd in d), at once when j is in the block, else owed to j's block. Every
+    // node thus gets its pairs in the full list's order: the lower partners ascending (owed
+    // ones from earlier blocks first), then its own entries.
     for (Index q = 0; q < m; ++q) {
-      const Index a = ownerOf(q), j = static_cast<Index>(partnerOf(q)) + base;
+      const Index a = ownerOf(q);
       s.gx[a] -= c.fx[q];
       s.gy[a] -= c.fy[q];
       s.gz[a] -= c.fz[q];
+      if (!owed) continue;
+      const Index j = static_cast<Index>(partnerOf(q)) + base;
       if (j < hi) {
         s.gx[j - lo] += c.fx[q];
         s.gy[j - lo] += c.fy[q];
