@@ -362,7 +362,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
                                blockLen(b), back);
                   restBlocks[b] = nodeSums(V, F, hL * invM, b * kBlock, std::min(n, (b + 1) * kBlock));
                 }
-#pragma omp barrier
+                domains.barrier();
                 NodeSums rest;
                 for (const NodeSums& u : restBlocks) rest += u;
                 sumsL.W2 = rest.W2;
@@ -383,7 +383,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
               if (mine.bad >= 0) mine.dBad = hx * net.vel[mine.bad];
               domains.publish(t, 0);
               seconds += std::chrono::duration<double>(Clock::now() - driftStart).count();
-#pragma omp barrier
+              domains.barrier();
               Index bad = -1;
               Vec3 dBad = Vec3::Zero();
               for (int u = 0; u < numThreads && bad < 0; ++u)
@@ -429,7 +429,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
             const Real cNext = downhillDt(hL, nPosL) * invM;
             for (Index b = b0; b < b1; ++b) blocks[b] = nodeSums(V, F, cNext, b * kBlock, std::min(n, (b + 1) * kBlock));
             seconds += std::chrono::duration<double>(Clock::now() - forceStart).count();
-#pragma omp barrier
+            domains.barrier();
             sumsL = NodeSums();
             for (const NodeSums& u : blocks) sumsL += u;
             const bool finite = sumsL.F2 <= std::numeric_limits<Real>::max();

@@ -337,7 +337,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
             }
             slots[parity * numThreads + t].s = mine;
             seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-#pragma omp barrier
+            domains.barrier();
             UpdateStats all;
             for (int u = 0; u < numThreads; ++u) all.add(slots[parity * numThreads + u].s);
             ++steps;

@@ -3,6 +3,10 @@
 #include <algorithm>
 #include <stdexcept>
 
+#ifdef _OPENMP
+#include <omp.h>
+#endif
+
 #if defined(__SSE2__)
 #include <emmintrin.h>
 #endif
@@ -149,6 +153,11 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
   renumbered_ = &net;
   renumberedBuild_ = net.neighbors().numBuilds();
   numThreads_ = numThreads;
+  int cores = 1;
+#ifdef _OPENMP
+  cores = omp_get_num_procs();
+#endif
+  barrier_.reset(numThreads, cores);
   buffers_ = buffers;
   granule_ = granule;
   build_ = net.neighbors().numBuilds();
@@ -239,7 +248,7 @@ bool ThreadDomains::updateNeighbors(int t, FiberNetwork& net, Bound& b) {
   NeighborList::Displacements mine;
   list.displacements(d.copy(d.cur), d.base, d.lo, d.hi, mine);
   checks_[t].d = mine;
-#pragma omp barrier
+  barrier();
   NeighborList::Displacements all;
   for (const CheckSlot& c : checks_) all.add(c.d);
   Real top2 = 0;

@@ -5,6 +5,7 @@
 #include <algorithm>
 
 #include "FiberNetwork.hpp"
+#include "TeamBarrier.hpp"
 
 namespace yadefiber {
 
@@ -98,6 +99,8 @@ class ThreadDomains {
   void publish(int t, int parity);
   /// Thread t, after a barrier that follows every thread's publish(parity): refresh its ghosts.
   void refresh(int t, int parity);
+  /// Every thread of the split run's team: the barrier of its steps (TeamBarrier).
+  void barrier() { barrier_.arriveAndWait(); }
 
   /// The network's drift bound (FiberNetwork::listFreshWithin) during a split run: every
   /// thread keeps a copy, the same bits as the network's, which thread 0 keeps up to date.
@@ -166,6 +169,7 @@ class ThreadDomains {
   // (the list builds borrow it in between: ScratchArena)
   ScratchArena::Lease copies_;
   std::vector<CheckSlot> checks_;
+  TeamBarrier barrier_;
   std::vector<double> busy_, work_;       // per thread: seconds and cost timed since the last rebalance
   /// A set of nodes lo .. lo + size - 1 as a bitmap, with the number of members before every
   /// word: members are marked without a branch, listed in ascending order by a scan of the
