@@ -212,6 +212,7 @@ struct PairScratch {
   alignas(64) std::uint32_t tPartner[kPairChunk];
   alignas(64) Real fx[kPairChunk], fy[kPairChunk], fz[kPairChunk], tr2[kPairChunk], tSign[kPairChunk];
   alignas(64) Real ox[kPairChunk], oy[kPairChunk], oz[kPairChunk];  // the owner's position
+  std::uint64_t prefetchedTo = 0;  // large networks: the entries whose partners were prefetched end here
 };
 
 /// The direction (+1 or -1) in which the law pushes the partner of a coincident pair (r = 0),
@@ -419,11 +420,17 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
     const std::uint32_t* const cp = view.partners + (k0 - view.firstEntry);  // partner's place in X
     const Index ne = static_cast<Index>(std::min<std::uint64_t>(kPairChunk, kEnd - k0));
     // partners are scattered over the node array (in large networks their loads set the
-    // cost): the next chunk's (maybe the next block's) are prefetched while this one is computed
+    // cost): those of the next chunk's entries (maybe the next blocks') are prefetched while
+    // this one is computed, each entry's once (a block has fewer entries than a chunk: the
+    // windows of consecutive blocks overlapped, and the partners of a block's entries were
+    // prefetched about twice; 1e6 nodes in an increment, alternated, ns per node-step, one
+    // thread 13.23 / 12.15, 13.14 / 11.40, 12.56 / 12.45, 13.31 / 11.99; two threads
+    // 9.05 / 8.38, 8.97 / 7.95, 8.60 / 7.66, 8.15 / 7.11; 3e5 nodes 16.15 / 14.91, 16.63 / 15.78)
     if (prefetch) {
       const std::uint64_t n1 = std::min<std::uint64_t>(view.endEntry, k0 + 2 * kPairChunk);
-      for (std::uint64_t k = k0 + kPairChunk; k < n1; ++k)
+      for (std::uint64_t k = std::max(c.prefetchedTo, k0 + kPairChunk); k < n1; ++k)
         __builtin_prefetch(X + 3 * static_cast<std::int64_t>(view.partners[k - view.firstEntry]));
+      c.prefetchedTo = std::max(c.prefetchedTo, n1);
     }
     // (a)
 #pragma omp simd
