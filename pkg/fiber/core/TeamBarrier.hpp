@@ -39,7 +39,8 @@ class TeamBarrier {
  public:
   using Clock = std::chrono::steady_clock;
   /// How long a waiting thread spins before it sleeps by default (in time, not in turns: a
-  /// pause takes 20 ns on this machine's cores, a few on others).
+  /// pause takes 20 ns on this machine's cores, and its length differs several-fold between
+  /// processor models).
   static constexpr std::chrono::microseconds kSpinTime{5000};
 
   /// For a team of `threads` threads on a machine with `cores` hardware threads (and the
