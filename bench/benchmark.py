@@ -61,6 +61,28 @@ SOURCE = os.path.dirname(HERE)
 YADE_NATIVE = os.path.join(SOURCE, "validation", "yade_native.py")
 
 
+def machine():
+    """The CPU this run is on, from /proc/cpuinfo: model name, family and model (AMD family 25
+    is Zen 3/4, 26 Zen 5), the number of logical CPUs and the vector extensions the kernels
+    can use (figures from different CPUs do not compare)."""
+    info, count = {}, 0
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                key, _, value = line.partition(":")
+                key = key.strip()
+                if key == "processor":
+                    count += 1
+                elif count == 1 and key in ("model name", "cpu family", "model", "flags"):
+                    info[key] = value.strip()
+    except OSError:
+        return {"cpu": "unknown"}
+    flags = info.get("flags", "").split()
+    return {"cpu": info.get("model name", "unknown"), "family": info.get("cpu family", "?"),
+            "model": info.get("model", "?"), "cpus": count,
+            "vector": " ".join(x for x in ("avx512f", "avx2") if x in flags) or "none"}
+
+
 def rssBytes():
     """Current resident set size of this process (bytes), from /proc/self/status."""
     with open("/proc/self/status") as f:
@@ -241,12 +263,15 @@ def main(argv=None):
         return ", ".join(str(serialCpu(r)) for r in range(count))
     tmp = tempfile.mkdtemp(prefix="fiberbench")
     out = {"quick": args.quick, "steps": steps, "nFibers": nFibers, "repeats": args.repeats, "loadavg_start": os.getloadavg(),
-           "version": yadefiber.__version__, "rows": [], "scaling": []}
+           "version": yadefiber.__version__, "machine": machine(), "rows": [], "scaling": []}
     print("yade-fiber %s benchmark: N_F=%d, %d timed steps, FIRE %d steps first, medians of %d interleaved timings "
           "of ours and LAMMPS (serial runs of a repeat both pinned to cpu %s); load average %.2f %.2f %.2f"
           % ((yadefiber.__version__, nFibers, steps, fireSteps, args.repeats,
               serialCpuNames(args.repeats))
              + os.getloadavg()))
+    m = out["machine"]
+    print("machine: %s, family %s model %s, %s logical CPUs, %s" % (
+        m["cpu"], m.get("family", "?"), m.get("model", "?"), m.get("cpus", "?"), m.get("vector", "?")))
     if not haveYade:
         print("YADE: not available (%s)" % ("--no-yade" if args.no_yade else "no " + YADE_NATIVE))
     head = ("alpha rho/rc     N | ours ns/node-step 1t   2t | 2t/1t ceil | B/node net peak 1t 2t  RSS "
