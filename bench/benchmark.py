@@ -65,7 +65,7 @@ def machine():
     """The CPU this run is on, from /proc/cpuinfo: model name, family and model (AMD family 25
     is Zen 3/4, 26 Zen 5), the number of logical CPUs and the vector extensions the kernels
     can use (figures from different CPUs do not compare)."""
-    info, count = {}, 0
+    info, count = {}, 0  # (left empty where /proc/cpuinfo cannot be read)
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
@@ -76,7 +76,7 @@ def machine():
                 elif count == 1 and key in ("model name", "cpu family", "model", "flags"):
                     info[key] = value.strip()
     except OSError:
-        return {"cpu": "unknown"}
+        pass
     flags = info.get("flags", "").split()
     return {"cpu": info.get("model name", "unknown"), "family": info.get("cpu family", "?"),
             "model": info.get("model", "?"), "cpus": count,
@@ -270,8 +270,7 @@ def main(argv=None):
               serialCpuNames(args.repeats))
              + os.getloadavg()))
     m = out["machine"]
-    print("machine: %s, family %s model %s, %s logical CPUs, %s" % (
-        m["cpu"], m.get("family", "?"), m.get("model", "?"), m.get("cpus", "?"), m.get("vector", "?")))
+    print("machine: %s, family %s model %s, %d logical CPUs, %s" % (m["cpu"], m["family"], m["model"], m["cpus"], m["vector"]))
     if not haveYade:
         print("YADE: not available (%s)" % ("--no-yade" if args.no_yade else "no " + YADE_NATIVE))
     head = ("alpha rho/rc     N | ours ns/node-step 1t   2t | 2t/1t ceil | B/node net peak 1t 2t  RSS "
