@@ -257,16 +257,19 @@ TEST(Relaxation, FusedStepsOfALargeNetworkEqualSeparatePasses) {
   omp_set_num_threads(before);
 }
 
+// (alpha = 21: 3150 nodes, a last block of 78, whose last six nodes the one-pass update of
+// eight nodes at a time leaves to the two passes)
 TEST(Relaxation, FusedFixedBudgetQuenchedVerletEqualsSeparatePasses) {
   const int before = omp_get_max_threads();
   for (int threads : {1, 2}) {
+    for (Index alpha : {20, 21})
     for (bool quench : {true, false})
       for (Index steps : {400, 401}) {
         omp_set_num_threads(threads);
-        SCOPED_TRACE(std::to_string(threads) + " threads, " + (quench ? "quenched, " : "plain Verlet, ") +
-                     std::to_string(steps) + " steps");
-        auto a = randomNetwork(150, 20, 0.3, 12, FiberParams());
-        auto b = randomNetwork(150, 20, 0.3, 12, FiberParams());
+        SCOPED_TRACE(std::to_string(threads) + " threads, alpha " + std::to_string(alpha) + ", " +
+                     (quench ? "quenched, " : "plain Verlet, ") + std::to_string(steps) + " steps");
+        auto a = randomNetwork(150, alpha, 0.3, 12, FiberParams());
+        auto b = randomNetwork(150, alpha, 0.3, 12, FiberParams());
         ASSERT_GE(a->numNodes(), kParallelMinNodes);
         const Vec3* own = a->pos.data();
         QuenchedVerletIntegrator fused, separate;
@@ -700,6 +703,47 @@ TEST(Relaxation, InPlaceStepsKeepTheLastGoodPositionsAtAnInstability) {
     ASSERT_EQ(net->pos[i], replay->pos[i]) << "node " << i;
     ASSERT_LT((net->vel[i] - replay->vel[i]).norm(), 1e-12 * (1 + replay->vel[i].norm())) << "node " << i;
   }
+}
+
+// The direct steps (forces handed to the update block by block, both halves of the update in
+// one pass: kickQuenchDrift with AVX-512) and the in-place steps (one zero external force: the
+// two passes, kickQuench then driftBlock) meet the same instability: the same step, node and
+// message, the same positions bit for bit (those of the last good step) and the same
+// velocities (the kicks of the failing step undone alike). One thread and two; alpha = 21
+// leaves the last nodes of the last block to the two passes in the direct steps too.
+TEST(Relaxation, DirectAndInPlaceStepsMeetTheSameInstability) {
+  const int before = omp_get_max_threads();
+  for (int threads : {1, 2})
+    for (Index alpha : {20, 21}) {
+      omp_set_num_threads(threads);
+      SCOPED_TRACE(std::to_string(threads) + " threads, alpha " + std::to_string(alpha));
+      auto runTo = [alpha](bool inPlace, std::string& error) {
+        auto net = randomNetwork(160, alpha, 0.3, 5, FiberParams());
+        FireIntegrator().run(*net, 300);
+        if (inPlace) net->setExternalForces({{7, Vec3::Zero()}});
+        QuenchedVerletIntegrator q;
+        q.dtFactor = 0.25;
+        q.quench = false;
+        q.splitSteps = false;  // (the split runs are compared with these steps elsewhere)
+        try {
+          q.run(*net, 3000);
+        } catch (const InstabilityError& e) {
+          error = e.what();
+        }
+        return net;
+      };
+      std::string direct, inPlace;
+      const auto a = runTo(false, direct);
+      const auto b = runTo(true, inPlace);
+      ASSERT_NE(direct.find("instability at step"), std::string::npos) << "the run was stable: nothing tested";
+      ASSERT_EQ(direct.find("at step 0:"), std::string::npos) << "unstable at once: the steps are not tested";
+      EXPECT_EQ(direct, inPlace);
+      for (Index i = 0; i < a->numNodes(); ++i) {
+        ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
+        ASSERT_EQ(a->vel[i], b->vel[i]) << "node " << i;
+      }
+    }
+  omp_set_num_threads(before);
 }
 
 TEST(Relaxation, SplitThreadFireGivesTheMinimisationOfTheSharedArraysBitwise) {

@@ -6,11 +6,14 @@
 #include <chrono>
 #include <cmath>
 #include <limits>
+#include <type_traits>
 
 #ifdef _OPENMP
 #include <omp.h>
 #endif
-#if defined(__SSE2__)
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#elif defined(__SSE2__)
 #include <emmintrin.h>
 #endif
 
@@ -35,12 +38,14 @@ constexpr Index kUpdateBlock = 256;
 /// Half kick and drift of the doubles [b, e) of the flat arrays (3 per node): v += half F,
 /// x' = x + h v, from the positions Xc into Xn (the same array, or the other buffer of a
 /// double-buffered run). Written once, for the fused and the separate passes alike, so that
-/// both give the same bits.
+/// both give the same bits. The update passes write every rounding as std::fma: the compiler
+/// had fused a + b c where the product had one use and not where it had two (the scalar ends
+/// of its vector loops), so the same node could take other bits in another pass.
 inline void kickDrift(Real* Xn, const Real* Xc, Real* V, const Real* F, Index b, Index e, Real half, Real h) {
 #pragma omp simd
   for (Index k = b; k < e; ++k) {
-    V[k] += half * F[k];
-    Xn[k] = Xc[k] + h * V[k];
+    V[k] = std::fma(half, F[k], V[k]);
+    Xn[k] = std::fma(h, V[k], Xc[k]);
   }
 }
 
@@ -66,9 +71,9 @@ inline void kickDriftStreamed(Real* Xn, const Real* Xc, Real* V, const Real* F, 
 #endif
 }
 
-/// What the update pass of a block found: nodes whose coming drift is not ok, max |F|^2, the
-/// max squared drift of the coming step. Combined by max and integer sums: in any order, the
-/// same result.
+/// What the update pass of a block found: nodes whose coming drift is not ok, max |F|^2, and a
+/// bound on the squared drifts of the coming step, driftBound2 of the largest component of any
+/// drift (below). Combined by max and integer sums: in any order, the same result.
 struct UpdateStats {
   Index bad = 0;
   Real maxF2 = 0, maxD2 = 0;
@@ -79,12 +84,33 @@ struct UpdateStats {
   }
 };
 
-/// |h (v + half F)|^2, the squared drift a node with velocity v (after its second half kick)
-/// and force F takes in the coming step (half = h/(2 mass)). One expression for the update
-/// pass and the search of the offending node, so that both decide alike.
+/// The bound on |d|^2 of the drifts d whose largest component |d_c| is c: 3 c^2, with room for
+/// the rounding of |d|^2 and of the bound. It takes one max per component where the exact
+/// largest |d|^2 took the three terms of every node brought into one lane (kickQuenchDrift),
+/// and it is at most 3x that: it only bounds the drifts for the neighbour list, whose staleness
+/// passes decide the rebuilds (the bound only lets passes be skipped), so it moves no rebuild.
+/// Every update pass reports this bound, so that every path makes the same passes.
+constexpr Real kDriftBoundSlack = 1 + 1e-14;
+inline Real driftBound2(Real c) { return 3 * kDriftBoundSlack * c * c; }
+
+/// a_x b_x + a_y b_y + a_z b_z as the update passes round it: (a_y b_y) first, then the x and z
+/// terms fused (what GCC had made of the plain sum in the vector loops)
+inline Real sum3(Real ax, Real bx, Real ay, Real by, Real az, Real bz) { return std::fma(az, bz, std::fma(ax, bx, ay * by)); }
+
+/// |d|^2 of d = h (v + half F), the drift a node with velocity v (after its second half kick)
+/// and force F takes in the coming step (half = h/(2 mass)), d itself into dx, dy, dz. One
+/// expression for the update passes and the search of the offending node, so that all decide
+/// alike (kickQuenchDrift computes the same in its lanes).
+inline Real comingDrift2(Real vx, Real vy, Real vz, Real fx, Real fy, Real fz, Real half, Real h, Real& dx, Real& dy,
+                         Real& dz) {
+  dx = h * std::fma(half, fx, vx);
+  dy = h * std::fma(half, fy, vy);
+  dz = h * std::fma(half, fz, vz);
+  return sum3(dx, dx, dy, dy, dz, dz);
+}
 inline Real comingDrift2(Real vx, Real vy, Real vz, Real fx, Real fy, Real fz, Real half, Real h) {
-  const Real dx = h * (vx + half * fx), dy = h * (vy + half * fy), dz = h * (vz + half * fz);
-  return dx * dx + dy * dy + dz * dz;
+  Real dx, dy, dz;
+  return comingDrift2(vx, vy, vz, fx, fy, fz, half, h, dx, dy, dz);
 }
 
 /// Second half kick + quench of the m nodes of a block (V, F at its first node's), with its
@@ -93,27 +119,158 @@ inline Real comingDrift2(Real vx, Real vy, Real vz, Real fx, Real fy, Real fz, R
 UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Real half, Real h, Real jump2,
                        bool quench) {
   Index bad = 0;
-  Real m2 = 0, d2max = 0;
-#pragma omp simd reduction(+ : bad) reduction(max : m2, d2max)
+  Real m2 = 0, cmax = 0;
+#pragma omp simd reduction(+ : bad) reduction(max : m2, cmax)
   for (Index i = 0; i < m; ++i) {
     const Real fx = F[3 * i], fy = F[3 * i + 1], fz = F[3 * i + 2];
-    const Real vx = V[3 * i] + half * fx, vy = V[3 * i + 1] + half * fy, vz = V[3 * i + 2] + half * fz;
-    const bool stop = quench & (fx * vx + fy * vy + fz * vz < 0);
+    const Real vx = std::fma(half, fx, V[3 * i]), vy = std::fma(half, fy, V[3 * i + 1]), vz = std::fma(half, fz, V[3 * i + 2]);
+    const bool stop = quench & (sum3(fx, vx, fy, vy, fz, vz) < 0);
     const Real qx = stop ? 0 : vx, qy = stop ? 0 : vy, qz = stop ? 0 : vz;
     V[3 * i] = qx;
     V[3 * i + 1] = qy;
     V[3 * i + 2] = qz;
-    const Real d2 = comingDrift2(qx, qy, qz, fx, fy, fz, half, h);
-    bad += d2 <= jump2 ? 0 : 1;
-    d2max = std::max(d2max, d2);
-    m2 = std::max(m2, fx * fx + fy * fy + fz * fz);
+    Real dx, dy, dz;
+    bad += comingDrift2(qx, qy, qz, fx, fy, fz, half, h, dx, dy, dz) <= jump2 ? 0 : 1;
+    cmax = std::max(cmax, std::max(std::abs(dx), std::max(std::abs(dy), std::abs(dz))));
+    m2 = std::max(m2, sum3(fx, fx, fy, fy, fz, fz));
   }
   UpdateStats st;
   st.bad = bad;
   st.maxF2 = m2;
-  st.maxD2 = d2max;
+  st.maxD2 = driftBound2(cmax);
   return st;
 }
+
+#if defined(__AVX512F__)
+/// kickQuench and then, for the nodes that may drift, kickDrift from Xc into Xn (another
+/// array), in one pass over a block of m nodes, eight nodes (three vectors of the flat arrays)
+/// at a time: the same bits as the two passes (the unit test compares them), where those made
+/// twice the loads and stores and regrouped every node's x, y, z into lanes and back (18
+/// permutes per eight nodes), about a third of a step at low density. Here the three terms
+/// of a node's sums are brought to its x lane by shifts across the vectors (valignq), and the
+/// quench mask of its x lane is spread to its y and z lanes as bits.
+///
+/// Differences from the two passes, neither of which changes a trajectory:
+/// - maxF2 is not computed (0): only the last step of a run, which takes kickQuench, needs it;
+/// - maxD2 is a bound, 3 (1 + 1e-14) max_c d_c^2 over the components d_c of every drift, up to
+///   3x the largest squared drift: it only bounds the drift for the neighbour list, whose
+///   rebuilds stay where they were (a staleness pass decides them, the bound only lets passes
+///   be skipped).
+/// The exact squared drifts are computed only for eight nodes one of whose components comes
+/// within a factor 3 of the limit jump2; a node beyond it keeps its position (Xn = Xc) and its
+/// quenched velocity and is handed to stuck(k) (k within the block), as driftBlock does.
+/// Stream: the drifts go out with streaming stores (Xn 16-byte aligned), as kickDriftStreamed.
+template <bool Stream, class Stuck>
+UpdateStats kickQuenchDrift(Real* __restrict V, const Real* __restrict F, const Real* __restrict Xc, Real* __restrict Xn,
+                            Index m, Real half, Real h, Real jump2, bool quench, Stuck&& stuck) {
+  const __m512d vhalf = _mm512_set1_pd(half), vh = _mm512_set1_pd(h), zero = _mm512_setzero_pd();
+  const __m512d absMask = _mm512_castsi512_pd(_mm512_set1_epi64(0x7FFFFFFFFFFFFFFFLL));
+  // no component beyond sqrt(jump2 / (3 slack)): no drift beyond sqrt(jump2)
+  const __m512d componentLimit = _mm512_set1_pd(jump2 / (3 * kDriftBoundSlack));
+  // lanes k and k + s of a flat vector and the one after it, at lane k (s = 1, 2)
+  auto shifted = [](__m512d next, __m512d a, auto s) {
+    // (the masked forms of valignq and vmaxpd: GCC 12 warns of the others' undefined sources)
+    return _mm512_castsi512_pd(_mm512_maskz_alignr_epi64(0xFF, _mm512_castpd_si512(next), _mm512_castpd_si512(a), decltype(s)::value));
+  };
+  using One = std::integral_constant<int, 1>;
+  using Two = std::integral_constant<int, 2>;
+  // sum3 of every node of the eight, at its x lane (3i of the 24)
+  auto sums = [&](const __m512d* a, const __m512d* b, __m512d* out) {
+    for (int j = 0; j < 3; ++j) {
+      const __m512d an = j < 2 ? a[j + 1] : zero, bn = j < 2 ? b[j + 1] : zero;
+      out[j] = _mm512_fmadd_pd(shifted(an, a[j], Two()), shifted(bn, b[j], Two()),
+                               _mm512_fmadd_pd(a[j], b[j], _mm512_mul_pd(shifted(an, a[j], One()), shifted(bn, b[j], One()))));
+    }
+  };
+  constexpr __mmask8 xLanes[3] = {0x49, 0x92, 0x24};  // lanes 0, 3, .., 21 of the 24
+  const std::uint32_t quenchBits = quench ? 0xFFFFFFu : 0u;
+  auto storeDrift = [](Real* x, __m512d d) {
+    if constexpr (Stream) {
+      _mm_stream_pd(x, _mm512_maskz_extractf64x2_pd(0x3, d, 0));
+      _mm_stream_pd(x + 2, _mm512_maskz_extractf64x2_pd(0x3, d, 1));
+      _mm_stream_pd(x + 4, _mm512_maskz_extractf64x2_pd(0x3, d, 2));
+      _mm_stream_pd(x + 6, _mm512_maskz_extractf64x2_pd(0x3, d, 3));
+    } else {
+      _mm512_storeu_pd(x, d);
+    }
+  };
+  Index bad = 0, i = 0;
+  __m512d largest = zero;  // of the components' |drift|
+  for (; i + 8 <= m; i += 8) {
+    Real* v = V + 3 * i;
+    const Real* f = F + 3 * i;
+    __m512d fv[3], w[3], dot[3];
+    for (int j = 0; j < 3; ++j) {
+      fv[j] = _mm512_loadu_pd(f + 8 * j);
+      w[j] = _mm512_fmadd_pd(vhalf, fv[j], _mm512_loadu_pd(v + 8 * j));  // the second half kick
+    }
+    sums(fv, w, dot);
+    std::uint32_t stop = 0;  // F.v < 0, at x lanes, as 24 bits
+    for (int j = 0; j < 3; ++j)
+      stop |= static_cast<std::uint32_t>(_mm512_mask_cmp_pd_mask(xLanes[j], dot[j], zero, _CMP_LT_OQ)) << (8 * j);
+    stop &= quenchBits;
+    const std::uint32_t keep = ~(stop | stop << 1 | stop << 2);
+    __m512d u[3], d[3], big = zero;
+    for (int j = 0; j < 3; ++j) {
+      w[j] = _mm512_maskz_mov_pd(static_cast<__mmask8>(keep >> (8 * j)), w[j]);  // quenched
+      u[j] = _mm512_fmadd_pd(vhalf, fv[j], w[j]);                                // the next first half kick
+      d[j] = _mm512_mul_pd(vh, u[j]);                                             // the coming drift
+      big = _mm512_maskz_max_pd(0xFF, big, _mm512_and_pd(d[j], absMask));
+    }
+    largest = _mm512_maskz_max_pd(0xFF, largest, big);
+    // (a NaN fails the comparison: the exact test decides)
+    if (__builtin_expect(_mm512_cmp_pd_mask(_mm512_mul_pd(big, big), componentLimit, _CMP_LE_OQ) != 0xFF, 0)) {
+      __m512d d2[3];
+      sums(d, d, d2);
+      __mmask8 beyond[3];
+      Index nBeyond = 0;
+      for (int j = 0; j < 3; ++j) {
+        beyond[j] = _mm512_mask_cmp_pd_mask(xLanes[j], d2[j], _mm512_set1_pd(jump2), _CMP_NLE_UQ);
+        nBeyond += __builtin_popcount(beyond[j]);
+      }
+      if (nBeyond > 0) {  // node by node, as driftBlock
+        bad += nBeyond;
+        for (int j = 0; j < 3; ++j) _mm512_storeu_pd(v + 8 * j, w[j]);
+        for (Index k = 0; k < 8; ++k) {
+          const Index c = 3 * (i + k);
+          if ((beyond[(3 * k) / 8] >> ((3 * k) % 8)) & 1) {
+            std::copy(Xc + c, Xc + c + 3, Xn + c);
+            stuck(i + k);
+          } else {
+            kickDrift(Xn, Xc, V, F, c, c + 3, half, h);
+          }
+        }
+        continue;
+      }
+    }
+    for (int j = 0; j < 3; ++j) {
+      _mm512_storeu_pd(v + 8 * j, u[j]);
+      storeDrift(Xn + 3 * i + 8 * j, _mm512_fmadd_pd(vh, u[j], _mm512_loadu_pd(Xc + 3 * i + 8 * j)));
+    }
+  }
+  alignas(64) Real lanes[8];
+  _mm512_store_pd(lanes, largest);
+  const Real c = *std::max_element(lanes, lanes + 8);
+  UpdateStats st;
+  st.maxD2 = driftBound2(c);
+  st.bad = bad;
+  if (i < m) {  // the last nodes (fewer than eight): the two passes
+    const UpdateStats rest = kickQuench(V + 3 * i, F + 3 * i, m - i, half, h, jump2, quench);
+    st.bad += rest.bad;
+    st.maxD2 = std::max(st.maxD2, rest.maxD2);
+    for (Index k = i; k < m; ++k) {
+      const Index c3 = 3 * k;
+      if (comingDrift2(V[c3], V[c3 + 1], V[c3 + 2], F[c3], F[c3 + 1], F[c3 + 2], half, h) <= jump2) {
+        kickDrift(Xn, Xc, V, F, c3, c3 + 3, half, h);
+      } else {
+        std::copy(Xc + c3, Xc + c3 + 3, Xn + c3);
+        stuck(k);
+      }
+    }
+  }
+  return st;
+}
+#endif
 
 /// Per thread of a split run, the stats of its nodes, on a cache line of its own.
 struct alignas(64) StatsSlot {
@@ -255,6 +412,18 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       const Index pe = 3 * std::min(n, hi + (hi - lo));
       for (Index k = 3 * hi; k < pe; k += 8) __builtin_prefetch(V + k, 1);
     }
+#if defined(__AVX512F__)
+    // both halves in one pass, into the other buffer
+    if (next && Xn != Xc) {
+      auto stuckNode = [&](Index k) {
+#pragma omp critical(qvStuck)
+        stuck.push_back(lo + k);
+      };
+      if (!streamDrifts) return kickQuenchDrift<false>(V + 3 * lo, Fb, Xc, Xn, hi - lo, half, h, jump2, quenchOn, stuckNode);
+      if (reinterpret_cast<std::uintptr_t>(Xn) % 16 == 0)
+        return kickQuenchDrift<true>(V + 3 * lo, Fb, Xc, Xn, hi - lo, half, h, jump2, quenchOn, stuckNode);
+    }
+#endif
     const UpdateStats st = kickQuench(V + 3 * lo, Fb, hi - lo, half, h, jump2, quenchOn);
     if (next) driftBlock(lo, hi, Fb, Xc, Xn, st.bad);
     return st;
