@@ -97,30 +97,24 @@ inline Real driftBound2(Real c) { return 3 * kDriftBoundSlack * c * c; }
 /// terms fused (what GCC had made of the plain sum in the vector loops)
 inline Real sum3(Real ax, Real bx, Real ay, Real by, Real az, Real bz) { return std::fma(az, bz, std::fma(ax, bx, ay * by)); }
 
-/// |d|^2 of d = h (v + half F), the drift a node with velocity v (after its second half kick)
-/// and force F takes in the coming step (half = h/(2 mass)), d itself into dx, dy, dz. One
-/// expression for the update passes and the search of the offending node, so that all decide
-/// alike (kickQuenchDrift computes the same in its lanes).
-inline Real comingDrift2(Real vx, Real vy, Real vz, Real fx, Real fy, Real fz, Real half, Real h, Real& dx, Real& dy,
-                         Real& dz) {
-  dx = h * std::fma(half, fx, vx);
-  dy = h * std::fma(half, fy, vy);
-  dz = h * std::fma(half, fz, vz);
-  return sum3(dx, dx, dy, dy, dz, dz);
-}
+/// |h (v + half F)|^2, the squared drift a node with velocity v (after its second half kick)
+/// and force F takes in the coming step (half = h/(2 mass)). One expression for the update
+/// passes and the search of the offending node, so that all decide alike (kickQuenchDrift
+/// computes the same in its lanes).
 inline Real comingDrift2(Real vx, Real vy, Real vz, Real fx, Real fy, Real fz, Real half, Real h) {
-  Real dx, dy, dz;
-  return comingDrift2(vx, vy, vz, fx, fy, fz, half, h, dx, dy, dz);
+  const Real dx = h * std::fma(half, fx, vx), dy = h * std::fma(half, fy, vy), dz = h * std::fma(half, fz, vz);
+  return sum3(dx, dx, dy, dy, dz, dz);
 }
 
 /// Second half kick + quench of the m nodes of a block (V, F at its first node's), with its
-/// stats; h the time step, half = h/(2 mass), jump2 the largest squared drift allowed.
+/// stats; h the time step, half = h/(2 mass), jump2 the largest squared drift allowed; the
+/// drift bound (maxD2) only when `next` (a drift of the coming step follows), else 0.
 /// Branch-free, so that it vectorizes and no unpredictable quench branch stalls it.
 UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Real half, Real h, Real jump2,
-                       bool quench) {
+                       bool quench, bool next) {
   Index bad = 0;
-  Real m2 = 0, cmax = 0;
-#pragma omp simd reduction(+ : bad) reduction(max : m2, cmax)
+  Real m2 = 0;
+#pragma omp simd reduction(+ : bad) reduction(max : m2)
   for (Index i = 0; i < m; ++i) {
     const Real fx = F[3 * i], fy = F[3 * i + 1], fz = F[3 * i + 2];
     const Real vx = std::fma(half, fx, V[3 * i]), vy = std::fma(half, fy, V[3 * i + 1]), vz = std::fma(half, fz, V[3 * i + 2]);
@@ -129,10 +123,15 @@ UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Re
     V[3 * i] = qx;
     V[3 * i + 1] = qy;
     V[3 * i + 2] = qz;
-    Real dx, dy, dz;
-    bad += comingDrift2(qx, qy, qz, fx, fy, fz, half, h, dx, dy, dz) <= jump2 ? 0 : 1;
-    cmax = std::max(cmax, std::max(std::abs(dx), std::max(std::abs(dy), std::abs(dz))));
+    bad += comingDrift2(qx, qy, qz, fx, fy, fz, half, h) <= jump2 ? 0 : 1;
     m2 = std::max(m2, sum3(fx, fx, fy, fy, fz, fz));
+  }
+  // the largest component of the drifts, over the flat arrays (in the loop above, GCC made
+  // hardware gathers of the node's components for it: 2.8x the time of the pass)
+  Real cmax = 0;
+  if (next) {
+#pragma omp simd reduction(max : cmax)
+    for (Index k = 0; k < 3 * m; ++k) cmax = std::max(cmax, std::abs(h * std::fma(half, F[k], V[k])));
   }
   UpdateStats st;
   st.bad = bad;
@@ -255,7 +254,7 @@ UpdateStats kickQuenchDrift(Real* __restrict V, const Real* __restrict F, const 
   st.maxD2 = driftBound2(c);
   st.bad = bad;
   if (i < m) {  // the last nodes (fewer than eight): the two passes
-    const UpdateStats rest = kickQuench(V + 3 * i, F + 3 * i, m - i, half, h, jump2, quench);
+    const UpdateStats rest = kickQuench(V + 3 * i, F + 3 * i, m - i, half, h, jump2, quench, true);
     st.bad += rest.bad;
     st.maxD2 = std::max(st.maxD2, rest.maxD2);
     for (Index k = i; k < m; ++k) {
@@ -424,7 +423,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         return kickQuenchDrift<true>(V + 3 * lo, Fb, Xc, Xn, hi - lo, half, h, jump2, quenchOn, stuckNode);
     }
 #endif
-    const UpdateStats st = kickQuench(V + 3 * lo, Fb, hi - lo, half, h, jump2, quenchOn);
+    const UpdateStats st = kickQuench(V + 3 * lo, Fb, hi - lo, half, h, jump2, quenchOn, next);
     if (next) driftBlock(lo, hi, Fb, Xc, Xn, st.bad);
     return st;
   };
@@ -580,13 +579,13 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       // leaves the positions of the step exactly, as the direct steps do (same kicks)
       net.computeForces();
       Index nBad = 0;
-      Real maxF2 = 0, maxD2 = 0;  // max |F|^2; max squared drift of the coming step
+      Real maxF2 = 0, maxD2 = 0;  // max |F|^2; the bound on the squared drifts of the coming step
       Real* Xa = X();
       if (blockBad.empty() && next) blockBad.resize(nBlocks);
 #pragma omp parallel for schedule(static) reduction(+ : nBad) reduction(max : maxF2, maxD2) if (n >= kParallelMinNodes)
       for (Index b = 0; b < nBlocks; ++b) {
         const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
-        const UpdateStats st = kickQuench(V + 3 * lo, F + 3 * lo, hi - lo, half, h, jump2, quenchOn);
+        const UpdateStats st = kickQuench(V + 3 * lo, F + 3 * lo, hi - lo, half, h, jump2, quenchOn, next);
         if (next) blockBad[b] = st.bad;
         nBad += st.bad;
         maxF2 = std::max(maxF2, st.maxF2);
