@@ -9,6 +9,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <random>
 
 using namespace yadefiber;
@@ -372,4 +373,62 @@ TEST(HardCases, SingleNodeFiberAlone) {
   const Energies e = energyOf(net);
   EXPECT_EQ(e.total(), 0.0);
   EXPECT_EQ(net.force[0].norm(), 0.0);
+}
+
+// With AVX-512 the bonded forces of a block are computed in one pass (fusedBondedPass): the
+// same bits as the loops of the build without it, on every kind of slot: fibers of 1 to 12
+// nodes and long ones (fiber ends anywhere in the eight lanes and at block boundaries), nearly
+// straight triples (the series), bent ones beyond the series (atan2), folded ones (p.q < 0),
+// exactly straight ones, coincident consecutive nodes, and a last block that is not a
+// multiple of eight nodes. The geometry is counted, so that no kind goes untested.
+TEST(HardCases, FusedBondedPassGivesTheLoopsBits) {
+#if !(defined(__AVX512F__) && defined(__AVX512VL__))
+  GTEST_SKIP() << "built without AVX-512: the loops only";
+#else
+  std::mt19937_64 rng(7);
+  std::uniform_real_distribution<Real> u(-1, 1);
+  std::vector<Vec3> pos;
+  std::vector<Index> off{0};
+  int straight = 0, series = 0, beyond = 0, folded = 0, coincident = 0;
+  for (int f = 0; pos.size() < 1400; ++f) {
+    const Index len = f % 13 == 12 ? 60 : 1 + f % 12;
+    Vec3 x(20 * u(rng) + 20, 20 * u(rng) + 20, 20 * u(rng) + 20), dir = Vec3(u(rng), u(rng), u(rng)).normalized();
+    for (Index k = 0; k < len; ++k) {
+      pos.push_back(x);
+      const int kind = (f + static_cast<int>(k)) % 9;
+      Vec3 next = dir;
+      if (kind == 1) next = (dir + 1e-3 * Vec3(u(rng), u(rng), u(rng))).normalized();  // series
+      if (kind == 2) next = (dir + 0.5 * Vec3(u(rng), u(rng), u(rng))).normalized();   // beyond
+      if (kind == 3) next = (-dir + 0.3 * Vec3(u(rng), u(rng), u(rng))).normalized();  // folded
+      const Real length = kind == 4 ? 0.0 : 1 + 0.1 * u(rng);                           // coincident
+      const Real c = next.dot(dir);
+      if (k + 1 < len && k > 0) {
+        if (kind == 4) ++coincident;
+        else if (kind == 0) ++straight;
+        else if (c < 0) ++folded;
+        else if (c > std::cos(0.12)) ++series;
+        else ++beyond;
+      }
+      x += length * next;
+      if (length > 0) dir = next;
+    }
+    off.push_back(static_cast<Index>(pos.size()));
+  }
+  ASSERT_NE(pos.size() % 8, 0u);
+  EXPECT_GT(straight, 10);
+  EXPECT_GT(series, 10);
+  EXPECT_GT(beyond, 10);
+  EXPECT_GT(folded, 10);
+  EXPECT_GT(coincident, 10);
+  FiberNetwork net(PeriodicCell(40 * Mat3::Identity()), pos, off, params(1.7, 0.6, 1.3));
+  net.computeForces();
+  const std::vector<Vec3> fused = net.force;
+  net.setFusedBondedPass(false);
+  net.computeForces();
+  Index differ = 0;
+  for (Index i = 0; i < net.numNodes(); ++i)
+    if (std::memcmp(fused[i].data(), net.force[i].data(), sizeof(Vec3)) != 0 && ++differ <= 5)
+      ADD_FAILURE() << "node " << i << ": fused " << fused[i].transpose() << ", loops " << net.force[i].transpose();
+  EXPECT_EQ(differ, 0);
+#endif
 }

@@ -89,6 +89,11 @@ class FiberNetwork {
   /// nodes after it 2 % longer.)
   bool adaptiveSkin() const { return adaptiveSkin_; }
   void setAdaptiveSkin(bool on);
+  /// With AVX-512: the bonded forces of a force block in one pass (on, the default) or in the
+  /// portable loops (the build without AVX-512). Both give the same bits; the choice is there
+  /// for the tests that compare them and for timing.
+  bool fusedBondedPass() const { return fusedBondedPass_; }
+  void setFusedBondedPass(bool on) { fusedBondedPass_ = on; }
   static constexpr Index kFastRebuild = 10, kSlowRebuild = 25;
   static constexpr Real kSkinGrowth = 1.25, kMaxAdaptiveSkin = 0.6;
   /// Rebuild the neighbour list if it is stale (or always when force is true).
@@ -190,6 +195,7 @@ class FiberNetwork {
   NeighborList nlist_;
   Real skin_, listSkin_;
   bool adaptiveSkin_ = true;
+  bool fusedBondedPass_ = true;
   Index checksSinceBuild_ = 0;
   bool tracking_ = false, boundKnown_ = false;
   Index numChecks_ = 0;

@@ -86,6 +86,131 @@ struct BlockScratch {
   alignas(64) Real f[3 * kBlock];
 };
 
+#if defined(YADEFIBER_FF_AVX512)
+/// The bond pass, the triple pass and the gather of bondedForces in one pass over the block,
+/// eight slots at a time, from the positions s.xs, s.ys, s.zs and the flags s.bonded of the
+/// slots (m nodes; bond slots [kb, ke) and triple slots [tb, te) exist): the same
+/// operations and roundings, the same bits (the unit test compares the two with every kind of
+/// slot: fiber ends, coincident nodes, triples beyond the series). The loops stored seven
+/// arrays per bond and six per triple and read them back shifted by one and two slots (the
+/// gather alone took about a tenth of a force evaluation at alpha = 20, rho_c/2); here a slot's
+/// neighbours come from the next vector of bonds or triples by shifts across two registers
+/// (valignq), bonds two vectors ahead of the gather, triples one.
+/// The roundings are written out as the compiler had contracted the loops' expressions:
+/// a b + c d as fma(a, b, c d) (the first product fused), a b - c d as fma(a, b, -(c d)),
+/// x y + y y + z z as fma(z, z, fma(x, x, y y)); the loops are the build without AVX-512.
+void fusedBondedPass(BlockScratch& s, Index m, Index kb, Index ke, Index tb, Index te, Real D, Real kS, Real kS2,
+                     Real KB) {
+  using V8 = __m512d;
+  const V8 zero = _mm512_setzero_pd(), one = _mm512_set1_pd(1);
+  // (masked forms of valignq: GCC 12 warns of the plain one's undefined source)
+  auto shift1 = [](V8 a, V8 next) {
+    return _mm512_castsi512_pd(_mm512_maskz_alignr_epi64(0xFF, _mm512_castpd_si512(next), _mm512_castpd_si512(a), 1));
+  };
+  auto shift2 = [](V8 a, V8 next) {
+    return _mm512_castsi512_pd(_mm512_maskz_alignr_epi64(0xFF, _mm512_castpd_si512(next), _mm512_castpd_si512(a), 2));
+  };
+  auto sum3 = [](V8 ax, V8 bx, V8 ay, V8 by, V8 az, V8 bz) {
+    return _mm512_fmadd_pd(az, bz, _mm512_fmadd_pd(ax, bx, _mm512_mul_pd(ay, by)));
+  };
+  auto cross = [](V8 a, V8 b, V8 c, V8 d) { return _mm512_fmsub_pd(a, b, _mm512_mul_pd(c, d)); };  // a b - c d
+  // the slots k0 .. k0+7 of [b, e), as a lane mask
+  auto within = [](Index k0, Index b, Index e) -> __mmask8 {
+    const Index lo8 = std::clamp<Index>(b - k0, 0, 8), hi8 = std::clamp<Index>(e - k0, 0, 8);
+    return static_cast<__mmask8>(((1u << hi8) - 1) & ~((1u << lo8) - 1));
+  };
+  struct Bonds {
+    V8 px, py, pz, ir2, sx, sy, sz;
+    __mmask8 bonded;
+  };
+  const V8 vD = _mm512_set1_pd(D), vkS = _mm512_set1_pd(kS), vkS2 = _mm512_set1_pd(kS2);
+  auto bonds = [&](Index k0) {  // bond slots k0 .. k0+7 (law::stretch, as the bond loop)
+    Bonds b;
+    const __mmask8 in = within(k0, kb, ke);
+    const V8 px = _mm512_maskz_sub_pd(in, _mm512_maskz_loadu_pd(in, s.xs + k0 + 1), _mm512_maskz_loadu_pd(in, s.xs + k0));
+    const V8 py = _mm512_maskz_sub_pd(in, _mm512_maskz_loadu_pd(in, s.ys + k0 + 1), _mm512_maskz_loadu_pd(in, s.ys + k0));
+    const V8 pz = _mm512_maskz_sub_pd(in, _mm512_maskz_loadu_pd(in, s.zs + k0 + 1), _mm512_maskz_loadu_pd(in, s.zs + k0));
+    const V8 r2 = sum3(px, px, py, py, pz, pz);
+    const V8 r = _mm512_maskz_sqrt_pd(0xFF, r2), ir2 = _mm512_div_pd(one, r2);
+    const V8 g = _mm512_mul_pd(_mm512_mul_pd(vkS2, _mm512_sub_pd(vD, r)), _mm512_mul_pd(r, ir2));
+    const __m512i flags = _mm512_maskz_loadu_epi64(in, s.bonded + k0);
+    b.bonded = _mm512_mask_test_epi64_mask(in, flags, flags);
+    const __mmask8 along = _mm512_mask_cmp_pd_mask(b.bonded, r, zero, _CMP_GT_OQ);
+    b.px = px;
+    b.py = py;
+    b.pz = pz;
+    b.ir2 = _mm512_maskz_mov_pd(in, ir2);
+    b.sx = _mm512_mask_mul_pd(_mm512_maskz_mov_pd(b.bonded, vkS), along, g, px);
+    b.sy = _mm512_maskz_mul_pd(along, g, py);
+    b.sz = _mm512_maskz_mul_pd(along, g, pz);
+    return b;
+  };
+  struct Triples {
+    V8 fax, fay, faz, fbx, fby, fbz;
+  };
+  const V8 vKB = _mm512_set1_pd(KB), limit = _mm512_set1_pd(1.0 / 64);
+  // triple slots k0 .. k0+7 from the bonds of the slots k0 .. k0+7 (a) and those after (next)
+  auto triples = [&](Index k0, const Bonds& a, const Bonds& next) {
+    const V8 ax = a.px, ay = a.py, az = a.pz;
+    const V8 bx = shift1(a.px, next.px), by = shift1(a.py, next.py), bz = shift1(a.pz, next.pz);
+    const V8 ir2b = shift1(a.ir2, next.ir2);
+    const __mmask8 bondedB = static_cast<__mmask8>((a.bonded >> 1) | (next.bonded << 7));
+    const V8 mx = cross(ay, bz, az, by), my = cross(az, bx, ax, bz), mz = cross(ax, by, ay, bx);
+    const V8 y2 = sum3(mx, mx, my, my, mz, mz);
+    const V8 xd = sum3(ax, bx, ay, by, az, bz);
+    const V8 ix = _mm512_div_pd(one, xd), t2 = _mm512_mul_pd(y2, _mm512_mul_pd(ix, ix));
+    const __mmask8 in = within(k0, tb, te);
+    const __mmask8 bent = in & a.bonded & bondedB;
+    const __mmask8 straight = _mm512_cmp_pd_mask(xd, zero, _CMP_GT_OQ) & _mm512_cmp_pd_mask(t2, limit, _CMP_LE_OQ);
+    // law::atanSeriesTail by Horner's rule, each step fused
+    V8 tail = _mm512_set1_pd(-1.0 / 19);
+    for (const Real coef : {1.0 / 17, -1.0 / 15, 1.0 / 13, -1.0 / 11, 1.0 / 9, -1.0 / 7, 1.0 / 5, -1.0 / 3})
+      tail = _mm512_fmadd_pd(tail, t2, _mm512_set1_pd(coef));
+    V8 c = _mm512_mul_pd(_mm512_mul_pd(vKB, _mm512_fmadd_pd(t2, tail, one)), ix);
+    const __mmask8 slow = bent & ~straight;
+    if (__builtin_expect(slow != 0, 0)) {  // beyond the series: atan2, lane by lane
+      alignas(64) Real cl[8], yl[8], xl[8];
+      _mm512_store_pd(cl, c);
+      _mm512_store_pd(yl, y2);
+      _mm512_store_pd(xl, xd);
+      for (int l = 0; l < 8; ++l)
+        if ((slow >> l) & 1) cl[l] = KB * std::atan2(std::sqrt(yl[l]), xl[l]) / std::sqrt(yl[l]);
+      c = _mm512_load_pd(cl);
+    }
+    const __mmask8 use = _mm512_mask_cmp_pd_mask(bent, y2, zero, _CMP_GT_OQ);
+    const V8 ga = _mm512_maskz_mul_pd(use, c, a.ir2), gb = _mm512_maskz_mul_pd(use, c, ir2b);
+    Triples t;
+    t.fax = _mm512_maskz_mul_pd(in, ga, cross(ay, mz, az, my));
+    t.fay = _mm512_maskz_mul_pd(in, ga, cross(az, mx, ax, mz));
+    t.faz = _mm512_maskz_mul_pd(in, ga, cross(ax, my, ay, mx));
+    t.fbx = _mm512_maskz_mul_pd(in, gb, cross(by, mz, bz, my));
+    t.fby = _mm512_maskz_mul_pd(in, gb, cross(bz, mx, bx, mz));
+    t.fbz = _mm512_maskz_mul_pd(in, gb, cross(bx, my, by, mx));
+    return t;
+  };
+  // node slot k + 2 (node lo + k) gets +s of bond k+1, -s of bond k+2, fb of triple k,
+  // -(fa + fb) of triple k+1 and fa of triple k+2, in this order (the gather loop's)
+  auto gather = [&](V8 s0, V8 s1, V8 fa0, V8 fa1, V8 fb0, V8 fb1) {
+    const V8 fa1s = shift1(fa0, fa1);
+    return _mm512_add_pd(
+        _mm512_sub_pd(_mm512_add_pd(_mm512_sub_pd(shift1(s0, s1), shift2(s0, s1)), fb0), _mm512_add_pd(fa1s, shift1(fb0, fb1))),
+        shift2(fa0, fa1));
+  };
+  Bonds b0 = bonds(0), b1 = bonds(8);
+  Triples t0 = triples(0, b0, b1);
+  for (Index k0 = 0; k0 < m; k0 += 8) {
+    const Bonds b2 = bonds(k0 + 16);
+    const Triples t1 = triples(k0 + 8, b1, b2);
+    _mm512_store_pd(s.gx + k0, gather(b0.sx, b1.sx, t0.fax, t1.fax, t0.fbx, t1.fbx));
+    _mm512_store_pd(s.gy + k0, gather(b0.sy, b1.sy, t0.fay, t1.fay, t0.fby, t1.fby));
+    _mm512_store_pd(s.gz + k0, gather(b0.sz, b1.sz, t0.faz, t1.faz, t0.fbz, t1.fbz));
+    b0 = b1;
+    b1 = b2;
+    t0 = t1;
+  }
+}
+#endif
+
 /// Bonded (stretch and bending) forces on the nodes lo .. hi-1 into s.gx, s.gy, s.gz.
 void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, Index hi, BlockScratch& s) {
   const FiberParams& p = net.params();
@@ -120,6 +245,14 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
     s.ys[k] = X[3 * j + 1];
     s.zs[k] = X[3 * j + 2];
   }
+#if defined(YADEFIBER_FF_AVX512)
+  if (net.fusedBondedPass()) {
+    const Index tb = std::max<Index>(lo - 1, 0) - (lo - 1);
+    const Index te = std::min<Index>(hi, n - 1) + 1 - (lo - 1);
+    fusedBondedPass(s, hi - lo, kb, ke, tb, te, D, kS, kS2, KB);
+    return;
+  }
+#endif
 #pragma omp simd
   for (Index k = kb; k < ke; ++k) {
     const Real px = s.xs[k + 1] - s.xs[k], py = s.ys[k + 1] - s.ys[k], pz = s.zs[k + 1] - s.zs[k];
