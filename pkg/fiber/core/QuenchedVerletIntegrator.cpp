@@ -11,7 +11,9 @@
 #ifdef _OPENMP
 #include <omp.h>
 #endif
-#if defined(__AVX512F__)
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+// the one-pass update (kickQuenchDrift); without: the two passes, the same bits
+#define YADEFIBER_QV_AVX512 1
 #include <immintrin.h>
 #elif defined(__SSE2__)
 #include <emmintrin.h>
@@ -140,10 +142,10 @@ UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Re
   return st;
 }
 
-#if defined(__AVX512F__)
+#if defined(YADEFIBER_QV_AVX512)
 /// kickQuench and then, for the nodes that may drift, kickDrift from Xc into Xn (another
 /// array), in one pass over a block of m nodes, eight nodes (three vectors of the flat arrays)
-/// at a time: the same bits as the two passes (the unit test compares them), where those made
+/// at a time: the same bits as the two passes (the tests compare them), where those made
 /// twice the loads and stores and regrouped every node's x, y, z into lanes and back (18
 /// permutes per eight nodes), about a third of a step at low density. Here the three terms
 /// of a node's sums are brought to its x lane by shifts across the vectors (valignq), and the
@@ -411,7 +413,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
       const Index pe = 3 * std::min(n, hi + (hi - lo));
       for (Index k = 3 * hi; k < pe; k += 8) __builtin_prefetch(V + k, 1);
     }
-#if defined(__AVX512F__)
+#if defined(YADEFIBER_QV_AVX512)
     // both halves in one pass, into the other buffer
     if (next && Xn != Xc) {
       auto stuckNode = [&](Index k) {
