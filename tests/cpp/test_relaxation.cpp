@@ -709,7 +709,8 @@ TEST(Relaxation, InPlaceStepsKeepTheLastGoodPositionsAtAnInstability) {
 // one pass: kickQuenchDrift with AVX-512) and the in-place steps (one zero external force: the
 // two passes, kickQuench then driftBlock) meet the same instability: the same step, node and
 // message, the same positions bit for bit (those of the last good step) and the same
-// velocities (the kicks of the failing step undone alike). One thread and two; alpha = 21
+// velocities (the kicks of the failing step undone alike), and where runs of one step each
+// meet it. One thread and two; alpha = 21
 // leaves the last nodes of the last block to the two passes in the direct steps too.
 TEST(Relaxation, DirectAndInPlaceStepsMeetTheSameInstability) {
   const int before = omp_get_max_threads();
@@ -717,27 +718,40 @@ TEST(Relaxation, DirectAndInPlaceStepsMeetTheSameInstability) {
     for (Index alpha : {20, 21}) {
       omp_set_num_threads(threads);
       SCOPED_TRACE(std::to_string(threads) + " threads, alpha " + std::to_string(alpha));
-      auto runTo = [alpha](bool inPlace, std::string& error) {
+      QuenchedVerletIntegrator q;
+      q.dtFactor = 0.25;
+      q.quench = false;
+      q.splitSteps = false;  // (the split runs are compared with these steps elsewhere)
+      auto runOn = [&q](FiberNetwork& net, Index steps) {
+        try {
+          q.run(net, steps);
+        } catch (const InstabilityError& e) {
+          return std::string(e.what());
+        }
+        return std::string();
+      };
+      auto start = [alpha](bool inPlace) {
         auto net = randomNetwork(160, alpha, 0.3, 5, FiberParams());
         FireIntegrator().run(*net, 300);
         if (inPlace) net->setExternalForces({{7, Vec3::Zero()}});
-        QuenchedVerletIntegrator q;
-        q.dtFactor = 0.25;
-        q.quench = false;
-        q.splitSteps = false;  // (the split runs are compared with these steps elsewhere)
-        try {
-          q.run(*net, 3000);
-        } catch (const InstabilityError& e) {
-          error = e.what();
-        }
         return net;
       };
-      std::string direct, inPlace;
-      const auto a = runTo(false, direct);
-      const auto b = runTo(true, inPlace);
+      const auto a = start(false), b = start(true);
+      const std::string direct = runOn(*a, 3000), inPlace = runOn(*b, 3000);
       ASSERT_NE(direct.find("instability at step"), std::string::npos) << "the run was stable: nothing tested";
       ASSERT_EQ(direct.find("at step 0:"), std::string::npos) << "unstable at once: the steps are not tested";
       EXPECT_EQ(direct, inPlace);
+      // An account of the instability that takes neither pass's node-by-node drift: runs of
+      // one step each (a run's last step only kicks and checks the coming drift) meet it after
+      // the same number of steps, at the same node, with the same drift.
+      const auto c = start(false);
+      Index steps = 0;
+      std::string single;
+      while (steps < 3000 && (single = runOn(*c, 1)).empty()) ++steps;
+      ASSERT_NE(single.find("instability at step 1:"), std::string::npos) << single;
+      const std::size_t at = direct.find("instability at step ") + 20;
+      EXPECT_EQ(std::to_string(steps + 1), direct.substr(at, direct.find(':', at) - at));
+      EXPECT_EQ(single.substr(single.find(": node ")), direct.substr(direct.find(": node ")));
       for (Index i = 0; i < a->numNodes(); ++i) {
         ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
         ASSERT_EQ(a->vel[i], b->vel[i]) << "node " << i;
