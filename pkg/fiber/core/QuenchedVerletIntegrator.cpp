@@ -101,8 +101,7 @@ inline Real sum3(Real ax, Real bx, Real ay, Real by, Real az, Real bz) { return 
 
 /// |h (v + half F)|^2, the squared drift a node with velocity v (after its second half kick)
 /// and force F takes in the coming step (half = h/(2 mass)). One expression for the update
-/// passes and the search of the offending node, so that all decide alike (kickQuenchDrift
-/// computes the same in its lanes).
+/// passes and the search of the offending node, so that all decide alike.
 inline Real comingDrift2(Real vx, Real vy, Real vz, Real fx, Real fy, Real fz, Real half, Real h) {
   const Real dx = h * std::fma(half, fx, vx), dy = h * std::fma(half, fy, vy), dz = h * std::fma(half, fz, vz);
   return sum3(dx, dx, dy, dy, dz, dz);
@@ -142,6 +141,28 @@ UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Re
   return st;
 }
 
+/// The next half kick and drift of the nodes [b, e) of a block (V, F, Xc, Xn at its first
+/// node), node by node, after kickQuench found some of them bad: a node whose coming drift is
+/// allowed takes kickDrift from Xc into Xn; the others keep their quenched velocities and are
+/// handed to stuck(k), k within the block (their Xn is not written: a step with a stuck node
+/// keeps the positions it started from, and every caller then discards Xn). Returns their
+/// number.
+template <class Stuck>
+Index driftNodes(Real* Xn, const Real* Xc, Real* V, const Real* F, Index b, Index e, Real half, Real h, Real jump2,
+                 Stuck&& stuck) {
+  Index bad = 0;
+  for (Index k = b; k < e; ++k) {
+    const Index c = 3 * k;
+    if (comingDrift2(V[c], V[c + 1], V[c + 2], F[c], F[c + 1], F[c + 2], half, h) <= jump2) {
+      kickDrift(Xn, Xc, V, F, c, c + 3, half, h);
+    } else {
+      stuck(k);
+      ++bad;
+    }
+  }
+  return bad;
+}
+
 #if defined(YADEFIBER_QV_AVX512)
 /// kickQuench and then, for the nodes that may drift, kickDrift from Xc into Xn (another
 /// array), in one pass over a block of m nodes, eight nodes (three vectors of the flat arrays)
@@ -157,9 +178,9 @@ UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Re
 ///   3x the largest squared drift: it only bounds the drift for the neighbour list, whose
 ///   rebuilds stay where they were (a staleness pass decides them, the bound only lets passes
 ///   be skipped).
-/// The exact squared drifts are computed only for eight nodes one of whose components comes
-/// within a factor 3 of the limit jump2; a node beyond it keeps its position (Xn = Xc) and its
-/// quenched velocity and is handed to stuck(k) (k within the block), as driftBlock does.
+/// Eight nodes one of whose drift components comes within sqrt(3) of the limit sqrt(jump2)
+/// (a component^2 beyond jump2 / 3) take driftNodes, as a block with bad nodes does after
+/// kickQuench: the nodes beyond the limit are handed to stuck(k).
 /// Stream: the drifts go out with streaming stores (Xn 16-byte aligned), as kickDriftStreamed.
 template <bool Stream, class Stuck>
 UpdateStats kickQuenchDrift(Real* __restrict V, const Real* __restrict F, const Real* __restrict Xc, Real* __restrict Xn,
@@ -219,30 +240,12 @@ UpdateStats kickQuenchDrift(Real* __restrict V, const Real* __restrict F, const 
       big = _mm512_maskz_max_pd(0xFF, big, _mm512_and_pd(d[j], absMask));
     }
     largest = _mm512_maskz_max_pd(0xFF, largest, big);
-    // (a NaN fails the comparison: the exact test decides)
+    // a component that may come within sqrt(3) of the limit (or NaN, which fails the
+    // comparison): these eight node by node, with their quenched velocities
     if (__builtin_expect(_mm512_cmp_pd_mask(_mm512_mul_pd(big, big), componentLimit, _CMP_LE_OQ) != 0xFF, 0)) {
-      __m512d d2[3];
-      sums(d, d, d2);
-      __mmask8 beyond[3];
-      Index nBeyond = 0;
-      for (int j = 0; j < 3; ++j) {
-        beyond[j] = _mm512_mask_cmp_pd_mask(xLanes[j], d2[j], _mm512_set1_pd(jump2), _CMP_NLE_UQ);
-        nBeyond += __builtin_popcount(beyond[j]);
-      }
-      if (nBeyond > 0) {  // node by node, as driftBlock
-        bad += nBeyond;
-        for (int j = 0; j < 3; ++j) _mm512_storeu_pd(v + 8 * j, w[j]);
-        for (Index k = 0; k < 8; ++k) {
-          const Index c = 3 * (i + k);
-          if ((beyond[(3 * k) / 8] >> ((3 * k) % 8)) & 1) {
-            std::copy(Xc + c, Xc + c + 3, Xn + c);
-            stuck(i + k);
-          } else {
-            kickDrift(Xn, Xc, V, F, c, c + 3, half, h);
-          }
-        }
-        continue;
-      }
+      for (int j = 0; j < 3; ++j) _mm512_storeu_pd(v + 8 * j, w[j]);
+      bad += driftNodes(Xn, Xc, V, F, i, i + 8, half, h, jump2, stuck);
+      continue;
     }
     for (int j = 0; j < 3; ++j) {
       _mm512_storeu_pd(v + 8 * j, u[j]);
@@ -257,17 +260,8 @@ UpdateStats kickQuenchDrift(Real* __restrict V, const Real* __restrict F, const 
   st.bad = bad;
   if (i < m) {  // the last nodes (fewer than eight): the two passes
     const UpdateStats rest = kickQuench(V + 3 * i, F + 3 * i, m - i, half, h, jump2, quench, true);
-    st.bad += rest.bad;
     st.maxD2 = std::max(st.maxD2, rest.maxD2);
-    for (Index k = i; k < m; ++k) {
-      const Index c3 = 3 * k;
-      if (comingDrift2(V[c3], V[c3 + 1], V[c3 + 2], F[c3], F[c3 + 1], F[c3 + 2], half, h) <= jump2) {
-        kickDrift(Xn, Xc, V, F, c3, c3 + 3, half, h);
-      } else {
-        std::copy(Xc + c3, Xc + c3 + 3, Xn + c3);
-        stuck(k);
-      }
-    }
+    st.bad += driftNodes(Xn, Xc, V, F, i, m, half, h, jump2, stuck);
   }
   return st;
 }
@@ -384,8 +378,16 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // The update of the nodes lo .. hi-1 (a block), their forces at Fb (node lo's first), their
   // positions at Xc (node lo's first): half kick + quench, and the stats; then, when `next`,
   // the next step's half kick + drift into Xn (Xc itself, or the other buffer), node by node
-  // in a block that has nodes that may not drift (they keep their positions).
+  // in a block that has nodes that may not drift (listed in stuck; the step then keeps its
+  // positions).
   // (driftBlock: the second part, for a block whose first part found `bad` nodes.)
+  // a block's nodes that did not drift (k within the block from lo), in `stuck`
+  auto stuckNode = [&stuck](Index lo) {
+    return [&stuck, lo](Index k) {
+#pragma omp critical(qvStuck)
+      stuck.push_back(lo + k);
+    };
+  };
   auto driftBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, Index bad) {
     Real* Vb = V + 3 * lo;
     if (bad == 0) {
@@ -395,16 +397,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         kickDrift(Xn, Xc, Vb, Fb, 0, 3 * (hi - lo), half, h);
       return;
     }
-    for (Index i = lo; i < hi; ++i) {
-      const Index k = 3 * (i - lo);
-      if (driftOk(Vb + k, Fb + k)) {
-        kickDrift(Xn, Xc, Vb, Fb, k, k + 3, half, h);
-      } else {
-        std::copy(Xc + k, Xc + k + 3, Xn + k);
-#pragma omp critical(qvStuck)
-        stuck.push_back(i);
-      }
-    }
+    driftNodes(Xn, Xc, Vb, Fb, 0, hi - lo, half, h, jump2, stuckNode(lo));
   };
   auto updateBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, bool next) {
     // (beyond the caches the next block's velocities are prefetched for writing, like the
@@ -416,13 +409,9 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
 #if defined(YADEFIBER_QV_AVX512)
     // both halves in one pass, into the other buffer
     if (next && Xn != Xc) {
-      auto stuckNode = [&](Index k) {
-#pragma omp critical(qvStuck)
-        stuck.push_back(lo + k);
-      };
-      if (!streamDrifts) return kickQuenchDrift<false>(V + 3 * lo, Fb, Xc, Xn, hi - lo, half, h, jump2, quenchOn, stuckNode);
+      if (!streamDrifts) return kickQuenchDrift<false>(V + 3 * lo, Fb, Xc, Xn, hi - lo, half, h, jump2, quenchOn, stuckNode(lo));
       if (reinterpret_cast<std::uintptr_t>(Xn) % 16 == 0)
-        return kickQuenchDrift<true>(V + 3 * lo, Fb, Xc, Xn, hi - lo, half, h, jump2, quenchOn, stuckNode);
+        return kickQuenchDrift<true>(V + 3 * lo, Fb, Xc, Xn, hi - lo, half, h, jump2, quenchOn, stuckNode(lo));
     }
 #endif
     const UpdateStats st = kickQuench(V + 3 * lo, Fb, hi - lo, half, h, jump2, quenchOn, next);
