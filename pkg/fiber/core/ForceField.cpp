@@ -86,6 +86,10 @@ struct BlockScratch {
   alignas(64) Real f[3 * kBlock];
 };
 
+/// K_B phi / |p x q| of a triple beyond the atan series, from y2 = |p x q|^2 > 0 and x = p.q
+/// (both bonded passes take this for such triples).
+inline Real bendBeyondSeries(Real KB, Real y2, Real x) { return KB * std::atan2(std::sqrt(y2), x) / std::sqrt(y2); }
+
 #if defined(YADEFIBER_FF_AVX512)
 /// The bond pass, the triple pass and the gather of bondedForces in one pass over the block,
 /// eight slots at a time, from the positions s.xs, s.ys, s.zs and the flags s.bonded of the
@@ -162,10 +166,9 @@ void fusedBondedPass(BlockScratch& s, Index m, Index kb, Index ke, Index tb, Ind
     const __mmask8 in = within(k0, tb, te);
     const __mmask8 bent = in & a.bonded & bondedB;
     const __mmask8 straight = _mm512_cmp_pd_mask(xd, zero, _CMP_GT_OQ) & _mm512_cmp_pd_mask(t2, limit, _CMP_LE_OQ);
-    // law::atanSeriesTail by Horner's rule, each step fused
-    V8 tail = _mm512_set1_pd(-1.0 / 19);
-    for (const Real coef : {1.0 / 17, -1.0 / 15, 1.0 / 13, -1.0 / 11, 1.0 / 9, -1.0 / 7, 1.0 / 5, -1.0 / 3})
-      tail = _mm512_fmadd_pd(tail, t2, _mm512_set1_pd(coef));
+    // law::atanSeriesTail, its steps in lanes
+    V8 tail = _mm512_set1_pd(law::kAtanTail[0]);
+    for (int k = 1; k < 9; ++k) tail = _mm512_fmadd_pd(tail, t2, _mm512_set1_pd(law::kAtanTail[k]));
     V8 c = _mm512_mul_pd(_mm512_mul_pd(vKB, _mm512_fmadd_pd(t2, tail, one)), ix);
     const __mmask8 slow = bent & ~straight;
     if (__builtin_expect(slow != 0, 0)) {  // beyond the series: atan2, lane by lane
@@ -174,7 +177,7 @@ void fusedBondedPass(BlockScratch& s, Index m, Index kb, Index ke, Index tb, Ind
       _mm512_store_pd(yl, y2);
       _mm512_store_pd(xl, xd);
       for (int l = 0; l < 8; ++l)
-        if ((slow >> l) & 1) cl[l] = KB * std::atan2(std::sqrt(yl[l]), xl[l]) / std::sqrt(yl[l]);
+        if ((slow >> l) & 1) cl[l] = bendBeyondSeries(KB, yl[l], xl[l]);
       c = _mm512_load_pd(cl);
     }
     const __mmask8 use = _mm512_mask_cmp_pd_mask(bent, y2, zero, _CMP_GT_OQ);
@@ -245,10 +248,11 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
     s.ys[k] = X[3 * j + 1];
     s.zs[k] = X[3 * j + 2];
   }
+  // Triple slots [tb, te) lie in the node range (0 <= c <= n-1); the others get zero forces.
+  const Index tb = std::max<Index>(lo - 1, 0) - (lo - 1);
+  const Index te = std::min<Index>(hi, n - 1) + 1 - (lo - 1);
 #if defined(YADEFIBER_FF_AVX512)
   if (net.fusedBondedPass()) {
-    const Index tb = std::max<Index>(lo - 1, 0) - (lo - 1);
-    const Index te = std::min<Index>(hi, n - 1) + 1 - (lo - 1);
     fusedBondedPass(s, hi - lo, kb, ke, tb, te, D, kS, kS2, KB);
     return;
   }
@@ -269,9 +273,6 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
     s.sz[k] = along ? g * pz : 0;
   }
 
-  // Triple slots [tb, te) lie in the node range (0 <= c <= n-1); the others get zero forces.
-  const Index tb = std::max<Index>(lo - 1, 0) - (lo - 1);
-  const Index te = std::min<Index>(hi, n - 1) + 1 - (lo - 1);
   auto clearTriple = [&s](Index k) { s.fax[k] = s.fay[k] = s.faz[k] = s.fbx[k] = s.fby[k] = s.fbz[k] = 0; };
   for (Index k = 0; k < tb; ++k) clearTriple(k);
   for (Index k = te; k < BlockScratch::kTriples; ++k) clearTriple(k);
@@ -298,7 +299,7 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
     const Real ix = 1 / xd, t2 = y2 * (ix * ix);
     const bool bent = (s.bonded[k] & s.bonded[k + 1]) != 0;
     const bool straight = (xd > 0) & (t2 <= 1.0 / 64);
-    const Real c = slow ? KB * std::atan2(std::sqrt(y2), xd) / std::sqrt(y2)  // (y > 0 where used)
+    const Real c = slow ? bendBeyondSeries(KB, y2, xd)
                         : KB * (1 + t2 * law::atanSeriesTail(t2)) * ix;
     const bool use = bent & (y2 > 0);
     const Real ga = use ? c * s.ir2[k] : 0, gb = use ? c * s.ir2[k + 1] : 0;

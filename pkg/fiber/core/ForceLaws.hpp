@@ -49,16 +49,12 @@ inline Real stretch(const Vec3& d, Real D, Real KS, Vec3& fj) {
 /// multiply-adds instead of a libm call (a third of the force evaluation otherwise).
 /// The series alone (|t| <= 1/8), branch-free so that loops over many triples vectorize.
 /// atanSeries(t) = t + t^3 P(t^2): P(t^2) alone (for phi/t without a division by t).
+/// Its coefficients, highest power first, for Horner's rule (with FMA the compiler fuses each
+/// step p t2 + c, as the AVX-512 bonded pass of ForceField.cpp writes it).
+constexpr Real kAtanTail[] = {-1.0 / 19, 1.0 / 17, -1.0 / 15, 1.0 / 13, -1.0 / 11, 1.0 / 9, -1.0 / 7, 1.0 / 5, -1.0 / 3};
 inline Real atanSeriesTail(Real t2) {
-  Real p = -1.0 / 19;
-  p = p * t2 + 1.0 / 17;
-  p = p * t2 - 1.0 / 15;
-  p = p * t2 + 1.0 / 13;
-  p = p * t2 - 1.0 / 11;
-  p = p * t2 + 1.0 / 9;
-  p = p * t2 - 1.0 / 7;
-  p = p * t2 + 1.0 / 5;
-  p = p * t2 - 1.0 / 3;
+  Real p = kAtanTail[0];
+  for (int k = 1; k < 9; ++k) p = p * t2 + kAtanTail[k];
   return p;
 }
 
