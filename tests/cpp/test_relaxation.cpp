@@ -710,8 +710,8 @@ TEST(Relaxation, InPlaceStepsKeepTheLastGoodPositionsAtAnInstability) {
 // two passes, kickQuench then driftBlock) meet the same instability: the same step, node and
 // message, the same positions bit for bit (those of the last good step) and the same
 // velocities (the kicks of the failing step undone alike), and where runs of one step each
-// meet it. One thread and two; alpha = 21
-// leaves the last nodes of the last block to the two passes in the direct steps too.
+// meet it. One thread and two; alpha = 21 leaves the last nodes of the last block to the two
+// passes in the direct steps too.
 TEST(Relaxation, DirectAndInPlaceStepsMeetTheSameInstability) {
   const int before = omp_get_max_threads();
   for (int threads : {1, 2})
