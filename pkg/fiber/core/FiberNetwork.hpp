@@ -30,6 +30,7 @@ struct Energies {
 /// ascending order of the lower nodes. Kept between passes so that no pass allocates.
 struct OwedForces {
   struct Entry {
+    Entry() {}  // (no zeroing: emplace_back() of an aggregate stored zeros before the fields)
     std::uint32_t node;
     Real f[3];
   };
