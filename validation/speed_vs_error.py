@@ -34,14 +34,15 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 CACHE = os.path.join(HERE, "runs")
 
 
-def startState(alpha, rho, nf=400):
-    """The unrelaxed state at rho (see module doc), from the cache when present."""
+def startState(alpha, rho, nf=400, seed=1):
+    """The unrelaxed state at rho (see module doc; fibers placed with `seed`), from the cache
+    when present."""
     os.makedirs(CACHE, exist_ok=True)
-    path = os.path.join(CACHE, "sve-a%d-rho%.5f.npz" % (alpha, rho))
+    path = os.path.join(CACHE, "sve-a%d-rho%.5f%s.npz" % (alpha, rho, "" if seed == 1 else "-s%d" % seed))
     if os.path.exists(path):
         return C.loadCheckpoint(path)[0]
     rc = 4.6 / alpha
-    net = yadefiber.FiberNetwork.random(nFibers=nf, alpha=alpha, density=0.5 * rc, seed=1)
+    net = yadefiber.FiberNetwork.random(nFibers=nf, alpha=alpha, density=0.5 * rc, seed=seed)
     comp = C.FiberIsoCompressor(net, relax="fire", tolerance=1e-5, maxSteps=200000)
     comp.relaxHere()
     for r in C.densitySchedule(0.5 * rc, rho / 1.04, 0.10):
