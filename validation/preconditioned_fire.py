@@ -150,8 +150,23 @@ def main():
     ap.add_argument("--contacts", action="store_true", help="also the chain + contact preconditioner")
     ap.add_argument("--mu-contacts", type=float, default=0.2, help="units K_I/D^2")
     args = ap.parse_args()
+
+    def listOf(name, text, kind, ok, what):
+        try:
+            values = [kind(s) for s in text.split(",")]
+        except ValueError:
+            values = []
+        if not values or not all(ok(v) for v in values):
+            ap.error("invalid --%s = %r: must be comma-separated %s" % (name, text, what))
+        return values
+    alphas = listOf("alphas", args.alphas, int, lambda v: v >= 3, "integers >= 3")
+    seeds = listOf("seeds", args.seeds, int, lambda v: v >= 0, "integers >= 0")
+    tols = listOf("tols", args.tols, float, lambda v: 0 < v < 1, "numbers in (0, 1)")
+    for name, v in (("max-steps", args.max_steps), ("mu", args.mu), ("dt", args.dt), ("mu-contacts", args.mu_contacts)):
+        if not v > 0:
+            ap.error("invalid --%s = %r: must be positive" % (name, v))
     yadefiber.setNumThreads(1)
-    for alpha, seed in [(int(a), int(s)) for a in args.alphas.split(",") for s in args.seeds.split(",")]:
+    for alpha, seed in [(a, s) for a in alphas for s in seeds]:
         rho = 1.3 * 4.6 / alpha
         start = SVE.startState(alpha, rho, seed=seed)
         ref = start.copy()
@@ -162,7 +177,7 @@ def main():
               flush=True)
         print("%-28s %-7s %7s %9s %7s %9s %8s %8s %7s" % ("method", "tol", "steps", "residual", "z", "E/N_F",
                                                            "err z", "err E", "CPU s"))
-        for tol in [float(s) for s in args.tols.split(",")]:
+        for tol in tols:
             runs = [("module FIRE", None)]
             runs.append(("script, no preconditioner", (unpreconditioned, 0.35, 0.35)))
             runs.append(("script, chain mu=%g" % args.mu, (ChainPrecon(start, alpha, args.mu), args.dt, 4 * args.dt)))
