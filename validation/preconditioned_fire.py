@@ -135,10 +135,6 @@ def scriptFire(net, precon, dt0, dtMax, tol, maxSteps):
         x += dx
 
 
-def observe(net):
-    return net.contacts()["perFiber"], net.energy()["total"] / net.numFibers
-
-
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--alphas", default="20,50,100")
@@ -171,7 +167,8 @@ def main():
         start = SVE.startState(alpha, rho, seed=seed)
         ref = start.copy()
         r = yadefiber.FireIntegrator(tolerance=1e-9).run(ref, 2000000)
-        zRef, eRef = observe(ref)
+        refObs = SVE.measure(ref)
+        zRef, eRef = refObs["z"], refObs["E"]
         print("alpha = %d, rho = %.4f (%d nodes), seed %d; reference: module FIRE to 1e-9 in %d steps (residual "
               "%.1e), z = %.3f, E/N_F = %.4g" % (alpha, rho, start.numNodes, seed, r.steps, r.residual, zRef, eRef),
               flush=True)
@@ -193,9 +190,10 @@ def main():
                 else:
                     precon, dt0, dtMax = spec
                     steps, res = scriptFire(net, precon, dt0, dtMax, tol, args.max_steps)
-                z, e = observe(net)
+                obs = SVE.measure(net)
+                err = SVE.errors(obs, refObs)
                 print("%-28s %-7g %7d %9.2e %7.3f %9.4g %8.1e %8.1e %7.1f" % (
-                    name, tol, steps, res, z, e, abs(z - zRef) / max(zRef, 1.0), abs(e - eRef) / eRef,
+                    name, tol, steps, res, obs["z"], obs["E"], err["err_z"], err["err_E"],
                     time.process_time() - t0), flush=True)
         print(flush=True)
 

@@ -152,7 +152,7 @@ void fusedBondedPass(BlockScratch& s, Index m, Index kb, Index ke, Index tb, Ind
   struct Triples {
     V8 fax, fay, faz, fbx, fby, fbz;
   };
-  const V8 vKB = _mm512_set1_pd(KB), limit = _mm512_set1_pd(1.0 / 64);
+  const V8 vKB = _mm512_set1_pd(KB), limit = _mm512_set1_pd(law::kAtanSeriesMaxT * law::kAtanSeriesMaxT);
   // triple slots k0 .. k0+7 from the bonds of the slots k0 .. k0+7 (a) and those after (next)
   auto triples = [&](Index k0, const Bonds& a, const Bonds& next) {
     const V8 ax = a.px, ay = a.py, az = a.pz;
@@ -298,7 +298,7 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
     const Real xd = ax * bx + ay * by + az * bz;
     const Real ix = 1 / xd, t2 = y2 * (ix * ix);
     const bool bent = (s.bonded[k] & s.bonded[k + 1]) != 0;
-    const bool straight = (xd > 0) & (t2 <= 1.0 / 64);
+    const bool straight = (xd > 0) & (t2 <= law::kAtanSeriesMaxT * law::kAtanSeriesMaxT);
     const Real c = slow ? bendBeyondSeries(KB, y2, xd)
                         : KB * (1 + t2 * law::atanSeriesTail(t2)) * ix;
     const bool use = bent & (y2 > 0);

@@ -51,6 +51,8 @@ inline Real stretch(const Vec3& d, Real D, Real KS, Vec3& fj) {
 /// atanSeries(t) = t + t^3 P(t^2): P(t^2) alone (for phi/t without a division by t).
 /// Its coefficients, highest power first, for Horner's rule (with FMA the compiler fuses each
 /// step p t2 + c, as the AVX-512 bonded pass of ForceField.cpp writes it).
+/// The series' range, |t| <= kAtanSeriesMaxT (the bonded passes test t^2 against its square).
+constexpr Real kAtanSeriesMaxT = 0.125;
 constexpr Real kAtanTail[] = {-1.0 / 19, 1.0 / 17, -1.0 / 15, 1.0 / 13, -1.0 / 11, 1.0 / 9, -1.0 / 7, 1.0 / 5, -1.0 / 3};
 inline Real atanSeriesTail(Real t2) {
   Real p = kAtanTail[0];
@@ -64,7 +66,7 @@ inline Real atanSeries(Real t) {
 }
 
 inline Real deflectionAngle(Real y, Real x) {
-  if (x > 0 && y <= 0.125 * x) return atanSeries(y / x);
+  if (x > 0 && y <= kAtanSeriesMaxT * x) return atanSeries(y / x);
   return std::atan2(y, x);
 }
 
