@@ -38,7 +38,8 @@ def startState(alpha, rho, nf=400, seed=1):
     """The unrelaxed state at rho (see module doc; fibers placed with `seed`), from the cache
     when present."""
     os.makedirs(CACHE, exist_ok=True)
-    path = os.path.join(CACHE, "sve-a%d-rho%.5f%s.npz" % (alpha, rho, "" if seed == 1 else "-s%d" % seed))
+    path = os.path.join(CACHE, "sve-a%d-rho%.5f%s%s.npz" % (alpha, rho, "" if seed == 1 else "-s%d" % seed,
+                                                          "" if nf == 400 else "-nf%d" % nf))
     if os.path.exists(path):
         return C.loadCheckpoint(path)[0]
     rc = 4.6 / alpha
