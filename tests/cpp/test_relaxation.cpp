@@ -10,6 +10,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <limits>
 #include <omp.h>
 #include <string>
 
@@ -514,10 +515,12 @@ std::vector<std::pair<Index, Index>> upperPairs(const FiberNetwork& net) {
 /// `calls` run() calls of `integrator` on threads threads, on randomNetwork(160, 20, 0.3, seed)
 /// after fireFirst default FIRE steps.
 template <class Integrator>
-SplitRun splitRun(int threads, Integrator integrator, Index steps, int calls, unsigned seed, Index fireFirst = 0) {
+SplitRun splitRun(int threads, Integrator integrator, Index steps, int calls, unsigned seed, Index fireFirst = 0,
+                  HalfListSums sums = HalfListSums::Auto) {
   const int before = omp_get_max_threads();
   omp_set_num_threads(threads);
   auto net = randomNetwork(160, 20, 0.3, seed, FiberParams());
+  net->setHalfListSums(sums);
   if (fireFirst > 0) FireIntegrator().run(*net, fireFirst);
   const Index builds0 = net->neighbors().numBuilds(), checks0 = net->numNeighborChecks();
   SplitRun r;
@@ -553,25 +556,29 @@ void expectSameRun(const SplitRun& a, const SplitRun& b) {
 }
 
 SplitRun runQv(int threads, bool split, Index steps, Real dtFactor, bool quench, Index fireFirst = 0,
-               std::vector<double> shares = {}) {
+               std::vector<double> shares = {}, HalfListSums sums = HalfListSums::Auto) {
   QuenchedVerletIntegrator q;
   q.splitSteps = split;
   q.threadShares = shares;
   q.dtFactor = dtFactor;
   q.quench = quench;
-  return splitRun(threads, q, steps, 1, 5, fireFirst);
+  return splitRun(threads, q, steps, 1, 5, fireFirst, sums);
 }
 
 SplitRun runFire(int threads, bool split, Real dmax, Real tolerance, Index steps, Real dtFactor = 0.16,
-                 Index fireFirst = 0, std::vector<double> shares = {}) {
+                 Index fireFirst = 0, std::vector<double> shares = {}, HalfListSums sums = HalfListSums::Auto) {
   FireIntegrator f;
   f.splitSteps = split;
   f.threadShares = shares;
   f.dmax = dmax;
   f.tolerance = tolerance;
   f.dtFactor = dtFactor;
-  return splitRun(threads, f, steps, 2, 9, fireFirst);
+  return splitRun(threads, f, steps, 2, 9, fireFirst, sums);
 }
+
+// The two ways of summing a half list's pair forces (HalfListSums), each forced.
+constexpr HalfListSums kBothHalfListSums[] = {HalfListSums::PerBlock, HalfListSums::Dense};
+const char* name(HalfListSums h) { return h == HalfListSums::PerBlock ? "PerBlock" : "Dense"; }
 
 }  // namespace
 
@@ -581,8 +588,9 @@ SplitRun runFire(int threads, bool split, Real dmax, Real tolerance, Index steps
 // along x in the direction given by the order of the two nodes, which the places of the
 // ghosts must keep. After release() the list holds its node indices again. The shared
 // arrays' forces are those of one thread (through a half list, each pair's force given to
-// both nodes, those of later blocks owed) and of two threads (the full list, blocks in
-// parallel): the same bits.
+// both nodes, in either of the two ways of HalfListSums) and of two threads (the full list,
+// blocks in parallel): the same bits. A one-thread pass counts the touching pairs (for
+// HalfListSums::Auto) as a brute-force count over all pairs does.
 TEST(Relaxation, SplitDomainsGiveTheForcesOfTheSharedArraysBitwise) {
   const int before = omp_get_max_threads();
   auto net = randomNetwork(160, 20, 0.3, 5, FiberParams());
@@ -592,15 +600,30 @@ TEST(Relaxation, SplitDomainsGiveTheForcesOfTheSharedArraysBitwise) {
   for (Index j = net->fiberOffsets()[159]; j < n; ++j) net->pos[j] += shift;
   net->pos[b] = net->pos[a];
   omp_set_num_threads(1);
-  net->computeForces();
-  ASSERT_TRUE(net->neighbors().half());
-  const std::vector<Vec3> one = net->force;
+  std::vector<std::vector<Vec3>> one;
+  for (HalfListSums h : kBothHalfListSums) {
+    net->setHalfListSums(h);
+    for (Vec3& f : net->force) f.setConstant(std::numeric_limits<Real>::quiet_NaN());  // (none read)
+    net->computeForces();
+    ASSERT_TRUE(net->neighbors().half());
+    one.push_back(net->force);
+  }
+  Index touching = 0;  // pairs closer than D, consecutive ones excluded
+  for (Index i = 0; i < n; ++i)
+    for (Index j = i + 1; j < n; ++j)
+      if (!consecutive(i, j, net->links()) && net->cell().minImage(net->pos[j] - net->pos[i]).squaredNorm() < net->params().D * net->params().D)
+        ++touching;
+  EXPECT_EQ(net->owedForces().touching, touching);
+  EXPECT_GT(touching, FiberNetwork::kDenseTouching * n) << "Auto would take PerBlock here";
+  net->setHalfListSums(HalfListSums::Auto);
   omp_set_num_threads(2);
   net->computeForces();
   omp_set_num_threads(before);
   ASSERT_FALSE(net->neighbors().half());
   const std::vector<Vec3> shared = net->force;
-  for (Index i = 0; i < n; ++i) ASSERT_EQ(one[i], shared[i]) << "node " << i << ": the half list's forces differ";
+  for (std::size_t w = 0; w < one.size(); ++w)
+    for (Index i = 0; i < n; ++i)
+      ASSERT_EQ(one[w][i], shared[i]) << "node " << i << ": the half list's forces differ, " << name(kBothHalfListSums[w]);
   const std::vector<std::uint32_t> list = net->neighbors().neighbors();
   // the push of the coincident pair (1.25 K_I / D each, opposite) dominates their x forces
   const Real push = 1.25 * net->params().KI / net->params().D;
@@ -633,6 +656,10 @@ TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
     expectSameRun(one, runQv(threads, false, 600, 0.16, true));
     expectSameRun(one, runQv(threads, true, 600, 0.16, true));
   }
+  for (HalfListSums h : kBothHalfListSums) {
+    SCOPED_TRACE(std::string("one thread, ") + name(h));
+    expectSameRun(one, runQv(1, true, 600, 0.16, true, 0, {}, h));
+  }
   // the work split by measured speeds (threadShares): any split gives the same bits, also the
   // most lopsided one a rebalance can make (the smallest share is a fifth of an equal one)
   for (const std::vector<double>& shares : {std::vector<double>{0.9, 0.1}, std::vector<double>{0.1, 0.9}}) {
@@ -648,6 +675,10 @@ TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
 TEST(Relaxation, SplitThreadRunsReportAnInstabilityAsTheSharedArraysDo) {
   const SplitRun one = runQv(1, true, 3000, 0.25, false, 300);
   ASSERT_NE(one.error.find("instability at step"), std::string::npos) << "the run was stable: nothing tested";
+  for (HalfListSums h : kBothHalfListSums) {
+    SCOPED_TRACE(std::string("one thread, ") + name(h));
+    expectSameRun(one, runQv(1, true, 3000, 0.25, false, 300, {}, h));
+  }
   ASSERT_EQ(one.error.find("at step 0:"), std::string::npos) << "unstable at once: the split run is not tested";
   for (int threads : {2, 3}) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
@@ -771,6 +802,10 @@ TEST(Relaxation, SplitThreadFireGivesTheMinimisationOfTheSharedArraysBitwise) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
     expectSameRun(one, runFire(threads, false, 0.1, 1e-3, 1500));
     expectSameRun(one, runFire(threads, true, 0.1, 1e-3, 1500));
+  }
+  for (HalfListSums h : kBothHalfListSums) {
+    SCOPED_TRACE(std::string("one thread, ") + name(h));
+    expectSameRun(one, runFire(1, true, 0.1, 1e-3, 1500, 0.16, 0, {}, h));
   }
   // the work split by measured speeds (threadShares): any split gives the same bits
   for (const std::vector<double>& shares : {std::vector<double>{0.9, 0.1}, std::vector<double>{0.1, 0.9}}) {

@@ -35,12 +35,26 @@ struct OwedForces {
     Real f[3];
   };
   std::vector<std::vector<Entry>> toBlock;
+  /// The touching pairs (r < D) the last pass over a half list found, either way (-1: none yet).
+  Index touching = -1;
   std::size_t bytes() const {
     std::size_t b = toBlock.capacity() * sizeof(std::vector<Entry>);
     for (const auto& v : toBlock) b += v.capacity() * sizeof(Entry);
     return b;
   }
 };
+
+/// How a force pass over a half neighbour list (one thread: FiberNetwork::halfListWanted)
+/// gives each pair's force to the pair's upper node j. PerBlock: to j's block at once when j
+/// lies in the pass's current block, else owed to it (OwedForces), and the block adds what it
+/// is owed to its bonded forces before its own pairs. Dense: the bonded forces of all nodes
+/// first, into the network's force array, then every block's pairs added there, to both nodes
+/// at once. Each gives every node its terms in the full list's order, hence the same bits.
+/// Dense pays a pass over a network-sized array and PerBlock a stored entry per touching
+/// pair owed (and their storage: up to 32 B per node), so Auto takes PerBlock when the last
+/// pass counted fewer than kDenseTouching touching pairs per node, else (also before any
+/// pass counted them) Dense.
+enum class HalfListSums { Auto, PerBlock, Dense };
 
 /// How nodes follow a change of the cell matrix (see FiberNetwork::deformCell).
 enum class AffineMode {
@@ -95,6 +109,17 @@ class FiberNetwork {
   /// for the tests that compare them and for timing.
   bool fusedBondedPass() const { return fusedBondedPass_; }
   void setFusedBondedPass(bool on) { fusedBondedPass_ = on; }
+  /// HalfListSums: how a pass over a half list sums the pairs' forces (Auto, the default, or
+  /// one of the two ways, for the tests that compare them and for timing).
+  HalfListSums halfListSums() const { return halfListSums_; }
+  void setHalfListSums(HalfListSums h) { halfListSums_ = h; }
+  /// Auto's threshold (touching pairs per node). One thread pinned, quenched Verlet, 2000
+  /// steps after FIRE's first 200 on the benchmark networks, the two ways alternated in one
+  /// process, time of Dense over PerBlock (best of two): at 0.053 touching pairs per node
+  /// (alpha = 50, rho_c/2) 1.037, 0.112 (alpha = 50, rho_c) 0.997, 0.121 (alpha = 20,
+  /// rho_c/2) 1.001, 0.269 (alpha = 50, 2 rho_c) 0.917, 0.335 (alpha = 20, rho_c) 0.924,
+  /// 0.873 (alpha = 20, 2 rho_c) 0.856.
+  static constexpr Real kDenseTouching = 0.15;
   static constexpr Index kFastRebuild = 10, kSlowRebuild = 25;
   static constexpr Real kSkinGrowth = 1.25, kMaxAdaptiveSkin = 0.6;
   /// Rebuild the neighbour list if it is stale (or always when force is true).
@@ -197,6 +222,7 @@ class FiberNetwork {
   Real skin_, listSkin_;
   bool adaptiveSkin_ = true;
   bool fusedBondedPass_ = true;
+  HalfListSums halfListSums_ = HalfListSums::Auto;
   Index checksSinceBuild_ = 0;
   bool tracking_ = false, boundKnown_ = false;
   Index numChecks_ = 0;

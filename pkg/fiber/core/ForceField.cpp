@@ -10,7 +10,7 @@
 // its neighbours, and the block boundaries do not depend on the thread count: the forces are
 // bitwise identical for any thread count and schedule. A pass on one thread may take a half
 // list instead (each pair once, its force given to both nodes in the full list's order; see
-// hertzForces): the same bits.
+// hertzForces and HalfListSums): the same bits.
 //
 // Energies and the virial (asked for rarely: energy(), stress(), pressure()) are summed in a
 // separate pass per fiber with the scalar laws, then over fibers in fiber order: also
@@ -346,7 +346,9 @@ struct PairScratch {
   alignas(64) std::uint32_t tPartner[kPairChunk];
   alignas(64) Real fx[kPairChunk], fy[kPairChunk], fz[kPairChunk], tr2[kPairChunk], tSign[kPairChunk];
   alignas(64) Real ox[kPairChunk], oy[kPairChunk], oz[kPairChunk];  // the owner's position
+  alignas(64) std::uint32_t ownerPlace[kPairChunk];  // (HalfListSums::Dense) the owner's place in X
   std::uint64_t prefetchedTo = 0;  // large networks: the entries whose partners were prefetched end here
+  Index touching = 0;              // the touching entries of the chunks so far
 };
 
 /// The direction (+1 or -1) in which the law pushes the partner of a coincident pair (r = 0),
@@ -458,14 +460,15 @@ inline void ownerPositions(const BlockScratch& s, PairScratch& c, Index ne) {
   }
 }
 
-/// The partners' positions of the chunk's entries e < ne (X[3 cp[e]] ..) into c.dx, c.dy, c.dz.
-/// With AVX-512, eight entries at a time: each partner's x, y, z by one masked load of four
-/// lanes (the mask keeps the load within the array), and a transpose in registers, where
-/// the compiler's gather had made 24 loads and as many inserts. One thread pinned, force
-/// evaluations on a fixed state, before / after, ns per node-evaluation: alpha = 20 at
-/// 2 rho_c 17.52 / 16.49 and 17.76 / 17.49, at rho_c 10.82 / 10.50 and 10.61 / 10.34, at
-/// rho_c/2 7.95 / 7.66 and 7.91 / 7.71; alpha = 50 at 2 rho_c 10.07 / 9.65 and 10.05 / 9.37.
-inline void partnerPositions(const Real* X, const std::uint32_t* cp, PairScratch& c, Index ne) {
+/// The positions of the nodes at places cp[e] (X[3 cp[e]] ..), e < ne, into x, y, z: the
+/// partners' of a chunk's entries, and with HalfListSums::Dense the owners'. With AVX-512,
+/// eight entries at a time: each node's x, y, z by one masked load of four lanes (the mask
+/// keeps the load within the array), and a transpose in registers, where the compiler's
+/// gather had made 24 loads and as many inserts. One thread pinned, force evaluations on a
+/// fixed state, before / after, ns per node-evaluation: alpha = 20 at 2 rho_c 17.52 / 16.49
+/// and 17.76 / 17.49, at rho_c 10.82 / 10.50 and 10.61 / 10.34, at rho_c/2 7.95 / 7.66 and
+/// 7.91 / 7.71; alpha = 50 at 2 rho_c 10.07 / 9.65 and 10.05 / 9.37.
+inline void positionsAt(const Real* X, const std::uint32_t* cp, Real* x, Real* y, Real* z, Index ne) {
   Index e = 0;
 #if defined(YADEFIBER_FF_AVX512)
   const __m512i lo4 = _mm512_setr_epi64(0, 4, 8, 12, 1, 5, 9, 13), z4 = _mm512_setr_epi64(2, 6, 10, 14, 3, 7, 11, 15);
@@ -480,16 +483,16 @@ inline void partnerPositions(const Real* X, const std::uint32_t* cp, PairScratch
     // lanes x0-3 y0-3 and x4-7 y4-7, then z0-3 and z4-7
     const __m512d a = _mm512_permutex2var_pd(r01, lo4, r23), b = _mm512_permutex2var_pd(r45, lo4, r67);
     const __m512d za = _mm512_permutex2var_pd(r01, z4, r23), zb = _mm512_permutex2var_pd(r45, z4, r67);
-    _mm512_store_pd(c.dx + e, _mm512_permutex2var_pd(a, first, b));
-    _mm512_store_pd(c.dy + e, _mm512_permutex2var_pd(a, second, b));
-    _mm512_store_pd(c.dz + e, _mm512_permutex2var_pd(za, first, zb));
+    _mm512_store_pd(x + e, _mm512_permutex2var_pd(a, first, b));
+    _mm512_store_pd(y + e, _mm512_permutex2var_pd(a, second, b));
+    _mm512_store_pd(z + e, _mm512_permutex2var_pd(za, first, zb));
   }
 #endif
   for (; e < ne; ++e) {
-    const Real* x = X + 3 * static_cast<std::int64_t>(cp[e]);
-    c.dx[e] = x[0];
-    c.dy[e] = x[1];
-    c.dz[e] = x[2];
+    const Real* p = X + 3 * static_cast<std::int64_t>(cp[e]);
+    x[e] = p[0];
+    y[e] = p[1];
+    z[e] = p[2];
   }
 }
 
@@ -524,16 +527,18 @@ inline void settleOwed(OwedForces& o, Index b, Index lo, BlockScratch& s) {
 /// the list: no loop per node, whose few and varying trips would be mispredicted), in four
 /// passes: (a) the pair vectors and r^2 of all entries, vectorized (with AVX-512 the owners'
 /// positions taken from the block's, ownerPositions, and the partners' loaded by
-/// partnerPositions; else gathered); (b) the touching entries (r < D) compacted without a
+/// positionsAt; else gathered); (b) the touching entries (r < D) compacted without a
 /// branch (whether a listed pair touches is a coin toss near the transition: a branch on it
 /// would be mispredicted often), with AVX-512 packed; (c) the law for them, vectorized; (d) each
 /// node subtracts its pairs' forces, in list order (so the forces do not depend on the
-/// chunking; they agree with law::hertz to the last bits). With a half list (owed not null:
-/// one thread, the blocks in order) each pair's force goes to both nodes, the partner's owed
-/// to its block when that comes later.
+/// chunking; they agree with law::hertz to the last bits). With a half list (one thread, the
+/// blocks in order) each pair's force goes to both nodes: with owed not null
+/// (HalfListSums::PerBlock), the partner's owed to its block when that comes later; with G
+/// not null (HalfListSums::Dense) to both nodes' forces there (node i at G[3 i ..], which holds
+/// every node's bonded force before the first block), s.g then unused.
 template <bool Ortho>
 void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const PositionView& view, Index lo, Index hi,
-                 BlockScratch& s, PairScratch& c, OwedForces* owed) {
+                 BlockScratch& s, PairScratch& c, OwedForces* owed, Real* G) {
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
   const std::uint8_t* own = net.neighbors().owners().data();  // owner i = lo + (own - lo) mod 256
   const Real D = net.params().D, D2 = D * D, invD = 1 / D, coef = 1.25 * net.params().KI / D;
@@ -581,8 +586,14 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
         c.r2[e] = dx * dx + dy * dy + dz * dz;
       };
 #if defined(YADEFIBER_FF_AVX512)
-      ownerPositions(s, c, ne);
-      partnerPositions(X, cp, c, ne);
+      if (G) {  // (no block positions: gathered from X, like the partners')
+#pragma omp simd
+        for (Index e = 0; e < ne; ++e) c.ownerPlace[e] = static_cast<std::uint32_t>(lo - base + c.owner[e]);
+        positionsAt(X, c.ownerPlace, c.ox, c.oy, c.oz, ne);
+      } else {
+        ownerPositions(s, c, ne);
+      }
+      positionsAt(X, cp, c.dx, c.dy, c.dz, ne);
 #pragma omp simd
       for (Index e = 0; e < ne; ++e) pairVector(e, c.dx[e] - c.ox[e], c.dy[e] - c.oy[e], c.dz[e] - c.oz[e]);
 #else
@@ -606,8 +617,9 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
       }
     }
     // (b)
-    const Index m = owed ? compactTouching<true>(c, ne, D2, cp, static_cast<std::uint32_t>(lo - base))
-                         : compactTouching<false>(c, ne, D2, cp, static_cast<std::uint32_t>(lo - base));
+    const Index m = owed || G ? compactTouching<true>(c, ne, D2, cp, static_cast<std::uint32_t>(lo - base))
+                              : compactTouching<false>(c, ne, D2, cp, static_cast<std::uint32_t>(lo - base));
+    c.touching += m;
     // (c) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
     //     pushed along +x or -x (coincidentPush)
     auto law = [&c, invD, coef](Index q, Real r2, Real dx, Real dy, Real dz, Real sign) {
@@ -638,6 +650,19 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
     // the law are odd in d), at once when j is in the block, else owed to j's block. Every
     // node thus gets its pairs in the full list's order: the lower partners ascending (owed
     // ones from earlier blocks first), then its own entries.
+    if (G) {  // (the full list's order as below; the partner j > i in any block, G[3 j] += f)
+      for (Index q = 0; q < m; ++q) {
+        Real* const gi = G + 3 * (lo + ownerOf(q));
+        Real* const gj = G + 3 * (static_cast<Index>(partnerOf(q)) + base);
+        gi[0] -= c.fx[q];
+        gi[1] -= c.fy[q];
+        gi[2] -= c.fz[q];
+        gj[0] += c.fx[q];
+        gj[1] += c.fy[q];
+        gj[2] += c.fz[q];
+      }
+      continue;
+    }
     for (Index q = 0; q < m; ++q) {
       const Index a = ownerOf(q);
       s.gx[a] -= c.fx[q];
@@ -679,7 +704,36 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
     const Index nBlocks = (n + kBlock - 1) / kBlock;
     if (b0 != 0 || b1 != nBlocks || view.base != 0)
       throw std::logic_error("force pass over a half neighbour list: not one pass over all blocks");
-    owed = &net.owedForces();
+    OwedForces& o = net.owedForces();
+    const HalfListSums how = net.halfListSums();
+    const bool dense = how == HalfListSums::Dense ||
+                       (how == HalfListSums::Auto &&
+                        (o.touching < 0 ||
+                         static_cast<Real>(o.touching) >= FiberNetwork::kDenseTouching * static_cast<Real>(n)));
+    o.touching = -1;  // (unknown after a pass that threw)
+    if (dense) {
+      // the bonded forces of all nodes, then the blocks' Hertz forces added to them
+      // (hertzForces), the block handed on as soon as its own pairs are in: every later pair
+      // gives only to nodes beyond the block
+      Real* const G = net.force.data()->data();
+      for (Index b = b0; b < b1; ++b) {
+        const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
+        bondedForces(net, view, lo, hi, s);
+        for (Index k = 0; k < hi - lo; ++k) {
+          G[3 * (lo + k)] = s.gx[k];
+          G[3 * (lo + k) + 1] = s.gy[k];
+          G[3 * (lo + k) + 2] = s.gz[k];
+        }
+      }
+      for (Index b = b0; b < b1; ++b) {
+        const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
+        hertzForces(net, minImage, view, lo, hi, s, c, nullptr, G);
+        if (sink.fn) sink.fn(sink.ctx, lo, hi, G + 3 * lo);
+      }
+      o.touching = c.touching;
+      return;
+    }
+    owed = &o;
     owed->toBlock.resize(nBlocks);
     for (auto& v : owed->toBlock) v.clear();  // (empty but after a pass that threw)
   }
@@ -695,7 +749,7 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
     }
     bondedForces(net, view, lo, hi, s);
     if (owed) settleOwed(*owed, b, lo, s);
-    hertzForces(net, minImage, view, lo, hi, s, c, owed);
+    hertzForces(net, minImage, view, lo, hi, s, c, owed, nullptr);
     Real* F = sink.fn ? s.f : net.force.data()->data() + 3 * lo;
     for (Index k = 0; k < hi - lo; ++k) {
       F[3 * k] = s.gx[k];
@@ -704,6 +758,7 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
     }
     if (sink.fn) sink.fn(sink.ctx, lo, hi, s.f);
   }
+  if (owed) owed->touching = c.touching;
 }
 
 /// Forces on all nodes, parallel over blocks: each thread takes a contiguous range of blocks,

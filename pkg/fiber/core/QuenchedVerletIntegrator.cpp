@@ -423,7 +423,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // network must be left with its forces.
   auto updateHandedBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, bool next) {
     const UpdateStats st = updateBlock(lo, hi, Fb, Xc, Xn, next);
-    if (!next) std::copy(Fb, Fb + 3 * (hi - lo), net.force.data()->data() + 3 * lo);
+    Real* const stored = net.force.data()->data() + 3 * lo;
+    if (!next && Fb != stored) std::copy(Fb, Fb + 3 * (hi - lo), stored);  // (HalfListSums::Dense: there)
     return st;
   };
   // After a step whose update found nBad > 0: the kicks of the next step are undone (to
