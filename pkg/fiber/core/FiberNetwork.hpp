@@ -115,7 +115,7 @@ class FiberNetwork {
   void setHalfListSums(HalfListSums h) { halfListSums_ = h; }
   /// Auto's threshold (touching pairs per node). One thread pinned, quenched Verlet, 2000
   /// steps after FIRE's first 200 on the benchmark networks, the two ways alternated in one
-  /// process, time of Dense over PerBlock (best of two): at 0.053 touching pairs per node
+  /// process, time of Dense over PerBlock (best of four): at 0.053 touching pairs per node
   /// (alpha = 50, rho_c/2) 1.037, 0.112 (alpha = 50, rho_c) 0.997, 0.121 (alpha = 20,
   /// rho_c/2) 1.001, 0.269 (alpha = 50, 2 rho_c) 0.917, 0.335 (alpha = 20, rho_c) 0.924,
   /// 0.873 (alpha = 20, 2 rho_c) 0.856.
