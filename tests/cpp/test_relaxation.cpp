@@ -646,6 +646,36 @@ TEST(Relaxation, SplitDomainsGiveTheForcesOfTheSharedArraysBitwise) {
   }
 }
 
+// In a sheared (triclinic) cell, whose minimum image the Hertz pass takes in its general
+// form: the two ways of summing a half list (HalfListSums) and two threads' full list give
+// the same forces bitwise.
+TEST(Relaxation, HalfListSumsAgreeInAShearedCell) {
+  const int before = omp_get_max_threads();
+  auto net = randomNetwork(160, 20, 0.35, 7, FiberParams());
+  Mat3 h = net->cell().hSize();
+  h(0, 1) = 0.3 * h(0, 0);
+  h(1, 2) = -0.2 * h(1, 1);
+  net->deformCell(h, AffineMode::Nodes);
+  ASSERT_FALSE(net->cell().isOrthorhombic());
+  FireIntegrator().run(*net, 100);
+  omp_set_num_threads(1);
+  std::vector<std::vector<Vec3>> one;
+  for (HalfListSums w : kBothHalfListSums) {
+    net->setHalfListSums(w);
+    net->computeForces();
+    ASSERT_TRUE(net->neighbors().half());
+    one.push_back(net->force);
+  }
+  EXPECT_GT(net->owedForces().touching, 0) << "no pair touches: nothing compared";
+  omp_set_num_threads(2);
+  net->computeForces();
+  omp_set_num_threads(before);
+  ASSERT_FALSE(net->neighbors().half());
+  for (std::size_t w = 0; w < one.size(); ++w)
+    for (Index i = 0; i < net->numNodes(); ++i)
+      ASSERT_EQ(one[w][i], net->force[i]) << "node " << i << ", " << name(kBothHalfListSums[w]);
+}
+
 TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
   const SplitRun one = runQv(1, true, 600, 0.16, true);
   ASSERT_GE(one.pos.size(), static_cast<std::size_t>(3 * kParallelMinNodes / 2));
