@@ -609,9 +609,10 @@ TEST(Relaxation, SplitDomainsGiveTheForcesOfTheSharedArraysBitwise) {
     one.push_back(net->force);
   }
   Index touching = 0;  // pairs closer than D, consecutive ones excluded
+  const Real D2 = net->params().D * net->params().D;
   for (Index i = 0; i < n; ++i)
     for (Index j = i + 1; j < n; ++j)
-      if (!consecutive(i, j, net->links()) && net->cell().minImage(net->pos[j] - net->pos[i]).squaredNorm() < net->params().D * net->params().D)
+      if (!consecutive(i, j, net->links()) && net->cell().minImage(net->pos[j] - net->pos[i]).squaredNorm() < D2)
         ++touching;
   EXPECT_EQ(net->owedForces().touching, touching);
   EXPECT_GT(touching, FiberNetwork::kDenseTouching * n) << "Auto would take PerBlock here";

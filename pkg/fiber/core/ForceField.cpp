@@ -496,6 +496,15 @@ inline void positionsAt(const Real* X, const std::uint32_t* cp, Real* x, Real* y
   }
 }
 
+/// The block's forces s.g (nodes lo .. lo + m - 1) to out[3 k ..], three per node.
+inline void storeBlockForces(const BlockScratch& s, Index m, Real* out) {
+  for (Index k = 0; k < m; ++k) {
+    out[3 * k] = s.gx[k];
+    out[3 * k + 1] = s.gy[k];
+    out[3 * k + 2] = s.gz[k];
+  }
+}
+
 /// Owe node j (of a later block) the force f (OwedForces), after those found before.
 inline void owe(OwedForces& o, Index j, Real fx, Real fy, Real fz) {
   std::vector<OwedForces::Entry>& v = o.toBlock[j / kBlock];
@@ -719,11 +728,7 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
       for (Index b = b0; b < b1; ++b) {
         const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
         bondedForces(net, view, lo, hi, s);
-        for (Index k = 0; k < hi - lo; ++k) {
-          G[3 * (lo + k)] = s.gx[k];
-          G[3 * (lo + k) + 1] = s.gy[k];
-          G[3 * (lo + k) + 2] = s.gz[k];
-        }
+        storeBlockForces(s, hi - lo, G + 3 * lo);
       }
       for (Index b = b0; b < b1; ++b) {
         const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
@@ -750,12 +755,7 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
     bondedForces(net, view, lo, hi, s);
     if (owed) settleOwed(*owed, b, lo, s);
     hertzForces(net, minImage, view, lo, hi, s, c, owed, nullptr);
-    Real* F = sink.fn ? s.f : net.force.data()->data() + 3 * lo;
-    for (Index k = 0; k < hi - lo; ++k) {
-      F[3 * k] = s.gx[k];
-      F[3 * k + 1] = s.gy[k];
-      F[3 * k + 2] = s.gz[k];
-    }
+    storeBlockForces(s, hi - lo, sink.fn ? s.f : net.force.data()->data() + 3 * lo);
     if (sink.fn) sink.fn(sink.ctx, lo, hi, s.f);
   }
   if (owed) owed->touching = c.touching;
