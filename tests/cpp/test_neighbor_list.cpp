@@ -253,6 +253,121 @@ TEST(NeighborList, SameListForAnyNumberOfThreads) {
   }
 }
 
+// A refresh (NeighborList::refresh) moves the reference positions of the nodes displaced by
+// more than its reach to their positions and lists their pairs anew: the list is then the one
+// a build makes from the reference positions, entry for entry, it holds every pair within the
+// cutoff at the present positions (brute force), and its top-two sum is the staleness check's.
+// Two refreshes in a row (references of three ages), both kinds of list, in a cubic and a
+// sheared cell; a refresh that would move more nodes than allowed changes nothing.
+TEST(NeighborList, RefreshGivesTheListBuiltFromTheReferencePositions) {
+  const Real reach = 0.075, skin = 0.3;
+  for (const Real shear : {0.0, 0.35}) {
+    SCOPED_TRACE("shear " + std::to_string(shear));
+    auto net = randomNetwork(120, 10, 0.2, 61, FiberParams());
+    Mat3 h = net->cell().hSize();
+    h(0, 1) += shear * h(1, 1);
+    if (shear != 0) net->deformCell(h, AffineMode::FiberCentres);
+    const Index n = net->numNodes();
+    NeighborList lists[2];  // full, half
+    for (bool half : {false, true}) lists[half].build(net->pos, net->cell(), net->links(), 1.0, skin, nullptr, half);
+    std::mt19937_64 rng(7);
+    std::uniform_real_distribution<Real> u(-1, 1);
+    FiberNetwork now = *net;  // the present positions
+    for (int round = 0; round < 2; ++round) {
+      SCOPED_TRACE("refresh " + std::to_string(round + 1));
+      // every node moves a little (up to 0.6 reach in total over both rounds), one in 25 by
+      // 0.1 to 1.5 D (some far beyond the skin)
+      for (Index i = 0; i < n; ++i) {
+        const Vec3 dir = Vec3(u(rng), u(rng), u(rng)).normalized();
+        now.pos[i] += (i % 25 == 3 + round ? 0.8 + 0.7 * u(rng) : 0.3 * reach * (u(rng) + 1) / 2) * dir;
+      }
+      const auto within = brutePairs(now, 1.0);
+      for (bool half : {false, true}) {
+        SCOPED_TRACE(half ? "half list" : "full list");
+        NeighborList& nl = lists[half];
+        ASSERT_TRUE(nl.usedCellList());
+        const std::vector<Vec3> refs = nl.referencePositions();
+        std::vector<bool> moves(n);
+        Index nMoving = 0;
+        for (Index i = 0; i < n; ++i) nMoving += moves[i] = (now.pos[i] - refs[i]).norm() > reach;
+        ASSERT_GT(nMoving, 5);
+        // refused when fewer may move: nothing changes
+        NeighborList refused = nl;
+        Real top2 = -1;
+        EXPECT_FALSE(refused.refresh(now.pos, now.cell(), now.links(), reach, nMoving - 1, nullptr, &top2));
+        EXPECT_EQ(top2, -1);
+        EXPECT_TRUE(refused.neighbors() == nl.neighbors() && refused.offsets() == nl.offsets());
+        EXPECT_TRUE(refused.referencePositions() == refs);
+        EXPECT_EQ(refused.numRefreshes(), nl.numRefreshes());
+
+        ASSERT_TRUE(nl.refresh(now.pos, now.cell(), now.links(), reach, nMoving, nullptr, &top2));
+        EXPECT_EQ(nl.numRefreshes(), round + 1);
+        EXPECT_EQ(nl.version(), round + 2);
+        for (Index i = 0; i < n; ++i)
+          ASSERT_EQ(nl.referencePositions()[i], moves[i] ? now.pos[i] : refs[i]) << "node " << i;
+        NeighborList built;
+        built.build(nl.referencePositions(), now.cell(), now.links(), 1.0, skin, nullptr, half);
+        EXPECT_TRUE(nl.offsets() == built.offsets());
+        EXPECT_TRUE(nl.neighbors() == built.neighbors());
+        EXPECT_TRUE(nl.owners() == built.owners());
+        const auto listed = listedPairs(nl);
+        for (const auto& pr : within) ASSERT_TRUE(listed.count(pr)) << pr.first << " " << pr.second;
+        Real checked = -1;
+        EXPECT_EQ(nl.staleness(now.pos, now.cell(), &checked), NeighborList::Staleness::Fresh);
+        EXPECT_EQ(top2, checked);
+        EXPECT_LE(top2, 2 * reach);
+        EXPECT_GT(top2, 0.5 * reach);
+      }
+    }
+  }
+}
+
+// FiberNetwork::updateNeighbors refreshes a list gone stale by a few moved nodes, builds it
+// when more than kRefreshMaxShare moved or refreshes are off; the trajectory of a network
+// driven by its forces and random kicks is the same either way, bit for bit.
+TEST(NeighborList, NetworksRefreshStaleListsWithoutChangingTrajectories) {
+  FiberParams p;
+  auto net = randomNetwork(100, 10, 0.2, 62, p);
+  net->setAdaptiveSkin(false);
+  net->updateNeighbors(true);
+  const Real skin = net->neighbors().skin();
+  auto moveSome = [&](FiberNetwork& m, Index every, Real by) {
+    for (Index i = 0; i < m.numNodes(); i += every) m.pos[i] += Vec3(by, 0, 0);
+  };
+  const Index builds = net->neighbors().numBuilds();
+  moveSome(*net, 50, 0.6 * skin);  // 2 % of the nodes: stale, refreshed
+  net->updateNeighbors();
+  EXPECT_EQ(net->neighbors().numBuilds(), builds);
+  EXPECT_EQ(net->neighbors().numRefreshes(), 1);
+  moveSome(*net, 3, 0.6 * skin);  // a third: built
+  net->updateNeighbors();
+  EXPECT_EQ(net->neighbors().numBuilds(), builds + 1);
+  EXPECT_EQ(net->neighbors().numRefreshes(), 1);
+  net->setListRefresh(false);
+  moveSome(*net, 50, 0.6 * skin);
+  net->updateNeighbors();
+  EXPECT_EQ(net->neighbors().numBuilds(), builds + 2);
+
+  auto a = randomNetwork(60, 10, 0.3, 5, p), b = randomNetwork(60, 10, 0.3, 5, p);
+  b->setListRefresh(false);
+  std::mt19937_64 rng(10);
+  std::normal_distribution<Real> g(0, 1);
+  for (int step = 0; step < 300; ++step) {
+    std::vector<Vec3> kick(a->numNodes());
+    for (Index i = 0; i < a->numNodes(); ++i) kick[i] = (i % 40 == step % 40 ? 0.1 : 0.002) * Vec3(g(rng), g(rng), g(rng));
+    for (auto* m : {a.get(), b.get()}) {
+      m->computeForces();
+      for (Index i = 0; i < m->numNodes(); ++i) m->pos[i] += 0.05 * m->force[i] + kick[i];
+    }
+  }
+  EXPECT_GT(a->neighbors().numRefreshes(), 5) << "the test did not exercise the refreshes";
+  EXPECT_EQ(b->neighbors().numRefreshes(), 0);
+  for (Index i = 0; i < a->numNodes(); ++i) {
+    ASSERT_EQ(a->pos[i], b->pos[i]) << "node " << i;
+    ASSERT_EQ(a->force[i], b->force[i]) << "node " << i;
+  }
+}
+
 // The list kind follows the thread count of the force pass (FiberNetwork::halfListWanted):
 // a half list when it runs on one thread (one OpenMP thread, or a network below
 // kParallelMinNodes) over fewer than kLargeNetworkNodes, else the full list; a list of the
