@@ -124,13 +124,12 @@ def _timeOurs(net, steps, threads, stats, afterWarmUp):
     integ.run(work, 10)                       # warm-up: neighbour list, caches, thread pool
     if afterWarmUp is not None:
         afterWarmUp()
-    builds, refreshes, mem0 = work.numNeighborBuilds, work.numNeighborRefreshes, work.memoryBytes()
+    builds, mem0 = work.numNeighborBuilds, work.memoryBytes()
     t0 = time.perf_counter()
     res = integ.run(work, steps)
     wall = time.perf_counter() - t0
     if stats is not None:
         stats["rebuilds"] = work.numNeighborBuilds - builds
-        stats["refreshes"] = work.numNeighborRefreshes - refreshes
         stats["listSkin"] = work.listSkin
         stats["peakBytes"] = max(mem0, work.memoryBytes()) + res.scratchBytes
     return 1e9 * wall / (steps * len(work.pos))
@@ -369,8 +368,7 @@ def main(argv=None):
           "then rho x 1.03; the sizes timed in turn, medians of %d rounds, the one-thread runs of a round on cpu "
           "%s; below 1e5 nodes a round is the median of 21 timings):"
           % (prep, rounds, serialCpuNames(rounds)))
-    print("      N | state     | ours ns/node-step 1t   2t | list builds 1t 2t | refreshes 1t 2t | list skin/D | steps "
-          "| B/node")
+    print("      N | state     | ours ns/node-step 1t   2t | list builds 1t 2t | list skin/D | steps | B/node")
     states = []  # (state, net, steps, prep result, memoryBytes per node) by size, then state
     for nf, nsteps in sizes:
         net, _ = buildNetwork(nf, 20, 0.5 * 4.6 / 20, prep)
@@ -396,16 +394,14 @@ def main(argv=None):
     for k, (state, net, nsteps, res, mem) in enumerate(states):
         rec = {"N": len(net.pos), "state": state, "steps": nsteps, "rounds": rounds, "samples": samples[k],
                "ours_ns": {t: float(np.median(samples[k][t])) for t in (1, 2)},
-               "rebuilds": {t: stats[k][t]["rebuilds"] for t in (1, 2)},
-               "refreshes": {t: stats[k][t]["refreshes"] for t in (1, 2)}, "listSkin": stats[k][1]["listSkin"],
+               "rebuilds": {t: stats[k][t]["rebuilds"] for t in (1, 2)}, "listSkin": stats[k][1]["listSkin"],
                "memoryBytes_per_node": mem}
         if res is not None:
             rec["prep_residual"], rec["prep_steps"] = res.residual, res.steps
         out["scaling"].append(rec)
-        print("%7d | %-9s | %20s %4s | %14d %2d | %12d %2d | %11.2f | %5d | %6.0f" % (
+        print("%7d | %-9s | %20s %4s | %14d %2d | %11.2f | %5d | %6.0f" % (
             rec["N"], state, fmt(rec["ours_ns"][1]), fmt(rec["ours_ns"][2]), rec["rebuilds"][1],
-            rec["rebuilds"][2], rec["refreshes"][1], rec["refreshes"][2], rec["listSkin"], nsteps,
-            rec["memoryBytes_per_node"]), flush=True)
+            rec["rebuilds"][2], rec["listSkin"], nsteps, rec["memoryBytes_per_node"]), flush=True)
     del states
     for state in ("unrelaxed", "increment"):
         rs = [r for r in out["scaling"] if r["state"] == state]

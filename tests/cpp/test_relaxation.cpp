@@ -495,7 +495,7 @@ struct SplitRun {
   std::vector<Vec3> pos, vel;
   std::vector<Real> residuals;
   std::vector<Index> steps;
-  Index builds = 0, refreshes = 0, checks = 0;
+  Index builds = 0, checks = 0;
   std::string error;
   std::vector<std::pair<Index, Index>> list;  // the listed pairs i < j at the end (split runs renumber
                                                // the list; one thread's is a half list)
@@ -516,15 +516,13 @@ std::vector<std::pair<Index, Index>> upperPairs(const FiberNetwork& net) {
 /// after fireFirst default FIRE steps.
 template <class Integrator>
 SplitRun splitRun(int threads, Integrator integrator, Index steps, int calls, unsigned seed, Index fireFirst = 0,
-                  HalfListSums sums = HalfListSums::Auto, bool refresh = true) {
+                  HalfListSums sums = HalfListSums::Auto) {
   const int before = omp_get_max_threads();
   omp_set_num_threads(threads);
   auto net = randomNetwork(160, 20, 0.3, seed, FiberParams());
   net->setHalfListSums(sums);
-  net->setListRefresh(refresh);
   if (fireFirst > 0) FireIntegrator().run(*net, fireFirst);
   const Index builds0 = net->neighbors().numBuilds(), checks0 = net->numNeighborChecks();
-  const Index refreshes0 = net->neighbors().numRefreshes();
   SplitRun r;
   try {
     for (int call = 0; call < calls; ++call) {  // (FIRE's state carries over between calls)
@@ -539,24 +537,18 @@ SplitRun splitRun(int threads, Integrator integrator, Index steps, int calls, un
   r.pos = net->pos;
   r.vel = net->vel;
   r.builds = net->neighbors().numBuilds() - builds0;
-  r.refreshes = net->neighbors().numRefreshes() - refreshes0;
   r.checks = net->numNeighborChecks() - checks0;
   r.list = upperPairs(*net);
   return r;
 }
 
-/// The same trajectory (residuals, steps, error, positions and velocities), and with
-/// sameLists the same list builds, refreshes, checks and final list.
-void expectSameRun(const SplitRun& a, const SplitRun& b, bool sameLists = true) {
+void expectSameRun(const SplitRun& a, const SplitRun& b) {
   EXPECT_EQ(a.residuals, b.residuals);
   EXPECT_EQ(a.steps, b.steps);
   EXPECT_EQ(a.error, b.error);
-  if (sameLists) {
-    EXPECT_EQ(a.builds, b.builds);
-    EXPECT_EQ(a.refreshes, b.refreshes);
-    EXPECT_EQ(a.checks, b.checks);
-    EXPECT_TRUE(a.list == b.list) << "the neighbour lists differ at the end";
-  }
+  EXPECT_EQ(a.builds, b.builds);
+  EXPECT_EQ(a.checks, b.checks);
+  EXPECT_TRUE(a.list == b.list) << "the neighbour lists differ at the end";
   for (std::size_t i = 0; i < a.pos.size(); ++i) {
     ASSERT_EQ(a.pos[i], b.pos[i]) << "node " << i;
     ASSERT_EQ(a.vel[i], b.vel[i]) << "node " << i;
@@ -564,25 +556,24 @@ void expectSameRun(const SplitRun& a, const SplitRun& b, bool sameLists = true) 
 }
 
 SplitRun runQv(int threads, bool split, Index steps, Real dtFactor, bool quench, Index fireFirst = 0,
-               std::vector<double> shares = {}, HalfListSums sums = HalfListSums::Auto, bool refresh = true) {
+               std::vector<double> shares = {}, HalfListSums sums = HalfListSums::Auto) {
   QuenchedVerletIntegrator q;
   q.splitSteps = split;
   q.threadShares = shares;
   q.dtFactor = dtFactor;
   q.quench = quench;
-  return splitRun(threads, q, steps, 1, 5, fireFirst, sums, refresh);
+  return splitRun(threads, q, steps, 1, 5, fireFirst, sums);
 }
 
 SplitRun runFire(int threads, bool split, Real dmax, Real tolerance, Index steps, Real dtFactor = 0.16,
-                 Index fireFirst = 0, std::vector<double> shares = {}, HalfListSums sums = HalfListSums::Auto,
-                 bool refresh = true) {
+                 Index fireFirst = 0, std::vector<double> shares = {}, HalfListSums sums = HalfListSums::Auto) {
   FireIntegrator f;
   f.splitSteps = split;
   f.threadShares = shares;
   f.dmax = dmax;
   f.tolerance = tolerance;
   f.dtFactor = dtFactor;
-  return splitRun(threads, f, steps, 2, 9, fireFirst, sums, refresh);
+  return splitRun(threads, f, steps, 2, 9, fireFirst, sums);
 }
 
 // The two ways of summing a half list's pair forces (HalfListSums), each forced.
@@ -689,12 +680,8 @@ TEST(Relaxation, HalfListSumsAgreeInAShearedCell) {
 TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
   const SplitRun one = runQv(1, true, 600, 0.16, true);
   ASSERT_GE(one.pos.size(), static_cast<std::size_t>(3 * kParallelMinNodes / 2));
-  EXPECT_GT(one.builds + one.refreshes, 3) << "the list did not go stale: the rebuilds are not tested";
-  EXPECT_GT(one.refreshes, 0) << "no list refresh: refreshes between split runs are not tested";
-  EXPECT_GT(one.checks, one.builds + one.refreshes + 10) << "no check found the list fresh: those are not tested";
-  // every stale list built instead (no refreshes): the same trajectory
-  for (int threads : {1, 2})
-    expectSameRun(one, runQv(threads, true, 600, 0.16, true, 0, {}, HalfListSums::Auto, false), false);
+  EXPECT_GT(one.builds, 3) << "the list did not go stale: the rebuilds are not tested";
+  EXPECT_GT(one.checks, one.builds + 10) << "no check found the list fresh: those are not tested";
   for (int threads : {2, 3}) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
     expectSameRun(one, runQv(threads, false, 600, 0.16, true));
@@ -840,11 +827,8 @@ TEST(Relaxation, SplitThreadFireGivesTheMinimisationOfTheSharedArraysBitwise) {
   ASSERT_EQ(one.steps.size(), 2u);
   EXPECT_LT(one.residuals[1], 1e-3) << "not converged in the second call: convergence inside a split run untested";
   EXPECT_GT(one.steps[0] + one.steps[1], 200);
-  EXPECT_GT(one.builds + one.refreshes, 3) << "the list did not go stale: the rebuilds are not tested";
-  EXPECT_GT(one.refreshes, 0) << "no list refresh: refreshes between split runs are not tested";
-  EXPECT_GT(one.checks, one.builds + one.refreshes + 10) << "no check found the list fresh: those are not tested";
-  for (int threads : {1, 2})
-    expectSameRun(one, runFire(threads, true, 0.1, 1e-3, 1500, 0.16, 0, {}, HalfListSums::Auto, false), false);
+  EXPECT_GT(one.builds, 3) << "the list did not go stale: the rebuilds are not tested";
+  EXPECT_GT(one.checks, one.builds + 10) << "no check found the list fresh: those are not tested";
   for (int threads : {2, 3}) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
     expectSameRun(one, runFire(threads, false, 0.1, 1e-3, 1500));

@@ -367,11 +367,10 @@ def test_relax_result_reports_the_scratch_of_the_call():
         built = yadefiber.QuenchedVerletIntegrator(tolerance=1e-300).run(fresh, 1)
         assert fresh.numNeighborBuilds == 1
         assert built.scratchBytes >= 28 * n
-        builds, refreshes = net.numNeighborBuilds, net.numNeighborRefreshes
+        builds = net.numNeighborBuilds
         tol = yadefiber.QuenchedVerletIntegrator(tolerance=1e-300).run(net, 1)
         fixed = yadefiber.QuenchedVerletIntegrator().run(net, 1)
-        assert (net.numNeighborBuilds, net.numNeighborRefreshes) == (builds, refreshes), \
-            "a list build or refresh in the call: the next figures are not tested"
+        assert net.numNeighborBuilds == builds, "a list build in the call: the next figures are not tested"
         assert 24 * n <= fixed.scratchBytes < 26 * n
         assert tol.scratchBytes < n
         yadefiber.setNumThreads(2)
@@ -379,22 +378,6 @@ def test_relax_result_reports_the_scratch_of_the_call():
         assert split.scratchBytes >= 48 * n
     finally:
         yadefiber.setNumThreads(before)
-
-
-def test_list_refresh_is_a_switch_that_leaves_trajectories_unchanged():
-    """listRefresh (default on) refreshes stale lists (numNeighborRefreshes counts them);
-    off, every stale list is built. The quenched-Verlet trajectory is the same bits either way."""
-    runs = []
-    for refresh in (True, False):
-        net = yadefiber.FiberNetwork.random(100, 20, 0.3, seed=4)
-        assert net.listRefresh
-        net.listRefresh = refresh
-        yadefiber.QuenchedVerletIntegrator(tolerance=0.0).run(net, 600)
-        runs.append((net.pos.copy(), net.numNeighborRefreshes, net.numNeighborBuilds))
-    (on, refreshesOn, buildsOn), (off, refreshesOff, buildsOff) = runs
-    assert refreshesOn > 0 and refreshesOff == 0
-    assert buildsOff > buildsOn
-    assert np.array_equal(on, off)
 
 
 def test_run_returns_relax_result_and_relaxes():

@@ -135,26 +135,13 @@ void FiberNetwork::updateNeighbors(bool forceRebuild) {
   // adaptive skin: widen the list when fast nodes made it stale within a few evaluations,
   // narrow it back towards the set skin when it lasted long (forces do not depend on the
   // skin: pairs beyond D are skipped and every node's list is in ascending order)
-  Real skin = listSkin_;
   if (adaptiveSkin_ && st == NeighborList::Staleness::Moved) {
     const Real widest = std::max(skin_, kMaxAdaptiveSkin * params_.D);
     if (checksSinceBuild_ < kFastRebuild)
-      skin = std::min(widest, kSkinGrowth * listSkin_);
+      listSkin_ = std::min(widest, kSkinGrowth * listSkin_);
     else if (checksSinceBuild_ > kSlowRebuild)
-      skin = std::max(skin_, listSkin_ / kSkinGrowth);
+      listSkin_ = std::max(skin_, listSkin_ / kSkinGrowth);
   }
-  // a list that keeps its skin is refreshed when few nodes moved (a build otherwise)
-  if (listRefresh_ && st == NeighborList::Staleness::Moved && skin == listSkin_) {
-    Real top2 = 0;
-    const Index most = static_cast<Index>(kRefreshMaxShare * static_cast<Real>(numNodes()));
-    if (nlist_.refresh(pos, cell_, links_, kRefreshReach * nlist_.skin(), most, &arena_, &top2)) {
-      checkedTop2_ = top2;
-      moved_ = 0;
-      boundKnown_ = tracking_;
-      return;
-    }
-  }
-  listSkin_ = skin;
   nlist_.build(pos, cell_, links_, params_.D, listSkin_, &arena_, half);
   checksSinceBuild_ = 0;
   checkedTop2_ = moved_ = 0;

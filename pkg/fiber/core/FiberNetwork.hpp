@@ -104,15 +104,6 @@ class FiberNetwork {
   /// nodes after it 2 % longer.)
   bool adaptiveSkin() const { return adaptiveSkin_; }
   void setAdaptiveSkin(bool on);
-  /// List refreshes (default on): a list gone stale by moved nodes, whose skin the adaptive
-  /// skin keeps, is brought up to date by NeighborList::refresh for the nodes displaced by more
-  /// than kRefreshReach times the skin since their reference positions, when there are at
-  /// most kRefreshMaxShare of all nodes, instead of built anew. Forces and trajectories do
-  /// not depend on it (a node's force sums its touching pairs in ascending order, whatever
-  /// else the list holds); off, every stale list is built.
-  bool listRefresh() const { return listRefresh_; }
-  void setListRefresh(bool on) { listRefresh_ = on; }
-  static constexpr Real kRefreshReach = 0.25, kRefreshMaxShare = 0.25;
   /// With AVX-512: the bonded forces of a force block in one pass (on, the default) or in the
   /// portable loops (the build without AVX-512). Both give the same bits; the choice is there
   /// for the tests that compare them and for timing.
@@ -229,10 +220,10 @@ class FiberNetwork {
   std::vector<std::uint8_t> links_;
   NeighborList nlist_;
   Real skin_, listSkin_;
-  bool adaptiveSkin_ = true, listRefresh_ = true;
+  bool adaptiveSkin_ = true;
   bool fusedBondedPass_ = true;
   HalfListSums halfListSums_ = HalfListSums::Auto;
-  Index checksSinceBuild_ = 0;  // staleness checks since the last build (refreshes do not reset it)
+  Index checksSinceBuild_ = 0;
   bool tracking_ = false, boundKnown_ = false;
   Index numChecks_ = 0;
   Real checkedTop2_ = 0, moved_ = 0;  // top-two displacement sum at the last check; reports since

@@ -34,17 +34,6 @@ void trimCapacity(std::vector<T>& v) {
   v.swap(trimmed);
 }
 
-/// The cell list's bins along each cell vector: as many as fit, of width >= rl measured
-/// perpendicular to the faces (at most 1024).
-Eigen::Vector3i binsAlong(const PeriodicCell& cell, Real rl) {
-  Eigen::Vector3i nb;
-  for (int k = 0; k < 3; ++k) {
-    const Real m = std::floor(cell.perpendicularWidths()[k] / rl);
-    nb[k] = static_cast<int>(std::min<Real>(m, 1024));
-  }
-  return nb;
-}
-
 /// m1 >= m2: the two largest values seen so far, updated with v.
 inline void keepTwoLargest(Real v, Real& m1, Real& m2) {
   if (v > m1) {
@@ -117,28 +106,28 @@ void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
   cutoff_ = cutoff;
   skin_ = std::max<Real>(0, std::min(skin, maxSkin));
   const Real rl = cutoff_ + skin_;
-  const Eigen::Vector3i nb = binsAlong(cell, rl);
+  Eigen::Vector3i nb;
+  for (int k = 0; k < 3; ++k) {
+    const Real m = std::floor(cell.perpendicularWidths()[k] / rl);
+    nb[k] = static_cast<int>(std::min<Real>(m, 1024));
+  }
   usedCells_ = nb.minCoeff() >= 3;
   if (usedCells_)
     buildCells(pos, cell, links, rl, nb, arena, half);
   else
     buildBrute(pos, cell, links, rl * rl, half);
   half_ = half;
-  fillOwners();
-  trimCapacity(owners_);
-  pos0_ = pos;
-  h0_ = cell.hSize();
-  ++numBuilds_;
-}
-
-void NeighborList::fillOwners() {
   // the owner of every entry, for loops over all entries of a node range (no inner loop per
   // node, whose few and varying trips would be mispredicted)
-  const Index n = static_cast<Index>(offsets_.size()) - 1;
+  const Index n = static_cast<Index>(pos.size());
   owners_.resize(neighbors_.size());
+  trimCapacity(owners_);
 #pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
   for (Index i = 0; i < n; ++i)
     std::fill(owners_.begin() + offsets_[i], owners_.begin() + offsets_[i + 1], static_cast<std::uint8_t>(i));
+  pos0_ = pos;
+  h0_ = cell.hSize();
+  ++numBuilds_;
 }
 
 void NeighborList::buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& cell,
@@ -528,72 +517,42 @@ inline std::uint32_t* scanBins(BinArrays a, const std::uint32_t* start, std::siz
   return out;
 }
 
-/// The cell list that buildCells and refresh scan: the nodes binned by their wrapped
-/// fractional coordinates into a grid of nb[0] x nb[1] x nb[2] bins inside the cell, padded by
-/// one layer of ghost bins on every side. A ghost bin holds copies of the nodes of the bin at
-/// its wrapped index, their positions shifted by the cell vectors h (sx, sy, sz) it wrapped
-/// by. With nb >= 3 bins of width >= rl, that image is the only one closer than rl, hence the
-/// minimum image (no rounding per candidate), and every node's 27 surrounding bins are at
-/// fixed offsets from its own bin. The copies add about 6/nb of the nodes (30 % at nb = 20).
-struct CellBins {
-  std::vector<std::uint32_t> start, nodes;  // the start of every padded bin; nodes in bin order
-  ScratchArena::Lease positions;            // their wrapped positions, three arrays
-  BinArrays arrays{};
-  std::ptrdiff_t row = 0, layer = 0;  // bin offsets of the next row and layer
-  std::uint32_t maxBin = 0;           // the fullest bin
-  /// Room the scan and finishPartners need for a node in padded bin b: its candidates (a
-  /// bound on its partners) and kSlack.
-  std::size_t room(std::uint64_t b) const {
-    std::size_t c = kSlack;
-    for (std::ptrdiff_t dz = -layer; dz <= layer; dz += layer)
-      for (std::ptrdiff_t dy = -row; dy <= row; dy += row) {
-        const std::size_t r = b + dz + dy;
-        c += start[r + 2] - start[r - 1];
-      }
-    return c;
-  }
-  void release() {
-    std::vector<std::uint32_t>().swap(start);
-    std::vector<std::uint32_t>().swap(nodes);
-    positions.reset();
-  }
-  std::size_t scratchBytes() const {
-    return start.capacity() * sizeof(std::uint32_t) + nodes.capacity() * sizeof(std::uint32_t) + positions.ownBytes();
-  }
-};
+}  // namespace
 
-/// The padded bin (nb + 2 bins along each cell vector, the grid's own from 1) of a node at
-/// p, by its wrapped fractional coordinates s in [0, 1), and its wrapped position h s.
-inline std::uint64_t binAndWrap(const PeriodicCell& cell, const Eigen::Vector3i& nb, const Vec3& p, Vec3& wrapped) {
-  Vec3 s = cell.fractional(p);
-  int b[3];
-  for (int k = 0; k < 3; ++k) {
-    s[k] -= std::floor(s[k]);
-    b[k] = std::max(0, std::min(static_cast<int>(s[k] * nb[k]), nb[k] - 1));
-  }
-  wrapped = cell.hSize() * s;
-  return (static_cast<std::uint64_t>(b[2] + 1) * (nb[1] + 2) + (b[1] + 1)) * (nb[0] + 2) + (b[0] + 1);
-}
-
-/// Bins the n nodes at pos (finite) into c; per-node scratch of the caller: binOf[i] receives
-/// the padded bin of node i, wrapped[i] (when given) its wrapped position. False (c unusable)
-/// when the nodes with their periodic copies (count) would not fit 32-bit places.
-bool makeCellBins(const Vec3* pos, Index n, const PeriodicCell& cell, const Eigen::Vector3i& nb, ScratchArena* arena,
-                  std::uint64_t* binOf, Vec3* wrapped, CellBins& c, std::uint64_t& count) {
+void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& cell,
+                              const std::vector<std::uint8_t>& links, Real rl,
+                              const Eigen::Vector3i& nb, ScratchArena* arena, bool half) {
+  const Index n = static_cast<Index>(pos.size());
   const bool parallel = n >= kParallelMinNodes;
   const Mat3& h = cell.hSize();
+  // The bins form a grid of nb[0] x nb[1] x nb[2] inside the cell, padded by one layer of
+  // ghost bins on every side: a ghost bin holds copies of the nodes of the bin at its wrapped
+  // index, their positions shifted by the cell vectors h (sx, sy, sz) it wrapped by. With
+  // nb >= 3 bins of width >= rl, that image is the only one closer than rl, hence the minimum
+  // image (no rounding per candidate), and every node's 27 surrounding bins are at fixed
+  // offsets from its own bin. The copies add about 6/nb of the nodes (30 % at nb = 20).
   const Eigen::Vector3i np = nb + Eigen::Vector3i::Constant(2);
   const std::size_t nPadded = static_cast<std::size_t>(np[0]) * np[1] * np[2];
   auto padded = [&](int x, int y, int z) { return (static_cast<std::size_t>(z) * np[1] + y) * np[0] + x; };
-  // until the scatter below binOf[i] holds the bin (lower 32 bits) and the rank in the bin
-  // (upper 32 bits)
+  // Per-node scratch until the list is written: offsets_[i + 1] holds the bin of node i
+  // (lower 32 bits) and its rank in the bin (upper 32 bits), pos0_[i] its wrapped position
+  // (build() overwrites pos0_ next).
+  offsets_.resize(n + 1);
+  offsets_[0] = 0;
+  pos0_.resize(n);
   constexpr std::uint64_t kBinBits = 0xFFFFFFFFu;
-  // 1. bin every node (NaN positions are rejected before)
+  // 1. bin every node by its wrapped fractional coordinates s in [0, 1) (NaN positions are
+  //    rejected before)
 #pragma omp parallel for schedule(static) if (parallel)
   for (Index i = 0; i < n; ++i) {
-    Vec3 w;
-    binOf[i] = binAndWrap(cell, nb, pos[i], w);
-    if (wrapped) wrapped[i] = w;
+    Vec3 s = cell.fractional(pos[i]);
+    int b[3];
+    for (int k = 0; k < 3; ++k) {
+      s[k] -= std::floor(s[k]);
+      b[k] = std::max(0, std::min(static_cast<int>(s[k] * nb[k]), nb[k] - 1));
+    }
+    offsets_[i + 1] = padded(b[0] + 1, b[1] + 1, b[2] + 1);
+    pos0_[i] = h * s;
   }
   // The ghost bins as blocks of consecutive bins, in an order where the source of a block
   // is complete when the block is copied: the two ghost bins of every row (x), then the two
@@ -614,31 +573,36 @@ bool makeCellBins(const Vec3* pos, Index n, const PeriodicCell& cell, const Eige
     f(padded(0, 0, 0), padded(0, 0, nb[2]), layer, 2, -1);
     f(padded(0, 0, np[2] - 1), padded(0, 0, 1), layer, 2, 1);
   };
-  // 2. counting sort: start[b + 1] counts the nodes of bin b, each node's rank in its bin is
-  //    the count before it (nodes of a bin in ascending index order: deterministic); ghost
+  // 2. counting sort: binStart[b + 1] counts the nodes of bin b, each node's rank in its bin
+  //    is the count before it (nodes of a bin in ascending index order: deterministic); ghost
   //    bins count as their sources; running sums then give the start of every bin. The
   //    wrapped positions are stored in bin order, so that a bin's candidates are read
   //    contiguously, as three arrays x, y, z for the vector loop; ghost bins copy theirs.
-  std::vector<std::uint32_t>& binStart = c.start;
-  binStart.assign(nPadded + 1, 0);
-  for (Index i = 0; i < n; ++i) binOf[i] |= static_cast<std::uint64_t>(binStart[binOf[i] + 1]++) << 32;
+  // (build scratch, freed or given back at the end of the build: the start of every bin of
+  // the padded grid, the nodes and their wrapped positions in bin order, ghosts included)
+  std::vector<std::uint32_t> binStart(nPadded + 1, 0), binNodes;
+  ScratchArena::Lease binPositions;
+  for (Index i = 0; i < n; ++i) offsets_[i + 1] |= static_cast<std::uint64_t>(binStart[offsets_[i + 1] + 1]++) << 32;
   forEachGhostBlock([&](std::size_t dst, std::size_t src, std::size_t count, int, int) {
     std::copy_n(binStart.begin() + src + 1, count, binStart.begin() + dst + 1);
   });
-  std::uint32_t maxBin = 0;
+  std::uint32_t maxBin = 0;  // the fullest bin
   std::uint64_t nEntries = 0;
   for (std::size_t b = 0; b < nPadded; ++b) {
     maxBin = std::max(maxBin, binStart[b + 1]);
     nEntries += binStart[b + 1];
     binStart[b + 1] = static_cast<std::uint32_t>(nEntries);
   }
-  count = nEntries;
-  if (nEntries + kBinPad >= std::numeric_limits<std::uint32_t>::max()) return false;
-  std::vector<std::uint32_t>& binNodes = c.nodes;
+  if (nEntries + kBinPad >= std::numeric_limits<std::uint32_t>::max()) {
+    offsets_.clear();  // no list
+    throwBadParameter(
+        "number of nodes", std::to_string(n),
+        "with the periodic copies of the cell list (" + std::to_string(nEntries) + ") must be below 2^32 - 8");
+  }
   binNodes.resize(nEntries + kBinPad);
   // three arrays of nEntries + kBinPad, each 64-byte aligned, the pads zero (read, not used)
   const std::size_t stride = (nEntries + kBinPad + 7) / 8 * 8;
-  Real* const binX = c.positions.take(arena, 3 * stride);
+  Real* const binX = binPositions.take(arena, 3 * stride);
   Real* const binY = binX + stride;
   Real* const binZ = binY + stride;
   for (Real* a : {binX, binY, binZ}) std::fill(a + nEntries, a + stride, 0.0);
@@ -647,18 +611,13 @@ bool makeCellBins(const Vec3* pos, Index n, const PeriodicCell& cell, const Eige
   //  two threads / one: 8000 nodes 0.059 / 0.020 ms, 1e5 0.79 / 0.66, 1e6 9.6 / 18.0)
 #pragma omp parallel for schedule(static) if (n >= kLargeNetworkNodes)
   for (Index i = 0; i < n; ++i) {
-    const std::uint64_t b = binOf[i] & kBinBits;
-    const std::uint32_t k = binStart[b] + static_cast<std::uint32_t>(binOf[i] >> 32);
-    binOf[i] = b;
+    const std::uint64_t b = offsets_[i + 1] & kBinBits;
+    const std::uint32_t k = binStart[b] + static_cast<std::uint32_t>(offsets_[i + 1] >> 32);
+    offsets_[i + 1] = b;
     binNodes[k] = static_cast<std::uint32_t>(i);
-    Vec3 w;
-    if (wrapped)
-      w = wrapped[i];
-    else
-      binAndWrap(cell, nb, pos[i], w);
-    binX[k] = w[0];
-    binY[k] = w[1];
-    binZ[k] = w[2];
+    binX[k] = pos0_[i][0];
+    binY[k] = pos0_[i][1];
+    binZ[k] = pos0_[i][2];
   }
   forEachGhostBlock([&](std::size_t dst, std::size_t src, std::size_t count, int axis, int sign) {
     const Vec3 shift = static_cast<Real>(sign) * h.col(axis);
@@ -669,41 +628,21 @@ bool makeCellBins(const Vec3* pos, Index n, const PeriodicCell& cell, const Eige
       binZ[k] = binZ[j] + shift[2];
     }
   });
-  c.arrays = BinArrays{binX, binY, binZ, binNodes.data()};
-  c.row = np[0];
-  c.layer = static_cast<std::ptrdiff_t>(np[0]) * np[1];
-  c.maxBin = maxBin;
-  return true;
-}
-
-}  // namespace
-
-void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-                              const std::vector<std::uint8_t>& links, Real rl,
-                              const Eigen::Vector3i& nb, ScratchArena* arena, bool half) {
-  const Index n = static_cast<Index>(pos.size());
-  const bool parallel = n >= kParallelMinNodes;
-  // Per-node scratch until the list is written: offsets_[i + 1] holds the bin of node i,
-  // pos0_[i] its wrapped position (build() overwrites pos0_ next).
-  offsets_.resize(n + 1);
-  offsets_[0] = 0;
-  pos0_.resize(n);
-  // (build scratch, freed or given back at the end of the build: the cell list)
-  CellBins cells;
-  std::uint64_t nEntries = 0;
-  if (!makeCellBins(pos.data(), n, cell, nb, arena, offsets_.data() + 1, pos0_.data(), cells, nEntries)) {
-    offsets_.clear();  // no list
-    throwBadParameter(
-        "number of nodes", std::to_string(n),
-        "with the periodic copies of the cell list (" + std::to_string(nEntries) + ") must be below 2^32 - 8");
-  }
-  const BinArrays bins = cells.arrays;
-  const std::uint32_t maxBin = cells.maxBin;
+  const BinArrays bins{binX, binY, binZ, binNodes.data()};
   // 3. the candidates of node i: the nodes of the 27 bins around its own (scanBins), their
   //    separation from i their position minus x_i.
-  const std::uint32_t* const start = cells.start.data();
-  const std::ptrdiff_t row = cells.row, layer = cells.layer;
-  auto room = [&](Index i) { return cells.room(offsets_[i + 1]); };
+  const std::uint32_t* const start = binStart.data();
+  const std::ptrdiff_t row = np[0], layer = static_cast<std::ptrdiff_t>(np[0]) * np[1];
+  // room the two steps need for node i: its candidates (a bound on its partners) and kSlack
+  auto room = [&](Index i) {
+    std::size_t c = kSlack;
+    for (std::ptrdiff_t dz = -layer; dz <= layer; dz += layer)
+      for (std::ptrdiff_t dy = -row; dy <= row; dy += row) {
+        const std::size_t b = offsets_[i + 1] + dz + dy;
+        c += start[b + 2] - start[b - 1];
+      }
+    return c;
+  };
   const std::size_t maxRoom = 27 * static_cast<std::size_t>(maxBin) + kSlack;
   // 4. one pass: each thread lists a contiguous range of nodes into its own buffer (scan,
   //    then finishPartners). The buffer is kept as large as its storage and grown when a
@@ -770,137 +709,10 @@ void NeighborList::buildCells(const std::vector<Vec3>& pos, const PeriodicCell& 
   if (used == 1) neighbors_.swap(lists[0]);  // a single range is the list itself
   // the storage is reused by the next build, which asks for 1.1 times this list
   trimCapacity(neighbors_);
-  std::size_t scratch = cells.scratchBytes();
+  std::size_t scratch = binStart.capacity() * sizeof(std::uint32_t) + binNodes.capacity() * sizeof(std::uint32_t) +
+                        binPositions.ownBytes();
   for (const std::size_t b : bufferBytes) scratch += b;
   scratchPeak_ = std::max(scratchPeak_, scratch);
-}
-
-bool NeighborList::refresh(const std::vector<Vec3>& pos, const PeriodicCell& cell,
-                           const std::vector<std::uint8_t>& links, Real reach, Index maxNodes, ScratchArena* arena,
-                           Real* top2) {
-  if (offsets_.empty() || !usedCells_ || pos.size() != pos0_.size() || cell.hSize() != h0_) return false;
-  const Index n = static_cast<Index>(pos.size());
-  // 1. the moved nodes (displaced by more than reach, NaN included), ascending; the two
-  //    largest displacements of the others (their squares, as displacements() has them),
-  //    in blocks: the squares computed by a vector loop, then compared
-  reach = std::min(reach, 0.5 * skin_);
-  const Real reach2 = reach * reach;
-  std::vector<std::uint32_t> moved;
-  Displacements rest;
-  constexpr Index kPart = 256;
-  alignas(64) Real part[kPart];
-  const Real* X = pos.data()->data();
-  const Real* X0 = pos0_.data()->data();
-  for (Index lo = 0; lo < n; lo += kPart) {
-    const Index m = std::min(kPart, n - lo);
-#pragma omp simd
-    for (Index k = 0; k < m; ++k) {
-      const Index i = 3 * (lo + k);
-      const Real dx = X[i] - X0[i], dy = X[i + 1] - X0[i + 1], dz = X[i + 2] - X0[i + 2];
-      part[k] = dx * dx + dy * dy + dz * dz;
-    }
-    for (Index k = 0; k < m; ++k) {
-      const Real d2 = part[k];
-      if (d2 <= rest.m2) continue;  // (nearly every node)
-      if (d2 <= reach2) {
-        keepTwoLargest(d2, rest.m1, rest.m2);
-      } else {
-        if (static_cast<Index>(moved.size()) >= maxNodes) return false;
-        moved.push_back(static_cast<std::uint32_t>(lo + k));
-      }
-    }
-  }
-  // 2. the cell list of the reference positions, the moved nodes' now their positions (put
-  //    back should the cell list not fit); the new offsets hold the nodes' bins meanwhile
-  std::vector<Vec3> before(moved.size());
-  for (std::size_t q = 0; q < moved.size(); ++q) {
-    before[q] = pos0_[moved[q]];
-    pos0_[moved[q]] = pos[moved[q]];
-  }
-  const Eigen::Vector3i nb = binsAlong(cell, cutoff_ + skin_);
-  std::vector<std::uint64_t> offsets(n + 1);
-  CellBins cells;
-  std::uint64_t count = 0;
-  if (!makeCellBins(pos0_.data(), n, cell, nb, arena, offsets.data(), nullptr, cells, count)) {
-    for (std::size_t q = 0; q < moved.size(); ++q) pos0_[moved[q]] = before[q];
-    return false;
-  }
-  // 3. every partner of each moved node (both directions: the full list's partners), as
-  //    buildCells scans them, in ascending order
-  const Real rl = cutoff_ + skin_;
-  CandidateScan test(rl * rl);
-  std::vector<std::uint32_t> found;
-  std::vector<std::size_t> foundEnd(moved.size() + 1, 0);
-  for (std::size_t q = 0; q < moved.size(); ++q) {
-    const std::uint32_t i = moved[q];
-    const std::size_t fill = foundEnd[q];
-    found.resize(fill + cells.room(offsets[i]));
-    std::uint32_t* const first = found.data() + fill;
-    const std::uint8_t l = links[i];
-    Vec3 w;
-    binAndWrap(cell, nb, pos0_[i], w);
-    test.setShift(-w);
-    std::uint32_t* const last = scanBins(cells.arrays, cells.start.data(), offsets[i], cells.row, cells.layer, test, first);
-    foundEnd[q + 1] = fill + finishPartners(first, static_cast<std::size_t>(last - first),
-                                            Excluded{i - (l & 1), (l & 1u) + ((l >> 1) & 1u)});
-  }
-  const std::size_t scratch = cells.scratchBytes() + found.capacity() * sizeof(std::uint32_t);
-  cells.release();
-  // 4. the entries of the moved nodes in the lists of the others (of the lower node of the
-  //    pair in a half list), as (node, moved partner), sorted
-  std::vector<std::uint8_t> isMoved(n, 0);
-  for (const std::uint32_t i : moved) isMoved[i] = 1;
-  std::vector<std::uint64_t> added;
-  for (std::size_t q = 0; q < moved.size(); ++q)
-    for (std::size_t e = foundEnd[q]; e < foundEnd[q + 1]; ++e) {
-      const std::uint32_t j = found[e];
-      if (!isMoved[j] && (!half_ || j < moved[q])) added.push_back(static_cast<std::uint64_t>(j) << 32 | moved[q]);
-    }
-  std::sort(added.begin(), added.end());
-  added.push_back(~std::uint64_t(0));  // (a sentinel: no node)
-  // 5. the new list, node by node: a moved node's partners (those above it in a half list);
-  //    another's entries without the moved nodes, merged with its added ones (both ascending)
-  std::vector<std::uint32_t> entries(neighbors_.size() + added.size() + foundEnd.back());
-  std::uint32_t* const out = entries.data();
-  const std::uint32_t* const old = neighbors_.data();
-  std::size_t w = 0, q = 0, a = 0;
-  for (Index k = 0; k < n; ++k) {
-    offsets[k] = w;
-    const std::uint64_t e0 = offsets_[k], e1 = offsets_[k + 1];
-    if (q < moved.size() && moved[q] == k) {
-      const std::uint32_t* b = found.data() + foundEnd[q];
-      const std::uint32_t* const e = found.data() + foundEnd[q + 1];
-      if (half_) b = std::upper_bound(b, e, static_cast<std::uint32_t>(k));
-      w = static_cast<std::size_t>(std::copy(b, e, out + w) - out);
-      ++q;
-    } else if ((added[a] >> 32) != static_cast<std::uint64_t>(k)) {  // (nearly every node)
-      for (std::uint64_t e = e0; e < e1; ++e) {
-        const std::uint32_t j = old[e];
-        out[w] = j;
-        w += !isMoved[j];
-      }
-    } else {
-      for (std::uint64_t e = e0; e < e1; ++e) {
-        const std::uint32_t j = old[e];
-        for (; (added[a] >> 32) == static_cast<std::uint64_t>(k) && static_cast<std::uint32_t>(added[a]) < j; ++a)
-          out[w++] = static_cast<std::uint32_t>(added[a]);
-        out[w] = j;
-        w += !isMoved[j];
-      }
-      for (; (added[a] >> 32) == static_cast<std::uint64_t>(k); ++a) out[w++] = static_cast<std::uint32_t>(added[a]);
-    }
-  }
-  entries.resize(w);
-  offsets[n] = entries.size();
-  scratchPeak_ = std::max(scratchPeak_, scratch + isMoved.capacity() + added.capacity() * sizeof(std::uint64_t) +
-                                            offsets.capacity() * sizeof(std::uint64_t) +
-                                            entries.capacity() * sizeof(std::uint32_t));
-  offsets_.swap(offsets);
-  neighbors_.swap(entries);
-  fillOwners();
-  ++numRefreshes_;
-  if (top2) *top2 = std::sqrt(rest.m1) + std::sqrt(rest.m2);
-  return true;
 }
 
 }  // namespace yadefiber

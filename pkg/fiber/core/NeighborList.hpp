@@ -27,20 +27,6 @@ class NeighborList {
   /// the blocks in order on one thread and gives each pair's force to both of its nodes.
   void build(const std::vector<Vec3>& pos, const PeriodicCell& cell, const std::vector<std::uint8_t>& links,
              Real cutoff, Real skin, ScratchArena* arena = nullptr, bool half = false);
-  /// Local update of a list that went stale by moved nodes (Staleness::Moved), in place of a
-  /// build: the nodes displaced by more than `reach` since their reference positions take
-  /// their present positions as reference, and every pair with one of them is listed anew
-  /// (their own partners, and their entries in the others' lists). The list is then the one
-  /// build() makes from the reference positions (referencePositions()), and it stays valid
-  /// while the two largest displacements from them add up to at most the skin. top2 receives
-  /// that sum for the present positions (at most 2 reach <= skin). Nothing changes, and it
-  /// returns false, when more than maxNodes nodes moved that far, the list was made without
-  /// cells (buildBrute), or it is Reset.
-  bool refresh(const std::vector<Vec3>& pos, const PeriodicCell& cell, const std::vector<std::uint8_t>& links,
-               Real reach, Index maxNodes, ScratchArena* arena, Real* top2);
-  /// Each node's reference position: where it was at the build, or at the last refresh that
-  /// moved its reference.
-  const std::vector<Vec3>& referencePositions() const { return pos0_; }
   /// Fresh: usable. Moved: nodes moved too far. Reset: never built, other nodes or a new cell.
   enum class Staleness { Fresh, Moved, Reset };
   /// top2, when given and the list is Fresh, receives the sum of the two largest
@@ -74,10 +60,6 @@ class NeighborList {
   Real listCutoff() const { return cutoff_ + skin_; }
   Real skin() const { return skin_; }
   Index numBuilds() const { return numBuilds_; }
-  /// Refreshes (refresh() that returned true), and the builds and refreshes together: the
-  /// list's version (a plan made for one list, e.g. ThreadDomains', keys on it).
-  Index numRefreshes() const { return numRefreshes_; }
-  Index version() const { return numBuilds_ + numRefreshes_; }
   /// Whether the list holds only the partners j > i of every node i (build's half).
   bool half() const { return half_; }
   bool usedCellList() const { return usedCells_; }
@@ -96,7 +78,6 @@ class NeighborList {
  private:
   void buildBrute(const std::vector<Vec3>& pos, const PeriodicCell& cell,
                   const std::vector<std::uint8_t>& links, Real rl2, bool half);
-  void fillOwners();
   void buildCells(const std::vector<Vec3>& pos, const PeriodicCell& cell,
                   const std::vector<std::uint8_t>& links, Real rl, const Eigen::Vector3i& nb, ScratchArena* arena,
                   bool half);
@@ -109,7 +90,7 @@ class NeighborList {
   mutable std::vector<Real> blockTop2_;  // scratch of staleness: two largest d^2 and far, per block
   Mat3 h0_ = Mat3::Zero();
   Real cutoff_ = 0, skin_ = 0;
-  Index numBuilds_ = 0, numRefreshes_ = 0;
+  Index numBuilds_ = 0;
   std::size_t scratchPeak_ = 0;
   bool usedCells_ = false;
   bool half_ = false;

@@ -151,7 +151,7 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
     work_.assign(T, 0.0);
   }
   renumbered_ = &net;
-  renumberedBuild_ = net.neighbors().version();
+  renumberedBuild_ = net.neighbors().numBuilds();
   numThreads_ = numThreads;
   int cores = 1;
 #ifdef _OPENMP
@@ -160,7 +160,7 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
   barrier_.reset(numThreads, cores);
   buffers_ = buffers;
   granule_ = granule;
-  build_ = net.neighbors().version();
+  build_ = net.neighbors().numBuilds();
   n_ = n;
 }
 
@@ -282,7 +282,7 @@ void ThreadDomains::rebalance(std::vector<double>& shares) {
 void ThreadDomains::restoreList() {
   FiberNetwork* const net = renumbered_;
   renumbered_ = nullptr;
-  if (!net || net->neighbors().version() != renumberedBuild_) return;  // (a list built since: node indices)
+  if (!net || net->neighbors().numBuilds() != renumberedBuild_) return;  // (a list built since: node indices)
   std::uint32_t* const nb = net->listEntriesToRenumber();
   const int T = static_cast<int>(d_.size());
 #pragma omp parallel for num_threads(T) schedule(static, 1) if (T > 1 && n_ >= kParallelMinNodes)
@@ -307,9 +307,6 @@ void ThreadDomains::rebuildList(FiberNetwork& net) {
     std::vector<std::uint32_t>().swap(d.exported);
   }
   build_ = -1;
-  // (a refresh reads the entries: they get their node indices back first; a build would
-  //  overwrite them)
-  if (net.listRefresh()) restoreList();
   net.updateNeighbors();
 }
 

@@ -73,7 +73,7 @@ class ThreadDomains {
   /// Whether the plan was made for this list build, thread count, granule and buffer count.
   bool matches(const FiberNetwork& net, int numThreads, Index granule = 1, int buffers = 1) const {
     return numThreads == numThreads_ && granule == granule_ && buffers == buffers_ &&
-           net.neighbors().version() == build_ && net.numNodes() == n_ && !net.neighbors().empty();
+           net.neighbors().numBuilds() == build_ && net.numNodes() == n_ && !net.neighbors().empty();
   }
   int numThreads() const { return numThreads_; }
 
@@ -131,11 +131,10 @@ class ThreadDomains {
   void release();
   /// For a split run that ended on a stale list: frees the private copies and the export
   /// buffers (so that the build's scratch is not held together with them), keeping only what
-  /// restoring the list needs, and updates the network's list (net.updateNeighbors()). A
-  /// refresh (FiberNetwork::listRefresh) reads the entries, so they get their node indices back
-  /// first; without refreshes a build overwrites the renumbered entries, and the restoring
-  /// pass is saved: release() after it has nothing to restore (it still restores a list that
-  /// was not rebuilt, e.g. when the build threw).
+  /// restoring the list needs, and rebuilds the network's list (net.updateNeighbors()), which
+  /// overwrites the renumbered entries: release() after it has nothing to restore (it still
+  /// restores a list that was not rebuilt, e.g. when the build threw). Saves the restoring pass
+  /// over the entries at every rebuild of a run.
   void rebuildList(FiberNetwork& net);
 
  private:

@@ -357,22 +357,16 @@ void exportNetwork() {
       .add_property("mass", &getmass, &setmass, "Mass of one node (> 0; default 1).")
       .add_property("skin", &FiberNetwork::skin, &FiberNetwork::setSkin,
                     "Verlet-list skin (length, >= 0; default 0.3 D). The list holds pairs closer than D + skin\n"
-                    "and is brought up to date when the two largest node displacements since the nodes' reference\n"
-                    "positions add up to more than the skin (see listRefresh), built anew when the cell changed.\n"
-                    "With adaptiveSkin the skin in use (listSkin) widens up to 0.6 D while the list goes stale\n"
-                    "within 10 checks of its build and narrows back to this value once it lasts more than 25.")
+                    "and is rebuilt when the two largest node displacements since the build add up to more\n"
+                    "than the skin, or the cell changed. With adaptiveSkin the skin in use (listSkin) widens\n"
+                    "up to 1 D while the list goes stale within 10 force evaluations and narrows back to\n"
+                    "this value once it lasts more than 50.")
       .add_property("adaptiveSkin", &FiberNetwork::adaptiveSkin, &FiberNetwork::setAdaptiveSkin,
                     "Adapt the list skin to how fast nodes move (default True; forces do not depend on it).")
       .add_property("listSkin", +[](const FiberNetwork& n) { return n.neighbors().skin(); },
                     "The skin of the current neighbour list (0 before the first build).")
       .add_property("numNeighborBuilds", +[](const FiberNetwork& n) { return n.neighbors().numBuilds(); },
                     "How many times the neighbour list was built.")
-      .add_property("listRefresh", &FiberNetwork::listRefresh, &FiberNetwork::setListRefresh,
-                    "Refresh a stale neighbour list instead of building it anew when at most a quarter of the\n"
-                    "nodes moved more than a quarter of the skin from their reference positions: only their\n"
-                    "pairs are listed again (default True; forces and trajectories do not depend on it).")
-      .add_property("numNeighborRefreshes", +[](const FiberNetwork& n) { return n.neighbors().numRefreshes(); },
-                    "How many times the neighbour list was refreshed (listRefresh).")
       .add_property("density", &FiberNetwork::density,
                     "Relative density rho = sum_f pi D^3 (3 n_f - 1)/12 / V (capped cylinders).")
       .add_property("fixedNodes", &getFixed, &setFixed,
