@@ -359,8 +359,8 @@ void exportNetwork() {
                     "Verlet-list skin (length, >= 0; default 0.3 D). The list holds pairs closer than D + skin\n"
                     "and is rebuilt when the two largest node displacements since the build add up to more\n"
                     "than the skin, or the cell changed. With adaptiveSkin the skin in use (listSkin) widens\n"
-                    "up to 1 D while the list goes stale within 10 force evaluations and narrows back to\n"
-                    "this value once it lasts more than 50.")
+                    "up to 0.6 D while the list goes stale within 10 checks of its build and narrows back to\n"
+                    "this value once it lasts more than 25.")
       .add_property("adaptiveSkin", &FiberNetwork::adaptiveSkin, &FiberNetwork::setAdaptiveSkin,
                     "Adapt the list skin to how fast nodes move (default True; forces do not depend on it).")
       .add_property("listSkin", +[](const FiberNetwork& n) { return n.neighbors().skin(); },
