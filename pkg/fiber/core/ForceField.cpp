@@ -59,9 +59,9 @@ struct MinImage {
 /// prologues and epilogues, scheduling) are about 500 instructions: 64 nodes per block cost
 /// 5 % more instructions per node, 256 save 2.5 % but no longer fit a 32 KB L1. On this
 /// machine's 48 KB L1 (session 18; quenched Verlet, 2000 steps after FIRE's first 200,
-/// alternated, the same checksums) 256 was 0-3 % faster at one thread on the benchmark
-/// networks (alpha = 20, 2 rho_c 12.44, 12.35 / 12.32, 12.27 ns per node-step; alpha = 50,
-/// rho_c 6.55, 6.63 / 6.58, 6.71), within the noise at two threads and at 1e6 nodes: kept.
+/// alternated, the same checksums) 256 took from 1 % more to 4 % less time at one thread on
+/// the benchmark networks (alpha = 50, rho_c 6.55, 6.63 / 6.58, 6.71 ns per node-step; 2 rho_c
+/// 8.11, 8.27 / 7.94, 7.92), within the noise at two threads and at 1e6 nodes: kept at 128.
 constexpr Index kBlock = kForceBlock;
 
 /// Scratch of one block of nodes lo .. hi-1 (hi - lo <= kBlock), structure of arrays.
