@@ -706,11 +706,11 @@ TEST(Relaxation, SplitThreadRunsGiveTheTrajectoryOfTheSharedArraysBitwise) {
 TEST(Relaxation, SplitThreadRunsReportAnInstabilityAsTheSharedArraysDo) {
   const SplitRun one = runQv(1, true, 3000, 0.25, false, 300);
   ASSERT_NE(one.error.find("instability at step"), std::string::npos) << "the run was stable: nothing tested";
+  ASSERT_EQ(one.error.find("at step 0:"), std::string::npos) << "unstable at once: the split run is not tested";
   for (HalfListSums h : kBothHalfListSums) {
     SCOPED_TRACE(std::string("one thread, ") + name(h));
     expectSameRun(one, runQv(1, true, 3000, 0.25, false, 300, {}, h));
   }
-  ASSERT_EQ(one.error.find("at step 0:"), std::string::npos) << "unstable at once: the split run is not tested";
   for (int threads : {2, 3}) {
     SCOPED_TRACE(std::to_string(threads) + " threads");
     expectSameRun(one, runQv(threads, true, 3000, 0.25, false, 300));
