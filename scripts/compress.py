@@ -71,6 +71,15 @@ def parseArgs(argv):
                         "reference's independent random placement (overlaps allowed, removed by the first "
                         "relaxation); the non-overlapping start jams later (first z >= 1 at alpha rho 5.83 "
                         "instead of 4.88 for the default scene) [overlap start unless given]")
+    p.add_argument("--trace", action="store_true",
+                   help="record contacts per fiber, E/N_F, pressure and max|F| at log-spaced steps inside every "
+                        "increment (1, 1.25, 1.6, 2, ... 8 x 10^k) in DIR/trace.csv; with --relax quench the run "
+                        "also checkpoints inside an increment and --resume continues it exactly [off unless given]")
+    p.add_argument("--free-stop", dest="freeStop", type=float, default=None,
+                   help="with --trace: end an increment early at a trace point where it has no contact and its "
+                        "residual max|F| D/K_B is below this (the reference protocol: 1e-10) [never unless given]")
+    p.add_argument("--checkpoint-every", dest="checkpointEvery", type=float, default=60.0,
+                   help="with --trace and --relax quench: seconds between checkpoints inside an increment (>= 0)")
     p.add_argument("--threads", type=int, default=None, help="OpenMP threads (default: yade -jN or all cores)")
     p.add_argument("--out", default=d["out"], help="output directory")
     p.add_argument("--resume", metavar="DIR", default=None,
@@ -105,6 +114,10 @@ def validate(a):
     need(a.threads is None or a.threads >= 1, "threads", a.threads, "must be an integer >= 1")
     need(fin(a.stabilityTol) and 0 <= a.stabilityTol < 1, "stability-tol", a.stabilityTol, "must be in [0, 1)")
     need(fin(a.retain) and 0 <= a.retain <= 1, "stability-retain", a.retain, "must be in [0, 1]")
+    need(a.freeStop is None or (fin(a.freeStop) and a.freeStop > 0), "free-stop", a.freeStop, "must be a residual > 0")
+    need(fin(a.checkpointEvery) and a.checkpointEvery >= 0, "checkpoint-every", a.checkpointEvery,
+         "must be a number of seconds >= 0")
+    need(a.freeStop is None or a.trace, "free-stop", a.freeStop, "needs --trace (it is checked at the trace points)")
     stresses = []
     if a.stresses:
         try:
@@ -117,7 +130,7 @@ def validate(a):
 
 def settingsOf(a):
     keys = ("alpha", "fibers", "seed", "rho0", "rho1", "increment", "unload", "stresses", "relax", "tol", "steps",
-            "KS", "KB", "KI", "effectiveDiameter", "stabilityTol", "retain", "overlap")
+            "KS", "KB", "KI", "effectiveDiameter", "stabilityTol", "retain", "overlap", "trace", "freeStop")
     return {k: getattr(a, k) for k in keys}
 
 
@@ -172,6 +185,16 @@ def writeCsv(path, rows):
     os.replace(tmp, path)
 
 
+def writeTrace(path, traces):
+    """DIR/trace.csv: one row per trace point (yadefiber.compress.TRACE_COLUMNS), atomically."""
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        f.write(",".join(C.TRACE_COLUMNS) + "\n")
+        for r in traces:
+            f.write(",".join(repr(r[c]) if isinstance(r[c], float) else str(r[c]) for c in C.TRACE_COLUMNS) + "\n")
+    os.replace(tmp, path)
+
+
 def writeSummary(path, a, comp, finished):
     tr = C.detectTransition(comp.rows)
     summary = {
@@ -184,10 +207,17 @@ def writeSummary(path, a, comp, finished):
                                   "of the contacts present after the affine map, and it converged or its contacts "
                                   "changed by <= %g %% between the middle and the end of the budget"
                                   % (100 * a.retain, 100 * a.stabilityTol),
-                     "primary": "the reference criterion (headline packing density and caging number)",
-                     "pressure": "first converged increment with pressure > 1e-6 K_B/D^3",
-                     "energy": "zero of a line through sqrt(E/N_F) vs rho over the first 6 converged "
-                               "increments with >= 1 contact per fiber (E ~ (rho - rho_c)^2)"},
+                     "trace": "(traced runs) first increment with >= 1 contact per fiber whose contacts changed by "
+                              "<= %g %% over the last decade of its steps (least-squares line through z against "
+                              "log10 step), or that converged" % (100 * C.TRACE_TOLERANCE),
+                     "trace_retain": "(traced runs) the trace criterion, and the relaxation kept >= %g %% of the "
+                                     "contacts present after the affine map" % (100 * a.retain),
+                     "primary": "the trace criterion on a traced run, else the reference criterion (headline "
+                                "packing density and caging number)",
+                     "pressure": "first relaxed increment with pressure > 1e-6 K_B/D^3 (relaxed: converged, or on "
+                                 "a traced run settled by the trace criterion)",
+                     "energy": "zero of a line through sqrt(E/N_F) vs rho over the first 6 relaxed increments "
+                               "with >= 1 contact per fiber (E ~ (rho - rho_c)^2; relaxed as for pressure)"},
         "increments": len(comp.rows), "finished": finished,
         "wall_s_total": comp.wallTotal,
         "threads": yadefiber.numThreads(),
@@ -269,6 +299,7 @@ def main(argv):
     os.makedirs(a.out, exist_ok=True)
     ckpt = os.path.join(a.out, "checkpoint.npz")
     csvPath, summaryPath = os.path.join(a.out, "compress.csv"), os.path.join(a.out, "summary.json")
+    tracePath = os.path.join(a.out, "trace.csv")
     plan = schedule(a)
 
     if a.resume:
@@ -280,13 +311,18 @@ def main(argv):
         rows = []
     comp = C.FiberIsoCompressor(net, relax=a.relax, tolerance=a.tol, maxSteps=a.steps,
                                 effectiveDiameter=a.effectiveDiameter * net.D, checkpoint=ckpt,
-                                stabilityTolerance=a.stabilityTol, retainFraction=a.retain)
+                                stabilityTolerance=a.stabilityTol, retainFraction=a.retain, trace=a.trace,
+                                freeStop=a.freeStop, checkpointEvery=a.checkpointEvery)
     comp.rows = rows
+    if a.resume:
+        comp.traces, comp.partial = state["traces"], state["partial"]
     comp.wallTotal = state["wallTotal"] if a.resume else 0.0
     if not a.resume:
         writeSummary(summaryPath, a, comp, False)  # parameters first: a killed run can be resumed
         C.saveCheckpoint(ckpt, net, comp)
     writeCsv(csvPath, rows)
+    if a.trace:
+        writeTrace(tracePath, comp.traces)
 
     view = None
     if insideYade():
@@ -298,11 +334,14 @@ def main(argv):
         print("yade-fiber %s: alpha=%d N_F=%d nodes=%d rho %g -> %g (%d increments), relax=%s tol=%g steps=%d, "
               "threads=%d%s" % (yadefiber.__version__, a.alpha, a.fibers, net.numNodes, a.rho0, a.rho1, len(plan),
                                 a.relax, a.tol, a.steps, yadefiber.numThreads(),
-                                ", resumed at increment %d" % (len(rows) + 1) if a.resume else ""), flush=True)
+                                (", resumed at increment %d" % (len(rows) + 1)) + (", step %d" % comp.partial["steps"] if comp.partial else "")
+                                if a.resume else ""), flush=True)
         progress.header()
 
     def onIncrement(row):
         writeCsv(csvPath, comp.rows)
+        if a.trace:
+            writeTrace(tracePath, comp.traces)
         progress(row, comp.wallTotal)
         if view:
             view.mirror(net)
@@ -324,7 +363,7 @@ def main(argv):
             plot(os.path.join(a.out, "compress.png"), comp.rows, summary)
         if not a.quiet:
             tr = summary["transition"]
-            for k in ("reference", "pressure", "energy"):
+            for k in [k for k in tr if k != "primary"]:
                 v = tr[k]
                 print("transition (%s criterion): %s" % (k, "rho_c = %.5f, alpha rho_c = %.3f, caging number %.3f"
                                                          % (v["packing_density"], v["packing_density"] * a.alpha,

@@ -206,7 +206,7 @@ def parseRow(raw):
             row[k] = v or "load"
         elif v == "":
             row[k] = None
-        elif k in ("converged", "stable"):
+        elif k in ("converged", "stable", "early_stop"):
             if v.lower() not in BOOLS:
                 raise ValueError("column %s: %r is not a bool (True/False or 1/0)" % (k, v))
             row[k] = BOOLS[v.lower()]

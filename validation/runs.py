@@ -35,11 +35,28 @@ RHO_C_REF = 4.6  # alpha * rho_c of the reference
 
 
 def _run(name, alpha, seed, nf=400, K=1.0, inc=0.04, tol=1e-5, relax="fire", steps=100000, group="reference",
-         rho1Factor=2.2, rho0Factor=0.5):
+         rho1Factor=2.2, rho0Factor=0.5, KS=None, trace=False, freeStop=None):
     rc = RHO_C_REF / alpha
-    return dict(name=name, group=group, alpha=alpha, seed=seed, fibers=nf, KS=K, KI=K, KB=1.0,
+    return dict(name=name, group=group, alpha=alpha, seed=seed, fibers=nf, KS=K if KS is None else KS, KI=K, KB=1.0,
                 rho0=round(rho0Factor * rc, 6), rho1=round(min(rho1Factor * rc, 0.7), 6), increment=inc, tol=tol,
-                relax=relax, steps=steps)
+                relax=relax, steps=steps, trace=trace, freeStop=freeStop)
+
+
+#: The reference's own protocol (issue 26): quenched velocity Verlet, K_B dt^2/(m D^2) = 0.16, a
+#: fixed 2e6 steps per increment, traced at log-spaced steps; an increment ends early only where
+#: it is exactly relaxed (no contact and max|F| D/K_B < 1e-10).
+PROTOCOL = dict(relax="quench", tol=0.0, steps=2000000, trace=True, freeStop=1e-10, group="protocol")
+
+
+def protocolRuns():
+    """The reference-protocol runs, in the order they are to be run: alpha = 20, 50 (N_F = 400)
+    and 100 (N_F = 750), configurations 1 and 2, 4 % increments from 0.5 x 4.6/alpha up to
+    2.2 x 4.6/alpha (alpha = 100: 3.5 x, where this project's FIRE runs still had not settled)."""
+    out = []
+    for alpha, nf, top in ((20, 400, 2.2), (50, 400, 2.2), (100, 750, 3.5)):
+        for seed in (1, 2):
+            out.append(_run("a%d-qv-s%d" % (alpha, seed), alpha, seed, nf=nf, rho1Factor=top, **PROTOCOL))
+    return out
 
 
 def campaign():
@@ -63,8 +80,11 @@ def campaign():
     runs.append(_run("a20-s1-qv1e5", 20, 1, tol=0.0, relax="quench", steps=100000, group="budget", rho1Factor=1.5,
                      inc=0.06))
 
+    runs.extend(protocolRuns())
+
     def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
         extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv1e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early
+        extra *= 20.0 if r["group"] == "protocol" else 1.0  # 2e6 steps per increment
         return r["alpha"] ** 2 * r["fibers"] * max(r["KS"], 1.0) ** 0.5 * extra
     return sorted(runs, key=cost)
 
@@ -94,6 +114,10 @@ def command(run, threads=1):
             "--rho1", run["rho1"], "--increment", run["increment"], "--relax", run["relax"], "--tol", run["tol"],
             "--steps", run["steps"], "--KS", run["KS"], "--KB", run["KB"], "--KI", run["KI"],
             "--threads", threads, "--out", d, "--quiet", "--no-plot"]
+    if run.get("trace"):
+        args.append("--trace")
+    if run.get("freeStop"):
+        args += ["--free-stop", run["freeStop"]]
     return base + [str(a) for a in args]
 
 
@@ -102,7 +126,8 @@ def main(argv):
     p.add_argument("--list", action="store_true", help="print the campaign and each run's state, run nothing")
     p.add_argument("--quick", action="store_true", help="only the alpha = 20 runs (%s)" % ", ".join(QUICK))
     p.add_argument("--only", default=None, help="comma-separated run names")
-    p.add_argument("--jobs", type=int, default=1, help="runs at the same time, one thread each (default 1)")
+    p.add_argument("--jobs", type=int, default=1, help="runs at the same time (default 1)")
+    p.add_argument("--threads", type=int, default=1, help="threads of each run (default 1)")
     p.add_argument("--runs", default=None, help="directory of the runs (default validation/runs)")
     a = p.parse_args(argv)
     global RUNS_DIR
@@ -120,6 +145,8 @@ def main(argv):
         runs = [r for r in runs if r["name"] in QUICK]
     if a.jobs < 1:
         p.error("invalid --jobs = %d: must be >= 1" % a.jobs)
+    if a.threads < 1:
+        p.error("invalid --threads = %d: must be >= 1" % a.threads)
     if a.list:
         for r in runs:
             print("%-18s %-11s %-8s alpha=%-3d NF=%-3d K=%-5g rho %.4g->%.4g tol=%g %s" % (
@@ -137,7 +164,7 @@ def main(argv):
             os.makedirs(os.path.join(RUNS_DIR, r["name"]), exist_ok=True)
             log = open(os.path.join(RUNS_DIR, r["name"], "run.log"), "a")
             print("[%6.0f s] start %s (%s)" % (time.time() - t0, r["name"], state(r)), flush=True)
-            running.append((r, subprocess.Popen(command(r), stdout=log, stderr=subprocess.STDOUT, cwd=ROOT), log))
+            running.append((r, subprocess.Popen(command(r, a.threads), stdout=log, stderr=subprocess.STDOUT, cwd=ROOT), log))
         time.sleep(1.0)
         for item in list(running):
             r, proc, log = item

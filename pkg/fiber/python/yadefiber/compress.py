@@ -50,7 +50,16 @@ from ._version import __version__
 
 CSV_COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_start", "contacts_mid", "energy_per_fiber", "e_stretch",
                "e_bend", "e_contact", "pressure", "bulk_modulus", "max_stretch_strain", "residual", "steps",
-               "converged", "stable", "wall_s"]
+               "converged", "stable", "wall_s", "early_stop", "contacts_change"]
+
+#: Columns of a trace (``FiberIsoCompressor(trace=True)``): the state at log-spaced steps inside
+#: every increment (see :func:`traceSteps`).
+TRACE_COLUMNS = ["increment", "phase", "density", "step", "contacts_per_fiber", "energy_per_fiber", "e_contact",
+                 "pressure", "residual"]
+
+#: The trace points of one decade of steps, times 10^k: the R10 preferred numbers, which hold
+#: the reference's 1, 2 and 5 x 10^k.
+TRACE_MANTISSAS = (1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.3, 8.0)
 
 
 class CheckpointError(ValueError):
@@ -75,6 +84,54 @@ def densitySchedule(rho0, rho1, increment):
     out = [rho0 * f ** k for k in range(1, n)]
     out.append(rho1)
     return out
+
+
+def traceSteps(maxSteps):
+    """The steps inside an increment at which a trace records the state: m x 10^k for the
+    mantissas of TRACE_MANTISSAS (1, 1.25, 1.6, 2, ..., 8), up to maxSteps, and maxSteps // 2 and
+    maxSteps themselves (the budget's middle, where contacts_mid is read, and its end). Sorted,
+    without repeats."""
+    if isinstance(maxSteps, bool) or not isinstance(maxSteps, (int, np.integer)) or maxSteps < 1:
+        raise ValueError("invalid maxSteps = %r: must be an integer >= 1" % (maxSteps,))
+    pts = {int(maxSteps), int(maxSteps) // 2}
+    k = 0
+    while 10 ** k <= maxSteps:
+        pts.update(int(round(m * 10 ** k)) for m in TRACE_MANTISSAS if round(m * 10 ** k) <= maxSteps)
+        k += 1
+    return sorted(p for p in pts if p >= 1)
+
+
+def traceChange(trace, decades=1.0):
+    """Relative change of the contact number over the last ``decades`` of steps of one
+    increment's trace (rows with 'step' and 'contacts_per_fiber', in step order): the slope of a
+    least-squares line through z against log10(step) over the trace points in
+    [s_end 10^-decades, s_end], times ``decades``, divided by the mean z there (by 2/N_F-like
+    floor 1e-12 when z is 0 throughout: a change of 0). A line rather than the two end points, so
+    that noise around a plateau does not read as a trend. None with fewer than 2 such points."""
+    pts = [(r["step"], r["contacts_per_fiber"]) for r in trace if r["step"] > 0]
+    if not pts:
+        return None
+    end = pts[-1][0]
+    last = [(math.log10(s), z) for s, z in pts if s >= end * 10 ** (-decades) * (1 - 1e-12)]
+    if len(last) < 2:
+        return None
+    x = np.array([p[0] for p in last])
+    y = np.array([p[1] for p in last])
+    if np.ptp(x) == 0:
+        return None
+    slope = np.polyfit(x, y, 1)[0]
+    mean = float(np.mean(y))
+    if mean <= 0:
+        return 0.0
+    return abs(slope) * decades / mean
+
+
+def traceStable(trace, f, decades=1.0):
+    """The reference's criterion on one increment's trace: its contact number "stabilizes within
+    the increment", i.e. traceChange(trace, decades) <= f. False when the trace is too short to
+    tell."""
+    c = traceChange(trace, decades)
+    return c is not None and c <= f
 
 
 def makeRelaxer(relax, tolerance, **kw):
@@ -106,16 +163,40 @@ def observe(net, effectiveDiameter=None):
     }
 
 
-def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6):
-    """Packing density rho_c and caging number from a compression record, by two criteria.
+#: The trace criterion's default tolerance: z changes by at most 1 % over the last decade of the
+#: step budget (fixed before any run of the reference protocol was made; report.py shows how
+#: the result moves with it).
+TRACE_TOLERANCE = 0.01
+
+
+def traceSettled(row, f=TRACE_TOLERANCE):
+    """True when the row's relaxation ended exactly relaxed (converged) or its contact number
+    changed by at most f over the last decade of its steps (the row's contacts_change, from its
+    trace); False without a trace."""
+    c = row.get("contacts_change")
+    return bool(row.get("converged")) or (c is not None and c <= f)
+
+
+def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6, traceTolerance=TRACE_TOLERANCE, retainFraction=0.9):
+    """Packing density rho_c and caging number from a compression record, by several criteria.
 
     reference: the first increment that is ``stable`` (see module doc) with at least zMin
         contacts per fiber: the end of the transition region, where "the number of contacts
-        stabilizes within the increment" (Rodney et al. 2005). Also returned as ``primary``,
-        the criterion of the headline packing density and caging number.
-    pressure: the first converged increment whose pressure exceeds pressureThreshold (in
-        K_B / D^3), a criterion that does not depend on the contact count.
-    energy: the zero of the E/N_F ~ (rho - rho_c)^2 fit (see energyScalingTransition).
+        stabilizes within the increment" (Rodney et al. 2005), read with this project's
+        start/end retain condition.
+    trace: the first increment with at least zMin contacts per fiber whose contact number
+        changed by at most traceTolerance over the last decade of its steps (the row's
+        contacts_change, recorded by a traced run; :func:`traceStable`): the reference's
+        criterion and nothing else. None for a run without traces.
+    trace_retain: trace, and the relaxation kept at least retainFraction of the contacts present
+        right after the affine map (the reference criterion's extra condition, as a variant).
+    primary: the criterion of the headline packing density and caging number: trace for a
+        traced run, reference otherwise.
+    pressure: the first relaxed increment whose pressure exceeds pressureThreshold (in
+        K_B / D^3); relaxed = converged, or settled by the trace criterion on a traced run
+        (a fixed-budget run converges only where it stopped early).
+    energy: the zero of the E/N_F ~ (rho - rho_c)^2 fit over relaxed increments (as for
+        pressure; see energyScalingTransition).
     Returns a dict {criterion: {"packing_density", "caging_number", "increment"} or None}."""
     def pick(pred):
         for r in rows:
@@ -124,21 +205,28 @@ def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6):
                         "increment": r["increment"]}
         return None
     rows = [r for r in rows if r.get("phase", "load") == "load"]
+    traced = any(r.get("contacts_change") is not None for r in rows)
     ref = pick(lambda r: r["stable"] and r["contacts_per_fiber"] >= zMin)
-    return {
-        "primary": ref,
-        "reference": ref,
-        "pressure": pick(lambda r: r["converged"] and r["pressure"] > pressureThreshold),
-        "energy": energyScalingTransition(rows, zMin),
-    }
+    settled = (lambda r: traceSettled(r, traceTolerance)) if traced else (lambda r: bool(r["converged"]))
+    out = {"reference": ref}
+    if traced:
+        out["trace"] = pick(lambda r: r["contacts_per_fiber"] >= zMin and traceSettled(r, traceTolerance))
+        out["trace_retain"] = pick(lambda r: r["contacts_per_fiber"] >= zMin and traceSettled(r, traceTolerance)
+                                   and r["contacts_per_fiber"] >= retainFraction * r["contacts_start"])
+    out["primary"] = out["trace"] if traced else ref
+    out["pressure"] = pick(lambda r: settled(r) and r["pressure"] > pressureThreshold)
+    out["energy"] = energyScalingTransition(rows, zMin, relaxed=settled)
+    return out
 
 
-def energyScalingTransition(rows, zMin=1.0, points=6):
+def energyScalingTransition(rows, zMin=1.0, points=6, relaxed=None):
     """rho_c from the reference's scaling E/N_F ~ (rho - rho_c)^2: a least-squares line through
-    sqrt(E/N_F) against rho over the first ``points`` converged increments with at least zMin
-    contacts per fiber, extrapolated to zero; the caging number is z interpolated linearly at
-    that rho_c (increments in density order). None when fewer than 3 such increments exist."""
-    ent = [r for r in rows if r["converged"] and r["contacts_per_fiber"] >= zMin and r.get("energy_per_fiber", 0) > 0]
+    sqrt(E/N_F) against rho over the first ``points`` relaxed increments (``relaxed(row)``,
+    default: converged) with at least zMin contacts per fiber, extrapolated to zero; the caging
+    number is z interpolated linearly at that rho_c (increments in density order). None when
+    fewer than 3 such increments exist."""
+    relaxed = relaxed or (lambda r: bool(r["converged"]))
+    ent = [r for r in rows if relaxed(r) and r["contacts_per_fiber"] >= zMin and r.get("energy_per_fiber", 0) > 0]
     ent = ent[:points]
     if len(ent) < 3:
         return None
@@ -169,10 +257,22 @@ class FiberIsoCompressor:
         must keep for the increment to count as stable (default 0.9; see the module doc).
     checkpoint: path of a checkpoint file written atomically after every increment, or None.
     onIncrement: callable(row) after every increment (progress, YADE view refresh, plots).
+    trace: record the state at the steps of :func:`traceSteps` inside every increment, in
+        ``traces`` (rows of TRACE_COLUMNS). The relaxation is then run in chunks between those
+        steps; for quenched Verlet this gives the same trajectory, bit for bit, as one run.
+    freeStop: with trace, end an increment early at a trace point where it is exactly relaxed:
+        no contact (effectiveDiameter rule) and a residual max|F| D/K_B below freeStop (the
+        reference protocol's 1e-10); such an increment is recorded with converged and
+        early_stop true. None (default): never.
+    checkpointEvery: with trace and quenched Verlet, also checkpoint inside an increment, at the
+        first trace point at least this many seconds after the last checkpoint (default 60), so
+        that a killed run loses at most that much; --resume continues the increment exactly
+        (quenched Verlet's state is the positions and velocities).
     """
 
     def __init__(self, net, relax="fire", tolerance=1e-5, maxSteps=100000, effectiveDiameter=None,
-                 stabilityTolerance=0.01, checkpoint=None, onIncrement=None, relaxer=None, retainFraction=0.9):
+                 stabilityTolerance=0.01, checkpoint=None, onIncrement=None, relaxer=None, retainFraction=0.9,
+                 trace=False, freeStop=None, checkpointEvery=60.0):
         """See the class doc; relaxer (optional) replaces the integrator made from relax and
         tolerance. Raises ValueError naming a bad parameter."""
         if not isinstance(net, FiberNetwork):
@@ -197,13 +297,27 @@ class FiberIsoCompressor:
         self.retainFraction = float(retainFraction)
         self.checkpoint = checkpoint
         self.onIncrement = onIncrement
+        if freeStop is not None and not (isinstance(freeStop, (int, float)) and math.isfinite(freeStop)
+                                         and freeStop > 0):
+            raise ValueError("invalid freeStop = %r: must be a residual > 0, or None" % (freeStop,))
+        if freeStop is not None and not trace:
+            raise ValueError("invalid freeStop = %r: needs trace=True (it is checked at the trace points)" % (freeStop,))
+        if not (isinstance(checkpointEvery, (int, float)) and checkpointEvery >= 0):
+            raise ValueError("invalid checkpointEvery = %r: must be a number of seconds >= 0" % (checkpointEvery,))
+        self.trace = bool(trace)
+        self.freeStop = freeStop
+        self.checkpointEvery = float(checkpointEvery)
         self.rows = []
+        self.traces = []
+        #: the increment in progress, as checkpointed inside it (None between increments)
+        self.partial = None
         self.wallTotal = 0.0
 
     # ---- one increment -------------------------------------------------------------------
     def relaxHere(self):
         """Relax the current state with the step budget in two halves; returns
-        (steps, residual, converged, contacts_mid)."""
+        (steps, residual, converged, contacts_mid). With trace, in chunks between the trace
+        points instead (see :meth:`relaxTraced`)."""
         net = self.net
         net.vel[:] = 0.0
         if hasattr(self.relaxer, "restart"):
@@ -217,6 +331,57 @@ class FiberIsoCompressor:
             steps, res, conv = steps + r2.steps, r2.residual, r2.converged
         return steps, res, conv, zMid
 
+    def _traceRow(self, part, step, residual):
+        net = self.net
+        nf = net.numFibers
+        e = net.energy()
+        row = {"increment": part["increment"], "phase": part["phase"], "density": net.density, "step": int(step),
+               "contacts_per_fiber": net.contacts(self.effectiveDiameter)["perFiber"],
+               "energy_per_fiber": e["total"] / nf, "e_contact": e["contact"] / nf, "pressure": net.pressure(),
+               "residual": residual}
+        part["trace"].append(row)
+        return row
+
+    def relaxTraced(self, part):
+        """Relax the increment ``part`` (a dict: increment, phase, target, zStart, steps done,
+        trace so far, zMid, wall) in chunks that end at the trace points, recording each; a
+        partial checkpoint is written inside the increment (see checkpointEvery). Returns
+        (steps, residual, converged, contacts_mid, early_stop)."""
+        net = self.net
+        fresh = part["steps"] == 0
+        if fresh:
+            net.vel[:] = 0.0
+            if hasattr(self.relaxer, "restart"):
+                self.relaxer.restart()
+            self._traceRow(part, 0, self.relaxer.run(net, 0).residual)
+        quench = isinstance(self.relaxer, QuenchedVerletIntegrator)
+        lastSave = time.perf_counter()
+        res, conv, early = part["trace"][-1]["residual"], False, False
+        half = self.maxSteps // 2
+        for target in traceSteps(self.maxSteps):
+            if target <= part["steps"]:
+                continue
+            t0 = time.perf_counter()
+            r = self.relaxer.run(net, target - part["steps"])
+            part["steps"] += r.steps
+            res, conv = r.residual, r.converged
+            tr = self._traceRow(part, part["steps"], res)
+            if target == half:
+                part["zMid"] = tr["contacts_per_fiber"]
+            part["wall"] += time.perf_counter() - t0
+            if conv:
+                break
+            if self.freeStop is not None and tr["contacts_per_fiber"] == 0 and res < self.freeStop:
+                conv = early = True
+                break
+            if (quench and self.checkpoint and part["steps"] < self.maxSteps
+                    and time.perf_counter() - lastSave >= self.checkpointEvery):
+                self.partial = part
+                saveCheckpoint(self.checkpoint, net, self)
+                lastSave = time.perf_counter()
+        zMid = part["zMid"] if part["zMid"] is not None else part["trace"][-1]["contacts_per_fiber"]
+        return part["steps"], res, conv, zMid, early
+
     def step(self, targetDensity, phase="load"):
         """Move to targetDensity (fibers translated rigidly with their centres on the affine
         map), relax, record and checkpoint; returns the row (dict)."""
@@ -224,9 +389,25 @@ class FiberIsoCompressor:
             raise ValueError("invalid targetDensity = %r: must be in (0, 1)" % (targetDensity,))
         t0 = time.perf_counter()
         net = self.net
-        net.scaleCell((net.density / targetDensity) ** (1.0 / 3.0), "fibers")
-        zStart = net.contacts(self.effectiveDiameter)["perFiber"]
-        steps, res, conv, zMid = self.relaxHere()
+        early = False
+        part = self.partial
+        if part is not None and (part["phase"] != phase or not math.isclose(part["target"], targetDensity,
+                                                                            rel_tol=1e-12)):
+            raise ValueError("the increment in progress (phase %s, density %r) is not the one asked for (phase %s, "
+                             "density %r)" % (part["phase"], part["target"], phase, targetDensity))
+        if part is None:
+            net.scaleCell((net.density / targetDensity) ** (1.0 / 3.0), "fibers")
+            zStart = net.contacts(self.effectiveDiameter)["perFiber"]
+        else:
+            zStart = part["zStart"]
+            t0 -= part["wall"]
+        if self.trace:
+            if part is None:
+                part = {"increment": len(self.rows) + 1, "phase": phase, "target": targetDensity, "zStart": zStart,
+                        "steps": 0, "trace": [], "zMid": None, "wall": 0.0}
+            steps, res, conv, zMid, early = self.relaxTraced(part)
+        else:
+            steps, res, conv, zMid = self.relaxHere()
         row = {"increment": len(self.rows) + 1, "phase": phase}
         row.update(observe(net, self.effectiveDiameter))
         row["contacts_mid"] = zMid
@@ -240,10 +421,14 @@ class FiberIsoCompressor:
             dl = math.log(row["density"] / prev["density"])
             if dl != 0:
                 row["bulk_modulus"] = (row["pressure"] - prev["pressure"]) / dl
-        row.update({"residual": res, "steps": steps, "converged": bool(conv)})
+        row.update({"residual": res, "steps": steps, "converged": bool(conv), "early_stop": bool(early)})
+        row["contacts_change"] = traceChange(part["trace"]) if self.trace else None
         row["wall_s"] = time.perf_counter() - t0
         self.wallTotal += row["wall_s"]
         self.rows.append(row)
+        if self.trace:
+            self.traces.extend(part["trace"])
+        self.partial = None
         if self.checkpoint:
             saveCheckpoint(self.checkpoint, net, self)
         if self.onIncrement:
@@ -310,20 +495,31 @@ def saveCheckpoint(path, net, compressor=None, extra=None):
     state = {"format": CHECKPOINT_FORMAT, "version": __version__,
              "params": {k: getattr(net, k) for k in ("D", "KS", "KB", "KI", "mass", "skin")},
              "rows": compressor.rows if compressor else [],
+             "traces": compressor.traces if compressor else [],
+             "partial": compressor.partial if compressor else None,
              "wallTotal": compressor.wallTotal if compressor else 0.0,
              "extra": extra or {}}
     tmp = "%s.tmp.%d" % (path, os.getpid())
-    with open(tmp, "wb") as f:
-        np.savez(f, pos=np.array(net.pos), vel=np.array(net.vel), fiberOffsets=np.asarray(net.fiberOffsets),
-                 hSize=matrixToArray(net.hSize),
-                 state=np.frombuffer(json.dumps(state).encode(), dtype=np.uint8))
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            np.savez(f, pos=np.array(net.pos), vel=np.array(net.vel), fiberOffsets=np.asarray(net.fiberOffsets),
+                     hSize=matrixToArray(net.hSize),
+                     state=np.frombuffer(json.dumps(state).encode(), dtype=np.uint8))
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        # a full disk, an interrupt: leave no temporary file behind (the old checkpoint stands)
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 def loadCheckpoint(path):
-    """Read a checkpoint: returns (net, state) where state holds 'rows', 'wallTotal', 'extra'.
+    """Read a checkpoint: returns (net, state) where state holds 'rows', 'traces', 'partial' (the
+    increment in progress, or None), 'wallTotal', 'extra'.
     Raises CheckpointError naming the file for a missing, truncated or corrupted one."""
     if not os.path.exists(path):
         raise CheckpointError("checkpoint %s does not exist" % path)
@@ -344,4 +540,6 @@ def loadCheckpoint(path):
                        D=p["D"], KS=p["KS"], KB=p["KB"], KI=p["KI"], mass=p["mass"])
     net.skin = p["skin"]
     net.vel = arrays["vel"]
+    state.setdefault("traces", [])
+    state.setdefault("partial", None)
     return net, state
