@@ -40,5 +40,9 @@ def _keywordInit(cls):
 _keywordInit(QuenchedVerletIntegrator)
 _keywordInit(FireIntegrator)
 
+from . import state as _state  # noqa: E402 (needs the classes above)
+
+_state.enablePickle()
+
 __all__ = ["FiberNetwork", "QuenchedVerletIntegrator", "FireIntegrator", "RelaxResult", "InstabilityError",
            "setNumThreads", "numThreads", "__version__"]

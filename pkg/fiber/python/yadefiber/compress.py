@@ -47,6 +47,7 @@ import numpy as np
 
 from ._yadefiber import FireIntegrator, QuenchedVerletIntegrator, FiberNetwork
 from ._version import __version__
+from . import state as _state
 
 CSV_COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_start", "contacts_mid", "energy_per_fiber", "e_stretch",
                "e_bend", "e_contact", "pressure", "bulk_modulus", "max_stretch_strain", "residual", "steps",
@@ -481,19 +482,18 @@ class FiberIsoCompressor:
 
 # ---- checkpoints ---------------------------------------------------------------------------
 CHECKPOINT_FORMAT = "yadefiber-checkpoint-1"
-
-
-def matrixToArray(m):
-    """3x3 float64 numpy array from a YADE Matrix3 or any 3x3 nested sequence."""
-    return np.array([[float(m[i][j]) for j in range(3)] for i in range(3)])
+#: The arrays of a checkpoint (yadefiber.state.networkState); the first four are in every one.
+NETWORK_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "fixedNodes", "externalNodes", "externalForces")
+REQUIRED_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "state")
 
 
 def saveCheckpoint(path, net, compressor=None, extra=None):
     """Write the network (and the compressor's record) to path atomically: a temporary file in
     the same directory, flushed and fsync'ed, then renamed over path. The file is a numpy .npz
     (a zip archive whose members carry CRC-32 checksums)."""
+    net_ = _state.networkState(net)
     state = {"format": CHECKPOINT_FORMAT, "version": __version__,
-             "params": {k: getattr(net, k) for k in ("D", "KS", "KB", "KI", "mass", "skin")},
+             "params": net_["params"], "settings": net_["settings"],
              "rows": compressor.rows if compressor else [],
              "traces": compressor.traces if compressor else [],
              "partial": compressor.partial if compressor else None,
@@ -502,8 +502,7 @@ def saveCheckpoint(path, net, compressor=None, extra=None):
     tmp = "%s.tmp.%d" % (path, os.getpid())
     try:
         with open(tmp, "wb") as f:
-            np.savez(f, pos=np.array(net.pos), vel=np.array(net.vel), fiberOffsets=np.asarray(net.fiberOffsets),
-                     hSize=matrixToArray(net.hSize),
+            np.savez(f, **{k: net_[k] for k in NETWORK_ARRAYS},
                      state=np.frombuffer(json.dumps(state).encode(), dtype=np.uint8))
             f.flush()
             os.fsync(f.fileno())
@@ -525,7 +524,8 @@ def loadCheckpoint(path):
         raise CheckpointError("checkpoint %s does not exist" % path)
     try:
         with np.load(path, allow_pickle=False) as z:
-            arrays = {k: np.array(z[k]) for k in ("pos", "vel", "fiberOffsets", "hSize", "state")}
+            # the fixed nodes and external forces were added to the format later: empty if absent
+            arrays = {k: np.array(z[k]) for k in NETWORK_ARRAYS + ("state",) if k in z.files or k in REQUIRED_ARRAYS}
         state = json.loads(arrays["state"].tobytes().decode())
     except CheckpointError:
         raise
@@ -534,12 +534,10 @@ def loadCheckpoint(path):
                               "older copy" % (path, type(e).__name__, e)) from None
     if state.get("format") != CHECKPOINT_FORMAT:
         raise CheckpointError("checkpoint %s has format %r, expected %r" % (path, state.get("format"), CHECKPOINT_FORMAT))
-    p = state["params"]
-    net = FiberNetwork(pos=arrays["pos"], fiberOffsets=[int(v) for v in arrays["fiberOffsets"]],
-                       hSize=[list(map(float, r)) for r in arrays["hSize"]],
-                       D=p["D"], KS=p["KS"], KB=p["KB"], KI=p["KI"], mass=p["mass"])
-    net.skin = p["skin"]
-    net.vel = arrays["vel"]
+    d = {k: v for k, v in arrays.items() if k != "state"}
+    d["params"] = {k: state["params"][k] for k in _state.NETWORK_PARAMS}
+    d["settings"] = state["settings"] if "settings" in state else {"skin": state["params"]["skin"]}
+    net = _state.networkFromState(d)
     state.setdefault("traces", [])
     state.setdefault("partial", None)
     return net, state
