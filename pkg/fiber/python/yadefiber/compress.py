@@ -51,7 +51,9 @@ from . import state as _state
 
 CSV_COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_start", "contacts_mid", "energy_per_fiber", "e_stretch",
                "e_bend", "e_contact", "pressure", "bulk_modulus", "max_stretch_strain", "residual", "steps",
-               "converged", "stable", "wall_s", "early_stop", "contacts_change"]
+               "converged", "stable", "wall_s", "early_stop", "contacts_change"] + \
+    ["contacts_d%04d" % round(1000 * d) for d in (0.99, 0.999)] + \
+    ["contacts_overlap", "pairs_per_fiber", "self_contacts", "image_contacts"]
 
 #: Columns of a trace (``FiberIsoCompressor(trace=True)``): the state at log-spaced steps inside
 #: every increment (see :func:`traceSteps`).
@@ -176,6 +178,27 @@ def traceSettled(row, f=TRACE_TOLERANCE):
     trace); False without a trace."""
     c = row.get("contacts_change")
     return bool(row.get("converged")) or (c is not None and c <= f)
+
+
+def contactDefinitions(net):
+    """The contact number under other definitions than the default rule (for the study of how
+    the caging number depends on it): z = 2C/N_F with effective diameters 0.99 D and 0.999 D
+    (contacts_d0990, contacts_d0999) and D itself, every overlapping pair, i.e. every pair that
+    carries a Hertz force (contacts_overlap); node pairs closer than 0.996 D counted without
+    merging adjacent ones, per fiber (pairs_per_fiber = 2 x pairs / N_F); and, under the default
+    rule, the number of contacts of a fiber with itself (self_contacts) and of those the ones
+    with its own periodic image (image_contacts: the pair's nodes are at least D apart along
+    the unwrapped fiber, so they touch only across the cell)."""
+    D, nf = net.D, net.numFibers
+    out = {"contacts_d%04d" % round(1000 * d): net.contacts(d * D)["perFiber"] for d in (0.99, 0.999)}
+    out["contacts_overlap"] = net.contacts(D)["perFiber"]
+    c = net.contacts(0.996 * D)
+    out["pairs_per_fiber"] = 2.0 * c["numClosePairs"] / nf
+    own = [(i, j) for i, j, fi, fj, _ in c["contacts"] if fi == fj]
+    pos = np.asarray(net.pos)
+    out["self_contacts"] = len(own)
+    out["image_contacts"] = sum(1 for i, j in own if np.linalg.norm(pos[i] - pos[j]) >= D)
+    return out
 
 
 def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6, traceTolerance=TRACE_TOLERANCE, retainFraction=0.9):
@@ -424,6 +447,8 @@ class FiberIsoCompressor:
                 row["bulk_modulus"] = (row["pressure"] - prev["pressure"]) / dl
         row.update({"residual": res, "steps": steps, "converged": bool(conv), "early_stop": bool(early)})
         row["contacts_change"] = traceChange(part["trace"]) if self.trace else None
+        if self.trace:
+            row.update(contactDefinitions(net))
         row["wall_s"] = time.perf_counter() - t0
         self.wallTotal += row["wall_s"]
         self.rows.append(row)
