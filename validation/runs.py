@@ -35,11 +35,11 @@ RHO_C_REF = 4.6  # alpha * rho_c of the reference
 
 
 def _run(name, alpha, seed, nf=400, K=1.0, inc=0.04, tol=1e-5, relax="fire", steps=100000, group="reference",
-         rho1Factor=2.2, rho0Factor=0.5, KS=None, trace=False, freeStop=None):
+         rho1Factor=2.2, rho0Factor=0.5, KS=None, trace=False, freeStop=None, overlap=True):
     rc = RHO_C_REF / alpha
     return dict(name=name, group=group, alpha=alpha, seed=seed, fibers=nf, KS=K if KS is None else KS, KI=K, KB=1.0,
                 rho0=round(rho0Factor * rc, 6), rho1=round(min(rho1Factor * rc, 0.7), 6), increment=inc, tol=tol,
-                relax=relax, steps=steps, trace=trace, freeStop=freeStop)
+                relax=relax, steps=steps, trace=trace, freeStop=freeStop, overlap=overlap)
 
 
 #: The reference's own protocol (issue 26): quenched velocity Verlet, K_B dt^2/(m D^2) = 0.16, a
@@ -56,6 +56,25 @@ def protocolRuns():
     for alpha, nf, top in ((20, 400, 2.2), (50, 400, 2.2), (100, 750, 3.5)):
         for seed in (1, 2):
             out.append(_run("a%d-qv-s%d" % (alpha, seed), alpha, seed, nf=nf, rho1Factor=top, **PROTOCOL))
+    return out
+
+
+def sweepRuns():
+    """The sweeps over what the reference leaves open (issue 26), with converged FIRE (alpha =
+    20 and 50, configuration 1) unless named -qv: the initial placement (non-overlapping random
+    sequential addition instead of independent placement), the start density (0.25 and 0.75 x
+    4.6/alpha; alpha = 20 has them in the 'start' group), the stretch stiffness (K_S/K_B = 10 and
+    100 with K_I/K_B = 1), and the increment size under the reference protocol at alpha = 20
+    (1 % and 10 %; 4 % is a20-qv-s1)."""
+    out = []
+    for alpha in (20, 50):
+        out.append(_run("a%d-s1-nooverlap" % alpha, alpha, 1, overlap=False, group="sweep"))
+        for ks in (10.0, 100.0):
+            out.append(_run("a%d-KS%g-s1" % (alpha, ks), alpha, 1, KS=ks, group="sweep"))
+    for f in (0.25, 0.75):
+        out.append(_run("a50-s1-start%g" % f, 50, 1, rho0Factor=f, group="sweep"))
+    for inc in (0.01, 0.10):
+        out.append(_run("a20-qv-s1-inc%g" % (100 * inc), 20, 1, inc=inc, **dict(PROTOCOL, group="sweep")))
     return out
 
 
@@ -81,10 +100,12 @@ def campaign():
                      inc=0.06))
 
     runs.extend(protocolRuns())
+    runs.extend(sweepRuns())
 
     def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
         extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv1e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early
-        extra *= 20.0 if r["group"] == "protocol" else 1.0  # 2e6 steps per increment
+        extra *= 20.0 if r["relax"] == "quench" and r["steps"] >= 1000000 else 1.0  # 2e6 steps per increment
+        extra *= 0.04 / r["increment"]  # increments in the schedule
         return r["alpha"] ** 2 * r["fibers"] * max(r["KS"], 1.0) ** 0.5 * extra
     return sorted(runs, key=cost)
 
@@ -118,6 +139,8 @@ def command(run, threads=1):
         args.append("--trace")
     if run.get("freeStop"):
         args += ["--free-stop", run["freeStop"]]
+    if not run.get("overlap", True):
+        args.append("--no-overlap")
     return base + [str(a) for a in args]
 
 
