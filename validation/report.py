@@ -235,12 +235,17 @@ def importLibrary():
     return detectTransition, getattr(yadefiber, "__version__", "?")
 
 
-def importRuns():
-    """validation/runs.py as a module (loaded from its path, as validation/runs/ is a directory)."""
-    spec = importlib.util.spec_from_file_location("validation_runs", os.path.join(HERE, "runs.py"))
+def importSibling(name):
+    """validation/<name>.py as a module (loaded from its path)."""
+    spec = importlib.util.spec_from_file_location("validation_" + name, os.path.join(HERE, name + ".py"))
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     return mod
+
+
+def importRuns():
+    """validation/runs.py as a module (loaded from its path, as validation/runs/ is a directory)."""
+    return importSibling("runs")
 
 
 def primaryCriterion(tr):
@@ -904,6 +909,8 @@ def main(argv=None):
     runsMod = importRuns()
     runsMod.RUNS_DIR = args.runs  # state() looks for the runs in --runs
     runs = [loadRun(s, args.runs, runsMod.state, detect) for s in runsMod.campaign()]
+    for r in runs:
+        r["dir"] = os.path.join(args.runs, r["name"])
     figdir = os.path.join(args.out, "figures")
     os.makedirs(figdir, exist_ok=True)
     ref = [r for r in runs if r["spec"]["group"] == "reference"]
@@ -959,7 +966,8 @@ def main(argv=None):
                                 if start else ([], None))
     lines = (header(runs, runsMod, libVersion, args) + statusSection(runs) + transitionSection(runs)
              + mainSection(ref, fit, figs) + scalingSection(byAlpha, figs) + flexLines + budgetLines
-             + startLines + yadeSection(args.yade, args.out) + wallSection(runs)
+             + startLines + importSibling("protocol").section(sys.modules[__name__], runs, figdir, detect)
+             + yadeSection(args.yade, args.out) + wallSection(runs)
              + differencesSection(byAlpha, fit, flexTrend, verdict, startVerdict))
     path = os.path.join(args.out, "REPORT.md")
     with open(path + ".tmp", "w") as f:
