@@ -21,6 +21,7 @@ import math
 import os
 import sys
 import time
+import types
 
 import numpy as np
 # figures are drawn on Agg canvases directly: no pyplot state, no display, nothing changed for the caller
@@ -966,7 +967,7 @@ def main(argv=None):
                                 if start else ([], None))
     lines = (header(runs, runsMod, libVersion, args) + statusSection(runs) + transitionSection(runs)
              + mainSection(ref, fit, figs) + scalingSection(byAlpha, figs) + flexLines + budgetLines
-             + startLines + importSibling("protocol").section(sys.modules[__name__], runs, figdir, detect)
+             + startLines + importSibling("protocol").section(types.SimpleNamespace(**globals()), runs, figdir, detect)
              + yadeSection(args.yade, args.out) + wallSection(runs)
              + differencesSection(byAlpha, fit, flexTrend, verdict, startVerdict))
     path = os.path.join(args.out, "REPORT.md")

@@ -75,6 +75,12 @@ def sweepRuns():
         out.append(_run("a50-s1-start%g" % f, 50, 1, rho0Factor=f, group="sweep"))
     for inc in (0.01, 0.10):
         out.append(_run("a20-qv-s1-inc%g" % (100 * inc), 20, 1, inc=inc, **dict(PROTOCOL, group="sweep")))
+    # the flexible fibers again, now that every increment records the contact number under other
+    # definitions (K = 100: no pair closer than 0.996 D, yet the energy rises)
+    out.append(_run("a20-K100-s1-defs", 20, 1, K=100.0, group="sweep"))
+    # finite size: enough alpha = 100 fibers for a cell of 1.5 L at rho = 0.133 (the FIRE runs'
+    # end of the transition; 750 fibers give 1.08 L already at 4.6/alpha)
+    out.append(_run("a100-n5800-s1", 100, 1, nf=5800, inc=0.05, rho1Factor=3.5, group="finite-size"))
     return out
 
 

@@ -447,8 +447,7 @@ class FiberIsoCompressor:
                 row["bulk_modulus"] = (row["pressure"] - prev["pressure"]) / dl
         row.update({"residual": res, "steps": steps, "converged": bool(conv), "early_stop": bool(early)})
         row["contacts_change"] = traceChange(part["trace"]) if self.trace else None
-        if self.trace:
-            row.update(contactDefinitions(net))
+        row.update(contactDefinitions(net))
         row["wall_s"] = time.perf_counter() - t0
         self.wallTotal += row["wall_s"]
         self.rows.append(row)
