@@ -65,9 +65,12 @@ def sweepRuns():
     sequential addition instead of independent placement), the start density (0.25 and 0.75 x
     4.6/alpha; alpha = 20 has them in the 'start' group), the stretch stiffness (K_S/K_B = 10 and
     100 with K_I/K_B = 1), and the increment size under the reference protocol at alpha = 20
-    (1 % and 10 %; 4 % is a20-qv-s1)."""
+    (1 % and 10 %; 4 % is a20-qv-s1). a<alpha>-s1-base is the baseline they are compared with."""
     out = []
     for alpha in (20, 50):
+        # the baseline, rerun with the code of the sweeps (a20-s1 and a50-s1 predate the fibers'
+        # spatial numbering, so the same seed gives the same fibers in another order)
+        out.append(_run("a%d-s1-base" % alpha, alpha, 1, group="sweep"))
         out.append(_run("a%d-s1-nooverlap" % alpha, alpha, 1, overlap=False, group="sweep"))
         for ks in (10.0, 100.0):
             out.append(_run("a%d-KS%g-s1" % (alpha, ks), alpha, 1, KS=ks, group="sweep"))
