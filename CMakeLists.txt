@@ -78,6 +78,18 @@ if(NOT FIBER_SANITIZE)
   install(FILES ${FIBER_PY_SOURCES} ${FIBER_STAGE}/yadefiber/_version.py DESTINATION ${FIBER_PY_INSTALL_DIR}/yadefiber)
 endif()
 
+# ---- the pore space: CGAL's periodic Delaunay triangulation (header-only, libcgal-dev) ----
+find_package(CGAL 5 REQUIRED)
+add_library(fiberpores STATIC pkg/fiber/pores/PoreSpace.cpp)
+target_include_directories(fiberpores PUBLIC pkg/fiber/pores)
+target_link_libraries(fiberpores PUBLIC CGAL::CGAL)
+if(NOT FIBER_SANITIZE)
+  Python3_add_library(_pores MODULE pkg/fiber/python/src/PyPores.cpp)
+  target_link_libraries(_pores PRIVATE fiberpores Boost::python${FIBER_PY_SUFFIX} Boost::numpy${FIBER_PY_SUFFIX})
+  set_target_properties(_pores PROPERTIES LIBRARY_OUTPUT_DIRECTORY ${FIBER_STAGE}/yadefiber)
+  install(TARGETS _pores LIBRARY DESTINATION ${FIBER_PY_INSTALL_DIR}/yadefiber)
+endif()
+
 # force-evaluation micro-benchmark (bench/force_kernel.cpp: ns per node-evaluation, checksum)
 add_executable(force_kernel bench/force_kernel.cpp)
 target_link_libraries(force_kernel PRIVATE fibercore)

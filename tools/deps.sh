@@ -10,6 +10,7 @@ PKGS=(
   libeigen3-dev              # Vector3/Matrix3 (YADE's own types are Eigen doubles)
   cmake g++ make
   libgtest-dev               # C++ unit tests
+  libcgal-dev                # CGAL (header-only): the pore space's periodic Delaunay triangulation
   python3-numpy python3-matplotlib python3-pytest
   lammps openmpi-bin         # independent code for the LAMMPS export test and the benchmark
   xvfb xauth                 # headless X server: the GUI test runs yade's 3D view under Xvfb
