@@ -102,3 +102,52 @@ def test_bad_probe_settings_are_refused_by_name():
         ShearProbe(relax="newton")
     with pytest.raises(TypeError, match="FiberNetwork"):
         ShearProbe().measure("net")
+
+
+# ---- uniaxial compression ----------------------------------------------------------------------
+from yadefiber.mechanics import FiberUniaxialCompressor  # noqa: E402
+
+
+def cellOf(net):
+    return np.array([[float(net.hSize[i][j]) for j in range(3)] for i in range(3)])
+
+
+def test_oedometric_compression_keeps_the_lateral_cell_to_the_last_bit():
+    net = entangled(3)
+    h0 = cellOf(net)
+    s0 = [-net.stress()[k][k] for k in range(3)]
+    comp = FiberUniaxialCompressor(net, axis="y", relax="fire", tolerance=1e-6, maxSteps=200000)
+    rows = list(comp.compress(C.densitySchedule(net.density, net.density * 1.3, 0.05)))
+    h = cellOf(net)
+    assert np.array_equal(h[:, 0], h0[:, 0]) and np.array_equal(h[:, 2], h0[:, 2])
+    assert h[1, 1] == pytest.approx(h0[1, 1] / 1.3, rel=1e-12)
+    # compressed along y: every stress grows (the fibers slide, so the lateral ones nearly as
+    # much), the axial one most
+    last = rows[-1]
+    assert last["stress_axial"] - s0[1] > max(last["stress_lateral1"] - s0[0], last["stress_lateral2"] - s0[2]) > 0
+    assert all(b["stress_axial"] > a["stress_axial"] for a, b in zip(rows, rows[1:]))
+
+
+def test_triaxial_compression_holds_the_lateral_stress():
+    net = entangled(3)
+    target = 0.5 * np.mean([normal for normal in (-net.stress()[0][0], -net.stress()[1][1])])
+    comp = FiberUniaxialCompressor(net, axis="z", lateralStress=target, lateralTolerance=0.05, relax="fire",
+                                   tolerance=1e-6, maxSteps=200000)
+    rows = list(comp.compress(C.densitySchedule(net.density, net.density * 1.1, 0.05)))
+    for r in rows:
+        lat = 0.5 * (r["stress_lateral1"] + r["stress_lateral2"])
+        assert abs(lat - target) <= 0.05 * target, (lat, target)
+        assert r["stress_axial"] > lat
+    assert rows[0]["lateral_iterations"] >= 1
+
+
+def test_bad_uniaxial_input_is_refused_by_name():
+    net = entangled(3)
+    with pytest.raises(ValueError, match="invalid axis"):
+        FiberUniaxialCompressor(net, axis="w")
+    with pytest.raises(ValueError, match="invalid lateralStress"):
+        FiberUniaxialCompressor(net, lateralStress=-1.0)
+    with pytest.raises(ValueError, match="invalid lateralStress"):
+        FiberUniaxialCompressor(net, lateralStress=float("inf"))
+    with pytest.raises(ValueError, match="invalid maxLateralIterations"):
+        FiberUniaxialCompressor(net, lateralStress=1e-3, maxLateralIterations=0)

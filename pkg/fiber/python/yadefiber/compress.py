@@ -406,6 +406,16 @@ class FiberIsoCompressor:
         zMid = part["zMid"] if part["zMid"] is not None else part["trace"][-1]["contacts_per_fiber"]
         return part["steps"], res, conv, zMid, early
 
+    def deform(self, targetDensity):
+        """The cell change of one increment: isostatic, every cell vector scaled by
+        (rho / targetDensity)^(1/3), each fiber translated rigidly with its centre on the affine
+        map. Subclasses (yadefiber.mechanics.FiberUniaxialCompressor) change one axis only."""
+        self.net.scaleCell((self.net.density / targetDensity) ** (1.0 / 3.0), "fibers")
+
+    def extraObservables(self):
+        """Observables a subclass adds to every row (a dict; none here)."""
+        return {}
+
     def step(self, targetDensity, phase="load"):
         """Move to targetDensity (fibers translated rigidly with their centres on the affine
         map), relax, record and checkpoint; returns the row (dict)."""
@@ -420,7 +430,7 @@ class FiberIsoCompressor:
             raise ValueError("the increment in progress (phase %s, density %r) is not the one asked for (phase %s, "
                              "density %r)" % (part["phase"], part["target"], phase, targetDensity))
         if part is None:
-            net.scaleCell((net.density / targetDensity) ** (1.0 / 3.0), "fibers")
+            self.deform(targetDensity)
             zStart = net.contacts(self.effectiveDiameter)["perFiber"]
         else:
             zStart = part["zStart"]
@@ -448,6 +458,7 @@ class FiberIsoCompressor:
         row.update({"residual": res, "steps": steps, "converged": bool(conv), "early_stop": bool(early)})
         row["contacts_change"] = traceChange(part["trace"]) if self.trace else None
         row.update(contactDefinitions(net))
+        row.update(self.extraObservables())
         row["wall_s"] = time.perf_counter() - t0
         self.wallTotal += row["wall_s"]
         self.rows.append(row)

@@ -36,6 +36,7 @@ import numpy as np
 
 from ._yadefiber import FiberNetwork
 from . import state as _state
+from .compress import FiberIsoCompressor, makeRelaxer
 
 PLANES = {"xy": (0, 1), "yz": (1, 2), "zx": (2, 0), "yx": (1, 0), "zy": (2, 1), "xz": (0, 2)}
 
@@ -81,7 +82,6 @@ class ShearProbe:
     """
 
     def __init__(self, relax="fire", tolerance=1e-6, maxSteps=200000, plane="xy"):
-        from .compress import makeRelaxer  # the compressor's factory: one place for both
         self.tolerance = _finite("tolerance", tolerance, positive=relax == "fire")
         if isinstance(maxSteps, bool) or not isinstance(maxSteps, (int, np.integer)) or maxSteps < 1:
             raise ValueError("invalid maxSteps = %r: must be an integer >= 1" % (maxSteps,))
@@ -150,3 +150,116 @@ class ShearProbe:
         b = self.measure(net, gamma / 2)
         diff = abs(a["G"] - b["G"]) / max(abs(a["G"]), abs(b["G"]), 1e-300)
         return a, b, diff
+
+
+# ---- uniaxial compression ----------------------------------------------------------------------
+AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def axisIndex(axis):
+    """0, 1, 2 for 'x', 'y', 'z' (ValueError otherwise)."""
+    try:
+        return AXES[axis]
+    except (KeyError, TypeError):
+        raise ValueError("invalid axis = %r: must be 'x', 'y' or 'z'" % (axis,)) from None
+
+
+def normalStresses(net):
+    """The three normal stresses, positive in compression (-diag(net.stress()), like pressure)."""
+    s = net.stress()
+    return [-float(s[k][k]) for k in range(3)]
+
+
+class FiberUniaxialCompressor(FiberIsoCompressor):
+    """Uniaxial compression: the cell shrinks along one axis only, in density increments.
+
+    axis: 'x', 'y' or 'z' (default 'z'). Each increment multiplies the cell's vector along
+    the axis by rho/rho_target, the fibers translated rigidly with their centres on that
+    affine map, then relaxes (as FiberIsoCompressor; every other parameter is its).
+    lateralStress: None (default) for oedometric compression, the lateral cell vectors fixed
+        to the last bit; or a target lateral stress > 0 (K_B/D^3, positive in compression)
+        for a triaxial test: after the relaxation the two lateral cell vectors are scaled
+        together (secant steps in log-length against log-stress, each relaxed) until the
+        mean of the two lateral stresses is within lateralTolerance (relative) of it; a
+        target not reached in maxLateralIterations raises RuntimeError naming it.
+    Rows gain stress_axial and stress_lateral1/2 (positive in compression) and, for the
+    triaxial test, lateral_iterations.
+
+    Usage::
+
+        comp = FiberUniaxialCompressor(net, axis="z", relax="fire", tolerance=1e-5)
+        for row in comp.compress(densitySchedule(0.3, 0.5, 0.05)):
+            print(row["density"], row["stress_axial"], row["stress_lateral1"])
+    """
+
+    def __init__(self, net, axis="z", lateralStress=None, lateralTolerance=0.05, maxLateralIterations=30,
+                 **kw):
+        self.axis = axisIndex(axis)
+        if lateralStress is not None:
+            lateralStress = _finite("lateralStress", lateralStress, positive=True)
+        self.lateralStress = lateralStress
+        self.lateralTolerance = _finite("lateralTolerance", lateralTolerance, positive=True)
+        if isinstance(maxLateralIterations, bool) or not isinstance(maxLateralIterations, (int, np.integer)) \
+                or maxLateralIterations < 1:
+            raise ValueError("invalid maxLateralIterations = %r: must be an integer >= 1" % (maxLateralIterations,))
+        self.maxLateralIterations = int(maxLateralIterations)
+        if kw.get("trace") and lateralStress is not None:
+            raise ValueError("invalid trace = True: a triaxial test relaxes several times per increment; "
+                             "trace only oedometric compression")
+        super().__init__(net, **kw)
+        self.lateralIterations = 0
+
+    def lateral(self):
+        return [k for k in range(3) if k != self.axis]
+
+    def deform(self, targetDensity):
+        h = np.array([[float(self.net.hSize[i][j]) for j in range(3)] for i in range(3)])
+        h[:, self.axis] *= self.net.density / targetDensity
+        self.net.deformCell(h.tolist(), "fibers")
+
+    def relaxHere(self):
+        steps, res, conv, zMid = super().relaxHere()
+        self.lateralIterations = 0
+        if self.lateralStress is None:
+            return steps, res, conv, zMid
+        target = self.lateralStress
+        a, b = self.lateral()
+        prev = None
+        for it in range(self.maxLateralIterations):
+            s = normalStresses(self.net)
+            lat = 0.5 * (s[a] + s[b])
+            if abs(lat - target) <= self.lateralTolerance * target:
+                return steps, res, conv, zMid
+            h = np.array([[float(self.net.hSize[i][j]) for j in range(3)] for i in range(3)])
+            lnL = math.log(np.linalg.norm(h[:, a]))
+            # sigma ~ rho^beta with rho ~ 1/(L_a L_b L_axis): d ln sigma / d ln L_lat = -2 beta;
+            # beta = 3 (the reference's) to start, then the secant of the last two states
+            slope = -6.0
+            if prev is not None and lat > 0 and prev[1] > 0 and lnL != prev[0]:
+                sec = (math.log(lat) - math.log(prev[1])) / (lnL - prev[0])
+                if sec < 0:
+                    slope = sec
+            step = (math.log(target) - math.log(lat)) / slope if lat > 0 else -0.02
+            step = max(-0.05, min(0.05, step))
+            prev = (lnL, lat)
+            h[:, a] *= math.exp(step)
+            h[:, b] *= math.exp(step)
+            self.net.deformCell(h.tolist(), "fibers")
+            self.lateralIterations += 1
+            s2, r2, c2, zMid = super().relaxHere()
+            steps, res, conv = steps + s2, r2, c2
+        s = normalStresses(self.net)
+        lat = 0.5 * (s[a] + s[b])
+        if abs(lat - target) <= self.lateralTolerance * target:
+            return steps, res, conv, zMid
+        raise RuntimeError("invalid lateralStress = %r: the lateral stress is %r after %d lateral adjustments "
+                           "(tolerance %g); the network may not carry that stress at this density"
+                           % (target, lat, self.maxLateralIterations, self.lateralTolerance))
+
+    def extraObservables(self):
+        s = normalStresses(self.net)
+        a, b = self.lateral()
+        out = {"stress_axial": s[self.axis], "stress_lateral1": s[a], "stress_lateral2": s[b]}
+        if self.lateralStress is not None:
+            out["lateral_iterations"] = self.lateralIterations
+        return out
