@@ -44,5 +44,25 @@ from . import state as _state  # noqa: E402 (needs the classes above)
 
 _state.enablePickle()
 
+from . import polydisperse as _poly  # noqa: E402
+
+
+def _random(nFibers, alpha, density, seed=0, D=1.0, KS=1.0, KB=1.0, KI=1.0, mass=1.0, overlap=True):
+    if isinstance(alpha, bool) or not isinstance(alpha, (list, tuple, dict)):
+        return _poly._monodisperse(nFibers=nFibers, alpha=alpha, density=density, seed=seed, D=D, KS=KS, KB=KB,
+                                   KI=KI, mass=mass, overlap=overlap)
+    if not overlap:
+        raise ValueError("invalid overlap = False: the non-overlapping start is for monodisperse networks (an "
+                         "integer alpha)")
+    return _poly.random(nFibers=nFibers, lengths=alpha, density=density, seed=seed, D=D, KS=KS, KB=KB, KI=KI,
+                        mass=mass)
+
+
+_random.__doc__ = (_poly._monodisperse.__doc__ or "") + (
+    "\nalpha may also be a length distribution: a list of (alpha, weight) pairs or a dict\n"
+    "{'name': 'uniform'|'lognormal', ...} (yadefiber.polydisperse); the density then sums each\n"
+    "fiber's own capped cylinder.")
+FiberNetwork.random = staticmethod(_random)
+
 __all__ = ["FiberNetwork", "QuenchedVerletIntegrator", "FireIntegrator", "RelaxResult", "InstabilityError",
            "setNumThreads", "numThreads", "__version__"]
