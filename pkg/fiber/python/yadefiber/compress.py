@@ -7,15 +7,19 @@ increment every fiber is translated rigidly so that its centre of mass follows t
 (FIRE or the reference quenched Verlet). After every increment the observables are recorded
 (:func:`observe`) and, when a checkpoint directory is given, the state is saved atomically.
 
-Usage::
+Usage (a doctest: ``tests/python/test_cli_docs.py`` runs it)::
 
-    import yadefiber
-    from yadefiber.compress import FiberIsoCompressor, densitySchedule
-    net = yadefiber.FiberNetwork.random(nFibers=400, alpha=20, density=0.1, seed=1, overlap=False)
-    comp = FiberIsoCompressor(net, relax="fire", tolerance=1e-5, maxSteps=100000)
-    for row in comp.compress(densitySchedule(0.1, 0.5, 0.05)):
-        print(row["density"], row["contacts_per_fiber"])
-    print(detectTransition(comp.rows))
+    >>> import yadefiber
+    >>> from yadefiber.compress import FiberIsoCompressor, densitySchedule, detectTransition
+    >>> net = yadefiber.FiberNetwork.random(nFibers=30, alpha=6, density=0.3, seed=1)
+    >>> comp = FiberIsoCompressor(net, relax="fire", maxSteps=5000)
+    >>> for row in comp.compress(densitySchedule(0.3, 0.45, 0.2)):
+    ...     print("%.3f %s" % (row["density"], row["contacts_per_fiber"] >= 0))
+    0.360 True
+    0.432 True
+    0.450 True
+    >>> sorted(detectTransition(comp.rows))
+    ['energy', 'pressure', 'primary', 'reference']
 
 Definitions (also in the CSV written by ``scripts/compress.py``):
 
@@ -38,14 +42,16 @@ Definitions (also in the CSV written by ``scripts/compress.py``):
   in the entangled state it keeps them (ratio ~ 1); in the transition region it removes part.
   Converged relaxations make the middle/end test void, which is why the start/end one exists.
 """
+import errno
 import json
 import math
+import numbers
 import os
 import time
 
 import numpy as np
 
-from ._yadefiber import FireIntegrator, QuenchedVerletIntegrator, FiberNetwork
+from ._yadefiber import FireIntegrator, QuenchedVerletIntegrator, FiberNetwork, InstabilityError
 from ._version import __version__
 from . import state as _state
 
@@ -63,8 +69,88 @@ TRACE_COLUMNS = ["increment", "phase", "density", "step", "contacts_per_fiber", 
 TRACE_MANTISSAS = (1.0, 1.25, 1.6, 2.0, 2.5, 3.2, 4.0, 5.0, 6.3, 8.0)
 
 
+#: Default residual max|F_i| D/K_B ending an increment's relaxation, for the compressor and
+#: scripts/compress.py alike. Ten times tighter than FireIntegrator's own default (1e-4, a
+#: generic minimiser setting): the budget study of validation/REPORT.md finds rho_c unchanged
+#: when 1e-5 is tightened to 1e-6 and moved by two increments when it is loosened to 1e-4.
+TOLERANCE = 1e-5
+#: Default step budget per increment (compressor and scripts/compress.py).
+MAX_STEPS = 100000
+#: Default stabilityTolerance (compressor and scripts/compress.py): relative change of the
+#: contact number between the middle and the end of an unconverged increment's budget below
+#: which it still counts as stable. 2 %: the setting of every validation run.
+STABILITY_TOLERANCE = 0.02
+#: Default retainFraction (compressor and scripts/compress.py), see the module doc.
+RETAIN_FRACTION = 0.9
+#: Longest density schedule :func:`densitySchedule` builds (increments); a longer one is refused
+#: before any work, naming the parameter that makes it long.
+MAX_SCHEDULE = 100000
+#: Largest step budget per increment accepted (a limit of the bookkeeping, far beyond any run:
+#: the reference protocol spends 2e6 steps per increment).
+MAX_STEP_BUDGET = 10 ** 12
+#: Upper density bound of stress control (compressToStress's default rhoMax).
+STRESS_RHO_MAX = 0.99
+
+
 class CheckpointError(ValueError):
     """A checkpoint file is missing, truncated, corrupted or of another format."""
+
+
+class StressControlError(RuntimeError):
+    """Stress control cannot reach a target pressure: the target lies outside the pressures of
+    the allowed density range, or inside a jump of P(rho), or was not reached in the allowed
+    number of increments. The message names the target and the last state."""
+
+
+class DirectoryLocked(RuntimeError):
+    """An output directory is locked by another running process (see :class:`DirectoryLock`)."""
+
+
+def _real(name, v, lo=None, hi=None, loOpen=False, hiOpen=False, allowed=None):
+    """v as a float when it is a finite real number (Python or numpy, not bool) within the bounds;
+    else ValueError (TypeError for a non-number) naming the parameter, its value and what is
+    allowed."""
+    if allowed is None:
+        lo_ = "" if lo is None else ("%s%r" % ("(" if loOpen else "[", lo))
+        hi_ = "" if hi is None else ("%r%s" % (hi, ")" if hiOpen else "]"))
+        allowed = ("must be a finite number in %s, %s" % (lo_, hi_) if lo is not None and hi is not None else
+                   "must be a finite number %s %r" % (">" if loOpen else ">=", lo) if lo is not None else
+                   "must be a finite number")
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+        raise TypeError("invalid %s = %r (of type %s): %s" % (name, v, type(v).__name__, allowed))
+    f = float(v)
+    ok = math.isfinite(f)
+    if ok and lo is not None:
+        ok = f > lo if loOpen else f >= lo
+    if ok and hi is not None:
+        ok = f < hi if hiOpen else f <= hi
+    if not ok:
+        raise ValueError("invalid %s = %r: %s" % (name, v, allowed))
+    return f
+
+
+def _count(name, v, lo=1, hi=None):
+    """v as an int when it is an integer (Python or numpy, not bool) in [lo, hi]; else ValueError
+    (TypeError for a non-number) naming the parameter and its value."""
+    allowed = "must be an integer >= %d" % lo + ("" if hi is None else " and <= %d" % hi)
+    if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Integral):
+        if isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)):
+            raise ValueError("invalid %s = %r: %s" % (name, v, allowed))
+        raise TypeError("invalid %s = %r (of type %s): %s" % (name, v, type(v).__name__, allowed))
+    if v < lo or (hi is not None and v > hi):
+        raise ValueError("invalid %s = %r: %s" % (name, v, allowed))
+    return int(v)
+
+
+def scheduleLength(rho0, rho1, increment):
+    """Number of increments of densitySchedule(rho0, rho1, increment), computed without building
+    it (the arguments are validated as there)."""
+    rho0 = _real("rho0", rho0, 0, 1, True, True, "must be a relative density in (0, 1)")
+    rho1 = _real("rho1", rho1, 0, 1, True, True, "must be a relative density in (0, 1)")
+    increment = _real("increment", increment, 0, 1, True, True, "must be a relative density step in (0, 1)")
+    if rho0 == rho1:
+        raise ValueError("invalid rho1 = %r: must differ from rho0 = %r" % (rho1, rho0))
+    return max(1, int(math.ceil(abs(math.log(rho1 / rho0)) / math.log1p(increment) - 1e-9)))
 
 
 def densitySchedule(rho0, rho1, increment):
@@ -72,15 +158,15 @@ def densitySchedule(rho0, rho1, increment):
 
     rho0, rho1 in (0, 1); increment > 0 is the relative density step. rho1 < rho0 gives an
     unloading (decompression) schedule with factors (1+increment)^-k. rho0 itself is not part
-    of the schedule (it is the starting state)."""
-    for name, v in (("rho0", rho0), ("rho1", rho1)):
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 < v < 1):
-            raise ValueError("invalid %s = %r: must be a relative density in (0, 1)" % (name, v))
-    if not (isinstance(increment, (int, float)) and math.isfinite(increment) and 0 < increment < 1):
-        raise ValueError("invalid increment = %r: must be a relative density step in (0, 1)" % (increment,))
-    if rho0 == rho1:
-        raise ValueError("invalid rho1 = %r: must differ from rho0 = %r" % (rho1, rho0))
-    n = int(math.ceil(abs(math.log(rho1 / rho0)) / math.log1p(increment) - 1e-9))
+    of the schedule (it is the starting state). Numbers of any real type (numpy's too) are
+    accepted. A schedule longer than MAX_SCHEDULE increments is refused (ValueError naming
+    increment) before it is built."""
+    n = scheduleLength(rho0, rho1, increment)
+    rho0, rho1, increment = float(rho0), float(rho1), float(increment)
+    if n > MAX_SCHEDULE:
+        raise ValueError("invalid increment = %r: the schedule from rho0 = %r to rho1 = %r would have %d increments, "
+                         "more than the limit of %d (yadefiber.compress.MAX_SCHEDULE); use a larger increment"
+                         % (increment, rho0, rho1, n, MAX_SCHEDULE))
     f = (1 + increment) if rho1 > rho0 else 1 / (1 + increment)
     out = [rho0 * f ** k for k in range(1, n)]
     out.append(rho1)
@@ -193,11 +279,14 @@ def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6, traceTolerance=TRAC
         right after the affine map (the reference criterion's extra condition, as a variant).
     primary: the criterion of the headline packing density and caging number: trace for a
         traced run, reference otherwise.
-    pressure: the first relaxed increment whose pressure exceeds pressureThreshold (in
-        K_B / D^3); relaxed = converged, or settled by the trace criterion on a traced run
-        (a fixed-budget run converges only where it stopped early).
+    pressure: the first relaxed increment with contacts (z > 0) whose pressure exceeds
+        pressureThreshold (in K_B / D^3); relaxed = converged, or settled by the trace criterion
+        on a traced run (a fixed-budget run converges only where it stopped early).
     energy: the zero of the E/N_F ~ (rho - rho_c)^2 fit over relaxed increments (as for
         pressure; see energyScalingTransition).
+    Only loading rows count (rows with a 'phase' other than 'load' are ignored). No criterion
+    reports a transition with a caging number of 0 (a state without contacts is not entangled):
+    such a result, like a criterion never met, is None ("no transition in range").
     Returns a dict {criterion: {"packing_density", "caging_number", "increment"} or None}."""
     def pick(pred):
         for r in rows:
@@ -215,9 +304,9 @@ def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6, traceTolerance=TRAC
         out["trace_retain"] = pick(lambda r: r["contacts_per_fiber"] >= zMin and traceSettled(r, traceTolerance)
                                    and r["contacts_per_fiber"] >= retainFraction * r["contacts_start"])
     out["primary"] = out["trace"] if traced else ref
-    out["pressure"] = pick(lambda r: settled(r) and r["pressure"] > pressureThreshold)
+    out["pressure"] = pick(lambda r: settled(r) and r["contacts_per_fiber"] > 0 and r["pressure"] > pressureThreshold)
     out["energy"] = energyScalingTransition(rows, zMin, relaxed=settled)
-    return out
+    return {k: (v if v is not None and v["caging_number"] > 0 else None) for k, v in out.items()}
 
 
 def energyScalingTransition(rows, zMin=1.0, points=6, relaxed=None):
@@ -247,15 +336,19 @@ class FiberIsoCompressor:
 
     net: the FiberNetwork (changed in place).
     relax: 'fire' (default) or 'quench' (the reference quenched Verlet), or an integrator.
-    tolerance: residual max|F_i| D/K_B at which an increment counts as relaxed (default 1e-5;
-        0 with 'quench' runs the whole budget, as the reference's fixed 2e6 steps).
-    maxSteps: step budget per increment (default 100000). The budget is spent in two halves;
-        the contact number after the first half is recorded as contacts_mid.
+    tolerance: residual max|F_i| D/K_B at which an increment counts as relaxed (default
+        TOLERANCE = 1e-5, see there; 0 with 'quench' runs the whole budget, as the reference's
+        fixed 2e6 steps).
+    maxSteps: step budget per increment (default MAX_STEPS = 100000, at most MAX_STEP_BUDGET).
+        The budget is spent in two halves; the contact number after the first half is recorded
+        as contacts_mid.
     effectiveDiameter: contact distance (default 0.996 D).
     stabilityTolerance: relative change of the contact number between the two halves below
-        which an unconverged increment still counts as stable (default 0.01).
+        which an unconverged increment still counts as stable (default STABILITY_TOLERANCE =
+        0.02).
     retainFraction: fraction of the contacts present after the affine map that the relaxation
-        must keep for the increment to count as stable (default 0.9; see the module doc).
+        must keep for the increment to count as stable (default RETAIN_FRACTION = 0.9; see the
+        module doc).
     checkpoint: path of a checkpoint file written atomically after every increment, or None.
     onIncrement: callable(row) after every increment (progress, YADE view refresh, plots).
     trace: record the state at the steps of :func:`traceSteps` inside every increment, in
@@ -271,40 +364,36 @@ class FiberIsoCompressor:
         (quenched Verlet's state is the positions and velocities).
     """
 
-    def __init__(self, net, relax="fire", tolerance=1e-5, maxSteps=100000, effectiveDiameter=None,
-                 stabilityTolerance=0.01, checkpoint=None, onIncrement=None, relaxer=None, retainFraction=0.9,
-                 trace=False, freeStop=None, checkpointEvery=60.0):
+    def __init__(self, net, relax="fire", tolerance=TOLERANCE, maxSteps=MAX_STEPS, effectiveDiameter=None,
+                 stabilityTolerance=STABILITY_TOLERANCE, checkpoint=None, onIncrement=None, relaxer=None,
+                 retainFraction=RETAIN_FRACTION, trace=False, freeStop=None, checkpointEvery=60.0):
         """See the class doc; relaxer (optional) replaces the integrator made from relax and
-        tolerance. Raises ValueError naming a bad parameter."""
+        tolerance. Raises ValueError (TypeError for a value that is not a number) naming a bad
+        parameter; numbers of any real type (numpy's too) are accepted."""
         if not isinstance(net, FiberNetwork):
             raise TypeError("net must be a yadefiber.FiberNetwork, not %s" % type(net).__name__)
-        if isinstance(maxSteps, bool) or not isinstance(maxSteps, (int, np.integer)) or maxSteps < 1:
-            raise ValueError("invalid maxSteps = %r: must be an integer >= 1 (steps per increment)" % (maxSteps,))
-        if not (isinstance(tolerance, (int, float)) and math.isfinite(tolerance) and tolerance >= 0):
-            raise ValueError("invalid tolerance = %r: must be finite and >= 0" % (tolerance,))
-        if effectiveDiameter is not None and not (0 < effectiveDiameter <= net.D):
-            raise ValueError("invalid effectiveDiameter = %r: must be in (0, D] with D = %r" % (effectiveDiameter, net.D))
-        if not (0 <= stabilityTolerance < 1):
-            raise ValueError("invalid stabilityTolerance = %r: must be in [0, 1)" % (stabilityTolerance,))
-        if isinstance(retainFraction, bool) or not (isinstance(retainFraction, (int, float)) and 0 <= retainFraction <= 1):
-            raise ValueError("invalid retainFraction = %r: must be in [0, 1]" % (retainFraction,))
+        maxSteps = _count("maxSteps", maxSteps, 1, MAX_STEP_BUDGET)
+        tolerance = _real("tolerance", tolerance, 0, allowed="must be finite and >= 0")
+        if effectiveDiameter is not None:
+            effectiveDiameter = _real("effectiveDiameter", effectiveDiameter, 0, net.D, loOpen=True,
+                                      allowed="must be in (0, D] with D = %r" % net.D)
+        stabilityTolerance = _real("stabilityTolerance", stabilityTolerance, 0, 1, hiOpen=True)
+        retainFraction = _real("retainFraction", retainFraction, 0, 1)
         self.net = net
         self.relax = relax
-        self.tolerance = float(tolerance)
+        self.tolerance = tolerance
         self.relaxer = relaxer if relaxer is not None else makeRelaxer(relax, tolerance)
-        self.maxSteps = int(maxSteps)
+        self.maxSteps = maxSteps
         self.effectiveDiameter = effectiveDiameter
         self.stabilityTolerance = stabilityTolerance
-        self.retainFraction = float(retainFraction)
+        self.retainFraction = retainFraction
         self.checkpoint = checkpoint
         self.onIncrement = onIncrement
-        if freeStop is not None and not (isinstance(freeStop, (int, float)) and math.isfinite(freeStop)
-                                         and freeStop > 0):
-            raise ValueError("invalid freeStop = %r: must be a residual > 0, or None" % (freeStop,))
+        if freeStop is not None:
+            freeStop = _real("freeStop", freeStop, 0, loOpen=True, allowed="must be a residual > 0, or None")
         if freeStop is not None and not trace:
             raise ValueError("invalid freeStop = %r: needs trace=True (it is checked at the trace points)" % (freeStop,))
-        if not (isinstance(checkpointEvery, (int, float)) and checkpointEvery >= 0):
-            raise ValueError("invalid checkpointEvery = %r: must be a number of seconds >= 0" % (checkpointEvery,))
+        checkpointEvery = _real("checkpointEvery", checkpointEvery, 0, allowed="must be a number of seconds >= 0")
         self.trace = bool(trace)
         self.freeStop = freeStop
         self.checkpointEvery = float(checkpointEvery)
@@ -312,6 +401,9 @@ class FiberIsoCompressor:
         self.traces = []
         #: the increment in progress, as checkpointed inside it (None between increments)
         self.partial = None
+        #: the stress controller's state (:meth:`compressToStress`): targets, index of the
+        #: current one, bracket lo/hi, increments spent on it; None before stress control
+        self.stressControl = None
         self.wallTotal = 0.0
 
     # ---- one increment -------------------------------------------------------------------
@@ -386,8 +478,7 @@ class FiberIsoCompressor:
     def step(self, targetDensity, phase="load"):
         """Move to targetDensity (fibers translated rigidly with their centres on the affine
         map), relax, record and checkpoint; returns the row (dict)."""
-        if not (0 < targetDensity < 1):
-            raise ValueError("invalid targetDensity = %r: must be in (0, 1)" % (targetDensity,))
+        targetDensity = _real("targetDensity", targetDensity, 0, 1, True, True, "must be in (0, 1)")
         t0 = time.perf_counter()
         net = self.net
         early = False
@@ -411,6 +502,18 @@ class FiberIsoCompressor:
             steps, res, conv, zMid = self.relaxHere()
         row = {"increment": len(self.rows) + 1, "phase": phase}
         row.update(observe(net, self.effectiveDiameter))
+        bad = [k for k in ("residual", "energy_per_fiber", "pressure", "max_stretch_strain")
+               if not math.isfinite(res if k == "residual" else row[k])]
+        if bad:
+            # an overflow (e.g. KS = 1e308) leaves positions finite but forces or energies not:
+            # never a data row; the last checkpoint (the state before this increment) stands
+            err = InstabilityError("increment %d (%s, density %r) ended with a non-finite %s (residual %r, E/N_F %r, "
+                                   "pressure %r): the model is numerically unstable, e.g. stiffnesses KS = %r, "
+                                   "KB = %r, KI = %r too large for double precision"
+                                   % (row["increment"], phase, row["density"], " and ".join(bad), res,
+                                      row["energy_per_fiber"], row["pressure"], net.KS, net.KB, net.KI))
+            err.step, err.node = steps, None
+            raise err
         row["contacts_mid"] = zMid
         row["contacts_start"] = zStart
         z = row["contacts_per_fiber"]
@@ -442,42 +545,92 @@ class FiberIsoCompressor:
         for rho in densities:
             yield self.step(rho, phase)
 
-    def compressToStress(self, stresses, increment=0.05, stressTolerance=0.02, maxIncrements=200):
+    def compressToStress(self, stresses, increment=0.05, stressTolerance=0.02, maxIncrements=200, rhoMin=None,
+                         rhoMax=STRESS_RHO_MAX):
         """Stress control, as PeriIsoCompressor's ``stresses``: for each target pressure P* of
         the list (K_B/D^3, > 0), compress (or decompress) until the relaxed pressure is within
         stressTolerance (relative) of P*. Steps of relative size ``increment`` in density until
-        the target is bracketed, then secant steps in (ln rho, ln P). Yields the rows."""
-        for P in stresses:
-            if not (isinstance(P, (int, float)) and math.isfinite(P) and P > 0):
-                raise ValueError("invalid stresses entry %r: target pressures must be finite and > 0" % (P,))
-        for target in stresses:
-            lo = hi = None  # (ln rho, ln P) on each side of the target
-            for _ in range(maxIncrements):
-                P = self.net.pressure()
-                rho = self.net.density
-                if abs(P - target) <= stressTolerance * target:
-                    break
-                pt = (math.log(rho), math.log(max(P, 1e-300)))
-                if P < target:
-                    lo = pt
-                else:
-                    hi = pt
-                if lo and hi and abs(hi[0] - lo[0]) < 1e-4:
-                    lo = hi = None  # bracket collapsed on unrelaxed states: bracket again
-                if lo and hi and lo[1] > math.log(1e-290):
-                    # secant in log-log between the bracketing states
-                    s = (hi[1] - lo[1]) / (hi[0] - lo[0]) if hi[0] != lo[0] else 0
-                    ln = lo[0] + (math.log(target) - lo[1]) / s if s > 0 else 0.5 * (lo[0] + hi[0])
-                    # stay inside the bracket, away from its ends (a secant landing on an end
-                    # would not move, relaxation history makes P(rho) slightly path dependent)
-                    a, b = min(lo[0], hi[0]), max(lo[0], hi[0])
-                    ln = min(max(ln, a + 0.1 * (b - a)), b - 0.1 * (b - a))
-                    nxt = math.exp(ln)
-                else:
-                    nxt = rho * (1 + increment) if P < target else rho / (1 + increment)
-                yield self.step(min(nxt, 0.99), "stress")
+        the target is bracketed, then secant steps in (ln rho, ln P). Yields the rows.
+
+        The density stays in [rhoMin, rhoMax] (rhoMin default: the lowest density of the rows so
+        far, or the current one; rhoMax default STRESS_RHO_MAX = 0.99). A target that is not
+        bracketed at a bound (the pressure there is still on the wrong side), or not reached in
+        maxIncrements increments, or that sits in a jump of P(rho) (its bracket collapses three
+        times) raises StressControlError. So the
+        work is bounded: at most maxIncrements increments per target.
+
+        The controller's state (the targets, the current one, its bracket, the increments spent)
+        is ``self.stressControl`` and goes into every checkpoint: a compressor restored from a
+        checkpoint and called again with the same arguments continues exactly where it was.
+        Arguments are validated before any increment (ValueError/TypeError naming them)."""
+        if isinstance(stresses, (str, bytes)) or not hasattr(stresses, "__iter__"):
+            raise TypeError("invalid stresses = %r: must be a list of target pressures" % (stresses,))
+        targets = [_real("stresses entry", P, 0, loOpen=True, allowed="target pressures must be finite and > 0")
+                   for P in stresses]
+        increment = _real("increment", increment, 0, 1, True, True)
+        stressTolerance = _real("stressTolerance", stressTolerance, 0, 1, True, True)
+        maxIncrements = _count("maxIncrements", maxIncrements, 1)
+        rhoMax = _real("rhoMax", rhoMax, 0, 1, True, True)
+        if rhoMin is None:
+            rhoMin = min([r["density"] for r in self.rows] + [self.net.density])
+        rhoMin = _real("rhoMin", rhoMin, 0, rhoMax, True, True, "must be in (0, rhoMax = %r)" % rhoMax)
+        sc = self.stressControl
+        if sc is None or sc.get("targets") != targets:
+            sc = {"targets": targets, "index": 0, "lo": None, "hi": None, "count": 0, "collapses": 0}
+        self.stressControl = sc
+        while sc["index"] < len(targets):
+            target = targets[sc["index"]]
+            part = self.partial
+            if part is not None and part["phase"] == "stress":
+                # a checkpoint inside a stress increment: its target was chosen before the kill
+                yield self.step(part["target"], "stress")
+                continue
+            P = self.net.pressure()
+            rho = self.net.density
+            if abs(P - target) <= stressTolerance * target:
+                sc.update(index=sc["index"] + 1, lo=None, hi=None, count=0, collapses=0)
+                continue
+            if sc["count"] >= maxIncrements:
+                raise StressControlError("stress target %g not reached in %d increments (maxIncrements); last state: "
+                                         "rho = %r, P = %r" % (target, maxIncrements, rho, P))
+            lo, hi = sc["lo"], sc["hi"]  # (ln rho, ln P) on each side of the target
+            pt = [math.log(rho), math.log(max(P, 1e-300))]
+            if P < target:
+                lo = pt
             else:
-                raise RuntimeError("stress target %g not reached in %d increments" % (target, maxIncrements))
+                hi = pt
+            if lo and hi and abs(hi[0] - lo[0]) < 1e-4:
+                # the bracket collapsed on unrelaxed states: bracket again; a third collapse means
+                # that P jumps across the target (e.g. at the first contact)
+                if sc.get("collapses", 0) >= 2:
+                    raise StressControlError("stress target %g lies in a jump of the pressure: the bracket collapsed 3 "
+                                             "times at rho = %r, where P goes from %r to %r" % (
+                                                 target, rho, math.exp(lo[1]) if lo[1] > -690 else 0.0,
+                                                 math.exp(hi[1])))
+                sc["collapses"] = sc.get("collapses", 0) + 1
+                lo = hi = None
+            if lo and hi and lo[1] > math.log(1e-290):
+                # secant in log-log between the bracketing states
+                s = (hi[1] - lo[1]) / (hi[0] - lo[0]) if hi[0] != lo[0] else 0
+                ln = lo[0] + (math.log(target) - lo[1]) / s if s > 0 else 0.5 * (lo[0] + hi[0])
+                # stay inside the bracket, away from its ends (a secant landing on an end
+                # would not move, relaxation history makes P(rho) slightly path dependent)
+                a, b = min(lo[0], hi[0]), max(lo[0], hi[0])
+                ln = min(max(ln, a + 0.1 * (b - a)), b - 0.1 * (b - a))
+                nxt = math.exp(ln)
+            elif lo and hi:
+                nxt = math.exp(0.5 * (lo[0] + hi[0]))  # no pressure on the low side: bisect
+            else:
+                nxt = rho * (1 + increment) if P < target else rho / (1 + increment)
+            if nxt > rhoMax or nxt < rhoMin:
+                bound = rhoMax if nxt > rhoMax else rhoMin
+                if math.isclose(rho, bound, rel_tol=1e-12):
+                    raise StressControlError("stress target %g cannot be bracketed within the density bounds [%r, %r]: "
+                                             "at rho = %r the pressure is %r, still %s the target"
+                                             % (target, rhoMin, rhoMax, rho, P, "below" if P < target else "above"))
+                nxt = bound
+            sc.update(lo=lo, hi=hi, count=sc["count"] + 1)
+            yield self.step(nxt, "stress")
 
 
 # ---- checkpoints ---------------------------------------------------------------------------
@@ -487,33 +640,68 @@ NETWORK_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "fixedNodes", "external
 REQUIRED_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "state")
 
 
+def writeAtomically(path, fill, binary=False):
+    """Write the file ``path`` atomically: ``fill(f)`` writes into a temporary file
+    ``path.tmp.PID`` in the same directory, which is flushed, fsync'ed and renamed over path.
+    On any failure (a full disk, an interrupt) the temporary file is removed and the old ``path``
+    stands; an OSError is raised again with ``filename`` = path, so that its message names the
+    file meant and the reason."""
+    tmp = "%s.tmp.%d" % (path, os.getpid())
+    try:
+        with open(tmp, "wb" if binary else "w") as f:
+            fill(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException as e:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        if isinstance(e, OSError) and e.errno is not None:
+            raise OSError(e.errno, e.strerror or os.strerror(e.errno), path) from None
+        raise
+
+
+def removeStaleTemporaries(directory, names):
+    """Remove the temporary files that an interrupted :func:`writeAtomically` of the files
+    ``names`` in ``directory`` left behind (``NAME.tmp.*``, and the ``NAME.tmp`` of older
+    versions). Call it only while holding the directory's lock (:class:`DirectoryLock`): any
+    such file then belongs to a dead process. Returns the paths removed."""
+    removed = []
+    try:
+        entries = os.listdir(directory)
+    except OSError:
+        return removed
+    for e in sorted(entries):
+        if any(e == n + ".tmp" or e.startswith(n + ".tmp.") for n in names):
+            p = os.path.join(directory, e)
+            try:
+                os.unlink(p)
+                removed.append(p)
+            except OSError:
+                pass
+    return removed
+
+
 def saveCheckpoint(path, net, compressor=None, extra=None):
-    """Write the network (and the compressor's record) to path atomically: a temporary file in
-    the same directory, flushed and fsync'ed, then renamed over path. The file is a numpy .npz
-    (a zip archive whose members carry CRC-32 checksums)."""
+    """Write the network (and the compressor's record) to path atomically
+    (:func:`writeAtomically`: a full disk leaves the old checkpoint and no temporary file). The
+    file is a numpy .npz (a zip archive whose members carry CRC-32 checksums) holding the arrays
+    of :func:`yadefiber.state.networkState` and a JSON member 'state': format, version, the
+    network's params and settings, and the compressor's rows, traces, partial (the increment in
+    progress), stressControl (the stress controller's state) and wallTotal, and ``extra``."""
     net_ = _state.networkState(net)
     state = {"format": CHECKPOINT_FORMAT, "version": __version__,
              "params": net_["params"], "settings": net_["settings"],
              "rows": compressor.rows if compressor else [],
              "traces": compressor.traces if compressor else [],
              "partial": compressor.partial if compressor else None,
+             "stressControl": compressor.stressControl if compressor else None,
              "wallTotal": compressor.wallTotal if compressor else 0.0,
              "extra": extra or {}}
-    tmp = "%s.tmp.%d" % (path, os.getpid())
-    try:
-        with open(tmp, "wb") as f:
-            np.savez(f, **{k: net_[k] for k in NETWORK_ARRAYS},
-                     state=np.frombuffer(json.dumps(state).encode(), dtype=np.uint8))
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        # a full disk, an interrupt: leave no temporary file behind (the old checkpoint stands)
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    blob = np.frombuffer(json.dumps(state).encode(), dtype=np.uint8)
+    writeAtomically(path, lambda f: np.savez(f, **{k: net_[k] for k in NETWORK_ARRAYS}, state=blob), binary=True)
 
 
 def loadCheckpoint(path):
@@ -540,4 +728,220 @@ def loadCheckpoint(path):
     net = _state.networkFromState(d)
     state.setdefault("traces", [])
     state.setdefault("partial", None)
+    state.setdefault("stressControl", None)
     return net, state
+
+
+class DirectoryLock:
+    """An advisory lock on an output directory, so that one process at a time writes into it.
+
+    The lock is a POSIX record lock (fcntl) on the file ``DIR/compress.lock``, which holds the
+    holder's PID. The kernel releases it when its holder exits in any way (SIGKILL included);
+    :meth:`release` also removes the file. A lock file left by a dead process (its PID is
+    written in it) is stale: the next :meth:`acquire` takes it over and records the old PID in
+    ``stalePid``. On a filesystem without fcntl locks the PID alone decides: a lock file whose
+    PID names a running process other than this one is taken as held.
+
+    Usage::
+
+        with DirectoryLock("out/run"):     # DirectoryLocked if another process holds it
+            ...                            # write the run's files
+    """
+    NAME = "compress.lock"
+
+    def __init__(self, directory):
+        self.directory = directory
+        self.path = os.path.join(directory, self.NAME)
+        self.fd = None
+        #: the PID of a dead previous holder whose lock was taken over, or None
+        self.stalePid = None
+
+    @staticmethod
+    def _pid(fd):
+        try:
+            return int(os.pread(fd, 64, 0).split()[0])
+        except (OSError, ValueError, IndexError):
+            return None
+
+    @staticmethod
+    def _alive(pid):
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            return False
+        except PermissionError:
+            return True
+        return True
+
+    def _locked(self, pid):
+        return DirectoryLocked("%s is in use by another run (PID %s holds %s); wait for it to end or use another "
+                               "directory" % (self.directory, pid if pid else "unknown", self.path))
+
+    def acquire(self):
+        """Take the lock; DirectoryLocked if another live process holds it, OSError naming the
+        lock file if it cannot be created."""
+        import fcntl
+        while True:
+            try:
+                fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            except OSError as e:
+                raise OSError(e.errno, e.strerror, self.path) from None
+            try:
+                fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError as e:
+                pid = self._pid(fd)
+                if e.errno in (errno.EACCES, errno.EAGAIN):
+                    os.close(fd)
+                    raise self._locked(pid) from None
+                if e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
+                    os.close(fd)
+                    raise OSError(e.errno, e.strerror, self.path) from None
+                if pid is not None and pid != os.getpid() and self._alive(pid):
+                    os.close(fd)
+                    raise self._locked(pid) from None
+            # the previous holder may have removed the file between our open and our lock:
+            # the lock counts only on the file that is at the path now
+            try:
+                same = os.stat(self.path).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if not same:
+                os.close(fd)
+                continue
+            old = self._pid(fd)
+            self.stalePid = old if old is not None and old != os.getpid() else None
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, b"%d\n" % os.getpid(), 0)
+            self.fd = fd
+            return self
+
+    def release(self):
+        """Remove the lock file and release the lock (nothing if not held)."""
+        if self.fd is None:
+            return
+        try:
+            os.unlink(self.path)
+        except OSError:
+            pass
+        os.close(self.fd)
+        self.fd = None
+
+    def __enter__(self):
+        return self.acquire()
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+# ---- the figure -----------------------------------------------------------------------------
+#: The relaxation states of an increment as :func:`relaxationState` names them, with what each
+#: means (the legend of :func:`plotCompression`).
+RELAXATION_STATES = {
+    "converged": "converged: relaxed to the tolerance",
+    "stable": "stable: budget spent, >= 1 contact per fiber, contacts settled and kept",
+    "unsettled": "unsettled: budget spent, contacts still changing or lost (transition)",
+    "free": "free: budget spent, < 1 contact per fiber",
+}
+#: Linear range of the symlog axes of :func:`plotCompression` (energy per fiber in K_B,
+#: pressure in K_B/D^3): below these the axes are linear, above logarithmic.
+PLOT_LINTHRESH = {"energy": 1e-6, "pressure": 1e-7}
+
+
+def relaxationState(row, zMin=1.0):
+    """What the relaxation of one increment (a row) reached: 'converged' (residual below the
+    tolerance), else 'free' (fewer than zMin contacts per fiber), 'stable' (the row's stable
+    flag: the contacts settled and the relaxation kept them) or 'unsettled'. See
+    RELAXATION_STATES."""
+    if row.get("converged"):
+        return "converged"
+    if row["contacts_per_fiber"] < zMin:
+        return "free"
+    return "stable" if row.get("stable") else "unsettled"
+
+
+def plotCompression(path, rows, summary):
+    """Draw a compression record as a PNG at path (atomically): three panels against the
+    relative density, contacts per fiber (linear), energy per fiber and pressure (symlog, the
+    linear range PLOT_LINTHRESH stated on the axis). Each increment is marked by its
+    :func:`relaxationState` (marker shape) and its phase (colour: load, stress, unload, each its
+    own line in increment order). Every criterion of ``summary['transition']`` (as written by
+    scripts/compress.py; 'primary' is the headline one) is drawn as a named vertical line, or
+    named with 'no transition in range'. Returns what was drawn: {'states': {state: count},
+    'phases': {phase: count}, 'criteria': {criterion: rho_c or None}}."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
+    phases = {"load": "tab:blue", "stress": "tab:green", "unload": "tab:orange"}
+    markers = {"converged": dict(marker="o", fillstyle="full"), "stable": dict(marker="s", fillstyle="full"),
+               "unsettled": dict(marker="o", fillstyle="none"), "free": dict(marker="^", fillstyle="none")}
+    tr = summary.get("transition", {})
+    primary = tr.get("primary")
+    crit = [k for k in tr if k != "primary"]
+    styles = ["--", "-.", ":", (0, (5, 1, 1, 1)), (0, (3, 3)), (0, (1, 3))]
+    colours = ["tab:red", "tab:purple", "tab:brown", "tab:olive", "tab:cyan", "tab:pink"]
+    alpha = summary.get("alpha")
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    quantities = (("contacts_per_fiber", "contacts per fiber z (linear)"),
+                  ("energy_per_fiber", "energy per fiber E/N_F [K_B] (symlog: linear below %g)"
+                   % PLOT_LINTHRESH["energy"]),
+                  ("pressure", "pressure P [K_B/D^3] (symlog: linear below %g)" % PLOT_LINTHRESH["pressure"]))
+    drawn = {"states": {}, "phases": {}, "criteria": {}}
+    for r in rows:
+        s = relaxationState(r)
+        drawn["states"][s] = drawn["states"].get(s, 0) + 1
+        ph = r.get("phase", "load")
+        drawn["phases"][ph] = drawn["phases"].get(ph, 0) + 1
+    for ax, (key, label) in zip(axes, quantities):
+        for ph, colour in phases.items():
+            pr = [r for r in rows if r.get("phase", "load") == ph]
+            if not pr:
+                continue
+            ax.plot([r["density"] for r in pr], [r[key] for r in pr], "-" if ph != "stress" else ":", color=colour,
+                    lw=0.8, alpha=0.6)
+            for st, m in markers.items():
+                sr = [r for r in pr if relaxationState(r) == st]
+                if sr:
+                    ax.plot([r["density"] for r in sr], [r[key] for r in sr], ls="none", color=colour, ms=5,
+                            markeredgecolor=colour, **m)
+        for i, k in enumerate(crit):
+            v = tr[k]
+            if v:
+                ax.axvline(v["packing_density"], ls=styles[i % len(styles)], color=colours[i % len(colours)], lw=1.2)
+        if key != "contacts_per_fiber":
+            ax.set_yscale("symlog", linthresh=PLOT_LINTHRESH["energy" if key == "energy_per_fiber" else "pressure"])
+        ax.set_xlabel("relative density rho (linear)")
+        ax.set_ylabel(label)
+    # legends: what the markers and colours mean (first panel), the criteria (second panel)
+    used = set(drawn["states"])
+    handles = [Line2D([], [], ls="none", color="0.25", ms=6, **markers[s], label=RELAXATION_STATES[s])
+               for s in RELAXATION_STATES if s in used]
+    handles += [Line2D([], [], color=c, lw=1.5, label="%s phase" % ph) for ph, c in phases.items()
+                if ph in drawn["phases"]]
+    axes[0].legend(handles=handles, fontsize=7, loc="upper left")
+    chandles = []
+    for i, k in enumerate(crit):
+        v = tr[k]
+        head = " (headline)" if primary is not None and v == primary else ""
+        if v:
+            drawn["criteria"][k] = v["packing_density"]
+            lab = "%s%s: rho_c = %.4f%s, caging number %.2f" % (
+                k, head, v["packing_density"], "" if alpha is None else " (alpha rho_c = %.2f)" % (
+                    alpha * v["packing_density"]), v["caging_number"])
+            chandles.append(Line2D([], [], ls=styles[i % len(styles)], color=colours[i % len(colours)], label=lab))
+        else:
+            drawn["criteria"][k] = None
+            chandles.append(Line2D([], [], ls="none", label="%s: no transition in range" % k))
+    if chandles:
+        axes[1].legend(handles=chandles, fontsize=7, loc="upper left", title="transition criteria",
+                       title_fontsize=7)
+    p = summary.get("parameters", {})
+    kb = p.get("KB") or 1.0
+    fig.suptitle("alpha = %s, N_F = %s, K_S/K_B = %g, K_I/K_B = %g" % (
+        alpha, summary.get("n_fibers"), p.get("KS", 1.0) / kb, p.get("KI", 1.0) / kb), fontsize=10)
+    fig.tight_layout()
+    try:
+        writeAtomically(path, lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
+    finally:
+        plt.close(fig)
+    return drawn
