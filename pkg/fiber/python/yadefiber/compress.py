@@ -43,6 +43,7 @@ Definitions (also in the CSV written by ``scripts/compress.py``):
   Converged relaxations make the middle/end test void, which is why the start/end one exists.
 """
 import errno
+import io
 import json
 import math
 import numbers
@@ -88,7 +89,8 @@ MAX_SCHEDULE = 100000
 #: Largest step budget per increment accepted (a limit of the bookkeeping, far beyond any run:
 #: the reference protocol spends 2e6 steps per increment).
 MAX_STEP_BUDGET = 10 ** 12
-#: Upper density bound of stress control (compressToStress's default rhoMax).
+#: Density bounds of stress control (compressToStress's default rhoMin and rhoMax).
+STRESS_RHO_MIN = 0.01
 STRESS_RHO_MAX = 0.99
 
 
@@ -545,15 +547,15 @@ class FiberIsoCompressor:
         for rho in densities:
             yield self.step(rho, phase)
 
-    def compressToStress(self, stresses, increment=0.05, stressTolerance=0.02, maxIncrements=200, rhoMin=None,
-                         rhoMax=STRESS_RHO_MAX):
+    def compressToStress(self, stresses, increment=0.05, stressTolerance=0.02, maxIncrements=200,
+                         rhoMin=STRESS_RHO_MIN, rhoMax=STRESS_RHO_MAX):
         """Stress control, as PeriIsoCompressor's ``stresses``: for each target pressure P* of
         the list (K_B/D^3, > 0), compress (or decompress) until the relaxed pressure is within
         stressTolerance (relative) of P*. Steps of relative size ``increment`` in density until
         the target is bracketed, then secant steps in (ln rho, ln P). Yields the rows.
 
-        The density stays in [rhoMin, rhoMax] (rhoMin default: the lowest density of the rows so
-        far, or the current one; rhoMax default STRESS_RHO_MAX = 0.99). A target that is not
+        The density stays in [rhoMin, rhoMax] (defaults STRESS_RHO_MIN = 0.01 and STRESS_RHO_MAX =
+        0.99; scripts/compress.py passes its rho0 as rhoMin). A target that is not
         bracketed at a bound (the pressure there is still on the wrong side), or not reached in
         maxIncrements increments, or that sits in a jump of P(rho) (its bracket collapses three
         times) raises StressControlError. So the
@@ -571,8 +573,6 @@ class FiberIsoCompressor:
         stressTolerance = _real("stressTolerance", stressTolerance, 0, 1, True, True)
         maxIncrements = _count("maxIncrements", maxIncrements, 1)
         rhoMax = _real("rhoMax", rhoMax, 0, 1, True, True)
-        if rhoMin is None:
-            rhoMin = min([r["density"] for r in self.rows] + [self.net.density])
         rhoMin = _real("rhoMin", rhoMin, 0, rhoMax, True, True, "must be in (0, rhoMax = %r)" % rhoMax)
         sc = self.stressControl
         if sc is None or sc.get("targets") != targets:
@@ -701,7 +701,11 @@ def saveCheckpoint(path, net, compressor=None, extra=None):
              "wallTotal": compressor.wallTotal if compressor else 0.0,
              "extra": extra or {}}
     blob = np.frombuffer(json.dumps(state).encode(), dtype=np.uint8)
-    writeAtomically(path, lambda f: np.savez(f, **{k: net_[k] for k in NETWORK_ARRAYS}, state=blob), binary=True)
+    # the archive is built in memory, then written: a write error then cannot leave numpy's zip
+    # writer half-closed on a closed file
+    buf = io.BytesIO()
+    np.savez(buf, **{k: net_[k] for k in NETWORK_ARRAYS}, state=blob)
+    writeAtomically(path, lambda f: f.write(buf.getbuffer()), binary=True)
 
 
 def loadCheckpoint(path):
@@ -735,11 +739,13 @@ def loadCheckpoint(path):
 class DirectoryLock:
     """An advisory lock on an output directory, so that one process at a time writes into it.
 
-    The lock is a POSIX record lock (fcntl) on the file ``DIR/compress.lock``, which holds the
-    holder's PID. The kernel releases it when its holder exits in any way (SIGKILL included);
+    The lock is an exclusive ``fcntl.flock`` on the file ``DIR/compress.lock``, which holds the
+    holder's PID (flock rather than a POSIX record lock, which any close of another descriptor
+    of the file in the same process would drop). The kernel releases it when its holder exits in
+    any way (SIGKILL included); the descriptor is not inherited by child processes.
     :meth:`release` also removes the file. A lock file left by a dead process (its PID is
     written in it) is stale: the next :meth:`acquire` takes it over and records the old PID in
-    ``stalePid``. On a filesystem without fcntl locks the PID alone decides: a lock file whose
+    ``stalePid``. On a filesystem without flock the PID alone decides: a lock file whose
     PID names a running process other than this one is taken as held.
 
     Usage::
@@ -787,10 +793,10 @@ class DirectoryLock:
             except OSError as e:
                 raise OSError(e.errno, e.strerror, self.path) from None
             try:
-                fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
             except OSError as e:
                 pid = self._pid(fd)
-                if e.errno in (errno.EACCES, errno.EAGAIN):
+                if e.errno in (errno.EACCES, errno.EAGAIN, errno.EWOULDBLOCK):
                     os.close(fd)
                     raise self._locked(pid) from None
                 if e.errno not in (errno.ENOLCK, errno.EOPNOTSUPP, errno.ENOSYS, errno.EINVAL):
