@@ -332,7 +332,8 @@ def makeOutputDir(path):
     try:
         os.makedirs(path, exist_ok=True)
     except OSError as e:
-        raise OutputError("cannot create the output directory %s: %s" % (e.filename or path, e.strerror or e)) from None
+        where = "" if e.filename in (None, path) else " (at %s)" % e.filename
+        raise OutputError("cannot create the output directory %s%s: %s" % (path, where, e.strerror or e)) from None
 
 
 def formatValue(v):

@@ -887,7 +887,7 @@ def plotCompression(path, rows, summary):
     styles = ["--", "-.", ":", (0, (5, 1, 1, 1)), (0, (3, 3)), (0, (1, 3))]
     colours = ["tab:red", "tab:purple", "tab:brown", "tab:olive", "tab:cyan", "tab:pink"]
     alpha = summary.get("alpha")
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.8))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 5.6))
     quantities = (("contacts_per_fiber", "contacts per fiber z (linear)"),
                   ("energy_per_fiber", "energy per fiber E/N_F [K_B] (symlog: linear below %g)"
                    % PLOT_LINTHRESH["energy"]),
@@ -915,7 +915,15 @@ def plotCompression(path, rows, summary):
             if v:
                 ax.axvline(v["packing_density"], ls=styles[i % len(styles)], color=colours[i % len(colours)], lw=1.2)
         if key != "contacts_per_fiber":
-            ax.set_yscale("symlog", linthresh=PLOT_LINTHRESH["energy" if key == "energy_per_fiber" else "pressure"])
+            lt = PLOT_LINTHRESH["energy" if key == "energy_per_fiber" else "pressure"]
+            ax.set_yscale("symlog", linthresh=lt)
+            vals = [r[key] for r in rows if math.isfinite(r[key])]
+            if vals:  # from 0 (or -linthresh when some values are negative) to above the largest
+                top = max(max(vals), lt)
+                neg = min(vals) < 0
+                ax.set_ylim(-lt if neg else 0, top * 2 if top > lt else lt * 1.5)
+                k0, k1 = int(round(math.log10(lt))), int(math.ceil(math.log10(top * 2)))
+                ax.set_yticks(([-lt] if neg else []) + [0.0] + [10.0 ** k for k in range(k0, k1)])
         ax.set_xlabel("relative density rho (linear)")
         ax.set_ylabel(label)
     # legends: what the markers and colours mean (first panel), the criteria (second panel)
@@ -924,7 +932,8 @@ def plotCompression(path, rows, summary):
                for s in RELAXATION_STATES if s in used]
     handles += [Line2D([], [], color=c, lw=1.5, label="%s phase" % ph) for ph, c in phases.items()
                 if ph in drawn["phases"]]
-    axes[0].legend(handles=handles, fontsize=7, loc="upper left")
+    fig.legend(handles=handles, fontsize=7, loc="lower left", bbox_to_anchor=(0.01, 0.0), ncol=2,
+               title="markers: relaxation state; colours: phase", title_fontsize=7)
     chandles = []
     for i, k in enumerate(crit):
         v = tr[k]
@@ -939,13 +948,13 @@ def plotCompression(path, rows, summary):
             drawn["criteria"][k] = None
             chandles.append(Line2D([], [], ls="none", label="%s: no transition in range" % k))
     if chandles:
-        axes[1].legend(handles=chandles, fontsize=7, loc="upper left", title="transition criteria",
-                       title_fontsize=7)
+        fig.legend(handles=chandles, fontsize=7, loc="lower right", bbox_to_anchor=(0.99, 0.0), ncol=1,
+                   title="transition criteria (vertical lines)", title_fontsize=7)
     p = summary.get("parameters", {})
     kb = p.get("KB") or 1.0
     fig.suptitle("alpha = %s, N_F = %s, K_S/K_B = %g, K_I/K_B = %g" % (
         alpha, summary.get("n_fibers"), p.get("KS", 1.0) / kb, p.get("KI", 1.0) / kb), fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.16, 1, 1))
     try:
         writeAtomically(path, lambda f: fig.savefig(f, format="png", dpi=110), binary=True)
     finally:
