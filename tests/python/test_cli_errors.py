@@ -172,3 +172,13 @@ def test_stress_control_outside_the_density_bounds_is_refused_in_bounded_work():
     with pytest.raises(C.StressControlError, match="cannot be bracketed"):
         list(comp.compressToStress([1e9], increment=0.3))
     assert len(comp.rows) < 20 and n.density == pytest.approx(C.STRESS_RHO_MAX, rel=1e-9)
+
+
+@pytest.mark.skipif(not __import__("shutil").which("yade"), reason="yade is not installed")
+@pytest.mark.parametrize("args,needle", [(["--resume", ""], "--resume"), (["--KS", "1e308"], "numerical instability"),
+                                         (["--increment", "1e-9"], "--increment")])
+def test_errors_inside_yade_are_one_line_exit_2(tmp_path, args, needle):
+    p = runScript(TINY + ["--out", str(tmp_path / "o"), "--quiet", "--no-plot"] + args, yade=True, timeout=180)
+    assert p.returncode == 2, (p.returncode, p.stdout[-800:], p.stderr[-800:])
+    errs = [l for l in p.stderr.splitlines() if l.startswith("compress.py: error: ")]
+    assert len(errs) == 1 and needle in errs[0] and "Traceback" not in p.stderr, p.stderr

@@ -87,7 +87,8 @@ class Interrupt(Exception):
 
 def test_interrupt_inside_a_stress_increment_resumes_exactly(tmp_path, monkeypatch):
     """Quenched Verlet with traces checkpoints inside increments; interrupted right after the
-    k-th checkpoint (some inside stress increments, with the bracket set), the compressor rebuilt
+    k-th checkpoint (inside the load increment, inside stress increments before and after the
+    bracket of the first and of the second target is set), the compressor rebuilt
     from the checkpoint continues with the rows and traces of the uninterrupted run, bit for bit."""
     def make(net, path):
         return C.FiberIsoCompressor(net, relax="quench", tolerance=0.0, maxSteps=3000, trace=True,
@@ -100,14 +101,16 @@ def test_interrupt_inside_a_stress_increment_resumes_exactly(tmp_path, monkeypat
     nStress = sum(r["phase"] == "stress" for r in ref.rows)
     assert nStress >= 4
     original = C.saveCheckpoint
-    for k in (4, 25, 60):
-        calls = {"n": 0, "partialStress": False}
+    for k in (4, 60, 200, 330):
+        calls = {"n": 0, "partialStress": False, "bracket": False}
 
         def save(path, net_, comp=None, extra=None):
             original(path, net_, comp, extra)
             calls["n"] += 1
             if calls["n"] == k:
                 calls["partialStress"] = comp.partial is not None and comp.partial["phase"] == "stress"
+                sc = comp.stressControl
+                calls["bracket"] = bool(sc and sc["lo"] and sc["hi"])
                 raise Interrupt()
         monkeypatch.setattr(C, "saveCheckpoint", save)
         path = str(tmp_path / ("c%d.npz" % k))
@@ -126,8 +129,8 @@ def test_interrupt_inside_a_stress_increment_resumes_exactly(tmp_path, monkeypat
         list(again.compressToStress(**args))
         assert strip(again.rows) == strip(ref.rows), k
         assert again.traces == ref.traces, k
-        if k == 60:
-            assert calls["partialStress"], "the last interrupt should fall inside a stress increment"
+        if k >= 200:  # inside stress increments with the bracket set, of the first and second target
+            assert calls["partialStress"] and calls["bracket"], k
 
 
 def test_old_checkpoint_without_stress_state_still_loads(tmp_path):
