@@ -130,8 +130,9 @@ def buildParser(suppress=False):
     add("--threads", type=int, default=None, help="OpenMP threads (default: yade -jN or all cores)")
     add("--out", default=d["out"], help="output directory")
     add("--resume", metavar="DIR", default=None,
-        help="continue the interrupted run in DIR from its checkpoint, with the parameters of DIR/summary.json "
-             "(see the overrides above)")
+        help="continue the interrupted run in DIR from its checkpoint, with the parameters of DIR/summary.json; "
+             "other options given must agree with those, except --threads, --quiet, --no-plot, --checkpoint-every "
+             "(free) and a larger --rho1 (extends the compression)")
     add("--no-plot", dest="plot", action="store_false", default=True, help="do not write compress.png "
         "[plot unless given]")
     add("--quiet", action="store_true", default=False, help="no progress lines")
