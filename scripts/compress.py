@@ -127,6 +127,25 @@ def buildParser(suppress=False):
              "max|F| D/K_B is below this (the reference protocol: 1e-10) [never unless given]")
     add("--checkpoint-every", dest="checkpointEvery", type=float, default=60.0,
         help="with --trace and --relax quench: seconds between checkpoints inside an increment (>= 0)")
+    add("--lengths", default=None,
+        help="polydisperse fibers: a length distribution instead of --alpha: 'A:W,A:W,...' (aspect ratios A with "
+             "number weights W, e.g. 20:1,50:1), 'uniform:MIN:MAX' or 'lognormal:MEDIAN:SIGMA[:MIN:MAX]' "
+             "(yadefiber.polydisperse) [monodisperse --alpha unless given]")
+    add("--uniaxial", default=None, choices=["x", "y", "z"],
+        help="compress along this axis only (yadefiber.mechanics.FiberUniaxialCompressor): the lateral cell fixed "
+             "(oedometric), or held at --lateral-stress (triaxial); --rho0/--rho1/--increment as for the isostatic "
+             "compression [isostatic unless given]")
+    add("--lateral-stress", dest="lateralStress", type=float, default=None,
+        help="with --uniaxial: the lateral stress to hold (K_B/D^3, > 0, positive in compression) [oedometric unless "
+             "given]")
+    add("--shear-modulus", dest="shearModulus", action="store_true", default=False,
+        help="measure the shear modulus G (relaxed and affine, yadefiber.mechanics.ShearProbe: simple shear +-gamma "
+             "in xy, FIRE to 1e-6) of every increment with z >= 1 [off unless given]")
+    add("--shear-gamma", dest="shearGamma", type=float, default=1e-4,
+        help="with --shear-modulus: the shear amplitude gamma, in (0, 0.5)")
+    add("--pores", action="store_true", default=False,
+        help="measure the pore space of every increment (yadefiber.pores: porosity, largest empty sphere, mean "
+             "inscribed sphere; needs the cubic cell of isostatic compression) [off unless given]")
     add("--threads", type=int, default=None, help="OpenMP threads (default: yade -jN or all cores)")
     add("--out", default=d["out"], help="output directory")
     add("--resume", metavar="DIR", default=None,
@@ -150,7 +169,8 @@ def parseArgs(argv):
 TABLE_TYPES = dict(alpha=int, fibers=int, seed=int, rho0=float, rho1=float, increment=float, unload=bool,
                    stresses=str, relax=str, tol=float, steps=int, KS=float, KB=float, KI=float,
                    effectiveDiameter=float, stabilityTol=float, retain=float, overlap=bool, trace=bool,
-                   freeStop=float, checkpointEvery=float, threads=int, out=str, plot=bool, quiet=bool)
+                   freeStop=float, checkpointEvery=float, threads=int, out=str, plot=bool, quiet=bool,
+                   lengths=str, uniaxial=str, lateralStress=float, shearModulus=bool, shearGamma=float, pores=bool)
 
 
 def tableValue(name, v):
@@ -158,7 +178,7 @@ def tableValue(name, v):
     t = TABLE_TYPES[name]
     if name == "stresses" and isinstance(v, (tuple, list, numbers.Real)) and not isinstance(v, bool):
         v = ",".join(repr(float(x)) for x in (v if isinstance(v, (tuple, list)) else [v]))
-    ok = (v is None and name in ("stresses", "freeStop", "threads")) or (
+    ok = (v is None and name in ("stresses", "freeStop", "threads", "lengths", "uniaxial", "lateralStress")) or (
         isinstance(v, bool) if t is bool else isinstance(v, str) if t is str else
         isinstance(v, numbers.Integral) and not isinstance(v, bool) if t is int else
         isinstance(v, numbers.Real) and not isinstance(v, bool))
@@ -214,7 +234,7 @@ def validate(a):
     need(fin(a.rho1) and 0 < a.rho1 < 1, "rho1", a.rho1, "must be in (0, 1)")
     need(a.rho0 < a.rho1, "rho1", a.rho1, "must be > rho0 = %r for a compression" % a.rho0)
     need(fin(a.increment) and 0 < a.increment < 1, "increment", a.increment, "must be in (0, 1)")
-    edge = (math.pi * (3 * a.alpha - 1) / 12 * a.fibers / a.rho0) ** (1 / 3)
+    edge = (math.pi * (3 * a.alpha - 1) / 12 * a.fibers / a.rho0) ** (1 / 3)  # the monodisperse one
     need(edge <= MAX_CELL_EDGE, "rho0", a.rho0, "the initial cell edge would be %.3g D (N_F = %d fibers of alpha = %d "
          "nodes at this density), more than the %g D allowed (beyond it double precision resolves positions more "
          "coarsely than 1e-10 D); use a higher density" % (edge, a.fibers, a.alpha, MAX_CELL_EDGE))
@@ -237,6 +257,26 @@ def validate(a):
          "must be a number of seconds >= 0")
     need(a.freeStop is None or a.trace, "free-stop", a.freeStop, "needs --trace (it is checked at the trace points)")
     need(isinstance(a.out, str) and a.out.strip() != "", "out", a.out, "must be a directory path")
+    a.lengthSpec = None
+    if a.lengths is not None:
+        try:
+            a.lengthSpec = parseLengths(a.lengths)
+            from yadefiber import polydisperse
+            dist = polydisperse.LengthDistribution(a.lengthSpec)
+        except ValueError as e:
+            raise UsageError("invalid --lengths = %r: %s" % (a.lengths, e)) from None
+        need(a.overlap, "no-overlap", True, "the non-overlapping start is for monodisperse networks (--alpha)")
+        a.lengthInfo = dist.describe()
+    need(a.uniaxial in (None, "x", "y", "z"), "uniaxial", a.uniaxial, "must be x, y or z")
+    need(a.lateralStress is None or (fin(a.lateralStress) and a.lateralStress > 0), "lateral-stress", a.lateralStress,
+         "must be a stress > 0 (K_B/D^3)")
+    need(a.lateralStress is None or a.uniaxial, "lateral-stress", a.lateralStress, "needs --uniaxial")
+    need(not (a.uniaxial and (a.unload or a.stresses)), "uniaxial", a.uniaxial,
+         "takes the loading schedule only (no --unload or --stresses)")
+    need(not (a.uniaxial and a.lateralStress and a.trace), "trace", a.trace,
+         "not with a triaxial test (--lateral-stress), which relaxes several times per increment")
+    need(fin(a.shearGamma) and 0 < a.shearGamma < 0.5, "shear-gamma", a.shearGamma, "must be in (0, 0.5)")
+    need(not (a.pores and a.uniaxial), "pores", a.pores, "needs a cubic cell: not with --uniaxial")
     stresses = []
     if a.stresses:
         try:
@@ -254,7 +294,8 @@ def validate(a):
 
 def settingsOf(a):
     keys = ("alpha", "fibers", "seed", "rho0", "rho1", "increment", "unload", "stresses", "relax", "tol", "steps",
-            "KS", "KB", "KI", "effectiveDiameter", "stabilityTol", "retain", "overlap", "trace", "freeStop")
+            "KS", "KB", "KI", "effectiveDiameter", "stabilityTol", "retain", "overlap", "trace", "freeStop", "lengths",
+            "uniaxial", "lateralStress", "shearModulus", "shearGamma", "pores")
     s = {k: getattr(a, k) for k in keys}
     if getattr(a, "rho1Path", None) and len(a.rho1Path) > 1:
         s["rho1Path"] = list(a.rho1Path)  # an extended run: the successive rho1 (see schedule)
@@ -262,7 +303,28 @@ def settingsOf(a):
 
 
 #: The parameters of summary.json with their value for runs written before the parameter existed.
-PARAMETER_DEFAULTS = dict(trace=False, freeStop=None, rho1Path=None)
+PARAMETER_DEFAULTS = dict(trace=False, freeStop=None, rho1Path=None, lengths=None, uniaxial=None, lateralStress=None,
+                          shearModulus=False, shearGamma=1e-4, pores=False)
+
+
+def parseLengths(text):
+    """The --lengths text as a yadefiber.polydisperse specification (ValueError if malformed)."""
+    parts = [t.strip() for t in str(text).split(":")]
+    try:
+        if parts[0] == "uniform" and len(parts) == 3:
+            return {"name": "uniform", "min": int(parts[1]), "max": int(parts[2])}
+        if parts[0] == "lognormal" and len(parts) in (3, 5):
+            d = {"name": "lognormal", "median": float(parts[1]), "sigma": float(parts[2])}
+            if len(parts) == 5:
+                d.update(min=int(parts[3]), max=int(parts[4]))
+            return d
+        pairs = []
+        for item in str(text).split(","):
+            a, w = item.split(":")
+            pairs.append((int(a), float(w)))
+        return pairs
+    except ValueError:
+        raise ValueError("must be 'A:W,A:W,...', 'uniform:MIN:MAX' or 'lognormal:MEDIAN:SIGMA[:MIN:MAX]'") from None
 
 
 def schedule(a):
@@ -397,6 +459,13 @@ def writeSummary(path, a, comp, finished, stopped=None):
         "threads": yadefiber.numThreads(),
         "software": {"yadefiber": yadefiber.__version__, "python": sys.version.split()[0]},
     }
+    if a.lengths:
+        from yadefiber import polydisperse
+        avg = polydisperse.averages(comp.net)
+        summary["lengths"] = {"spec": a.lengths, "distribution": polydisperse.LengthDistribution(
+            parseLengths(a.lengths)).describe(), "alpha_number": avg["number"],
+            "alpha_length_weighted": avg["length_weighted"]}
+        summary["alpha"] = avg["number"]  # alpha rho_c with the number-average aspect ratio
     if stopped:
         summary["stopped"] = stopped
     try:
@@ -463,8 +532,8 @@ def main(argv):
         yadefiber.setNumThreads(a.threads)
     if not a.resume:
         # the network before any output: a bad combination of values leaves no directory behind
-        net = yadefiber.FiberNetwork.random(nFibers=a.fibers, alpha=a.alpha, density=a.rho0, seed=a.seed, KS=a.KS,
-                                            KB=a.KB, KI=a.KI, overlap=a.overlap)
+        net = yadefiber.FiberNetwork.random(nFibers=a.fibers, alpha=a.lengthSpec or a.alpha, density=a.rho0,
+                                            seed=a.seed, KS=a.KS, KB=a.KB, KI=a.KI, overlap=a.overlap)
     makeOutputDir(a.out)
     LOCK = C.DirectoryLock(a.out).acquire()
     stale = C.removeStaleTemporaries(a.out, OUTPUT_FILES)
@@ -484,10 +553,19 @@ def main(argv):
         for name in ("trace.csv", "compress.png"):  # a previous run's, which this run may not rewrite
             if os.path.exists(os.path.join(a.out, name)):
                 os.unlink(os.path.join(a.out, name))
-    comp = C.FiberIsoCompressor(net, relax=a.relax, tolerance=a.tol, maxSteps=a.steps,
-                                effectiveDiameter=a.effectiveDiameter * net.D, checkpoint=ckpt,
-                                stabilityTolerance=a.stabilityTol, retainFraction=a.retain, trace=a.trace,
-                                freeStop=a.freeStop, checkpointEvery=a.checkpointEvery)
+    kind, extra = C.FiberIsoCompressor, {}
+    if a.uniaxial:
+        from yadefiber.mechanics import FiberUniaxialCompressor
+        kind, extra = FiberUniaxialCompressor, dict(axis=a.uniaxial, lateralStress=a.lateralStress)
+    comp = kind(net, relax=a.relax, tolerance=a.tol, maxSteps=a.steps, effectiveDiameter=a.effectiveDiameter * net.D,
+                checkpoint=ckpt, stabilityTolerance=a.stabilityTol, retainFraction=a.retain, trace=a.trace,
+                freeStop=a.freeStop, checkpointEvery=a.checkpointEvery, **extra)
+    if a.shearModulus:
+        from yadefiber.mechanics import shearObserver
+        comp.observers.append(shearObserver(gamma=a.shearGamma, tolerance=min(a.tol, 1e-6) if a.tol > 0 else 1e-6))
+    if a.pores:
+        from yadefiber import pores
+        comp.observers.append(pores.observer(seed=a.seed))
     comp.rows = rows
     if a.resume:
         comp.traces, comp.partial, comp.stressControl = state["traces"], state["partial"], state["stressControl"]
@@ -545,7 +623,7 @@ def main(argv):
             for k in [k for k in tr if k != "primary"]:
                 v = tr[k]
                 print("transition (%s criterion): %s" % (k, "rho_c = %.5f, alpha rho_c = %.3f, caging number %.3f"
-                                                         % (v["packing_density"], v["packing_density"] * a.alpha,
+                                                         % (v["packing_density"], v["packing_density"] * summary["alpha"],
                                                             v["caging_number"]) if v else "no transition in range"))
             print("wrote %s, %s%s; total %.1f s" % (csvPath, summaryPath,
                                                     ", compress.png" if a.plot else "", comp.wallTotal), flush=True)

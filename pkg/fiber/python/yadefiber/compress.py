@@ -60,7 +60,10 @@ CSV_COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_start", "
                "e_bend", "e_contact", "pressure", "bulk_modulus", "max_stretch_strain", "residual", "steps",
                "converged", "stable", "wall_s", "early_stop", "contacts_change"] + \
     ["contacts_d%04d" % round(1000 * d) for d in (0.99, 0.999)] + \
-    ["contacts_overlap", "pairs_per_fiber", "self_contacts", "image_contacts"]
+    ["contacts_overlap", "pairs_per_fiber", "self_contacts", "image_contacts"] + \
+    ["stress_axial", "stress_lateral1", "stress_lateral2", "lateral_iterations",  # mechanics.FiberUniaxialCompressor
+     "shear_modulus", "shear_modulus_affine",  # mechanics.ShearProbe, as an observer
+     "porosity", "largest_pore", "mean_inscribed"]  # pores, as an observer
 
 #: Columns of a trace (``FiberIsoCompressor(trace=True)``): the state at log-spaced steps inside
 #: every increment (see :func:`traceSteps`).
@@ -414,6 +417,9 @@ class FiberIsoCompressor:
         self.retainFraction = retainFraction
         self.checkpoint = checkpoint
         self.onIncrement = onIncrement
+        #: callables (net, row) -> dict of further observables, merged into every row after the
+        #: relaxation (e.g. yadefiber.mechanics.shearObserver, yadefiber.pores.observer)
+        self.observers = []
         if freeStop is not None:
             freeStop = _real("freeStop", freeStop, 0, loOpen=True, allowed="must be a residual > 0, or None")
         if freeStop is not None and not trace:
@@ -564,6 +570,8 @@ class FiberIsoCompressor:
         row["contacts_change"] = traceChange(part["trace"]) if self.trace else None
         row.update(contactDefinitions(net))
         row.update(self.extraObservables())
+        for observe_ in self.observers:
+            row.update(observe_(net, row))
         row["wall_s"] = time.perf_counter() - t0
         self.wallTotal += row["wall_s"]
         self.rows.append(row)

@@ -152,6 +152,21 @@ class ShearProbe:
         return a, b, diff
 
 
+def shearObserver(gamma=1e-4, tolerance=1e-6, relax="fire", maxSteps=200000, zMin=1.0, plane="xy"):
+    """An observer for FiberIsoCompressor.observers: the shear modulus (shear_modulus, relaxed,
+    and shear_modulus_affine) of every increment's relaxed state with at least zMin contacts
+    per fiber (the free-fiber state has no modulus to measure); empty columns before."""
+    probe = ShearProbe(relax=relax, tolerance=tolerance, maxSteps=maxSteps, plane=plane)
+    gamma = _finite("gamma", gamma, positive=True)
+
+    def observe(net, row):
+        if row["contacts_per_fiber"] < zMin:
+            return {}
+        m = probe.measure(net, gamma)
+        return {"shear_modulus": m["G"], "shear_modulus_affine": m["G_affine"]}
+    return observe
+
+
 # ---- uniaxial compression ----------------------------------------------------------------------
 AXES = {"x": 0, "y": 1, "z": 2}
 

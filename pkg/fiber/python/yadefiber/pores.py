@@ -124,3 +124,16 @@ def chainExcludedVolume(alpha, R, D=1.0):
 def ogston(phi, r, D=1.0):
     """Ogston's available fraction exp(-phi (1 + 2 r/D)^2) for long straight fibers."""
     return math.exp(-phi * (1 + 2 * r / D) ** 2)
+
+
+def observer(samples=20000, seed=0):
+    """An observer for FiberIsoCompressor.observers: porosity, largest_pore and mean_inscribed
+    (the mean largest empty sphere over the tetrahedra with a positive one) of every
+    increment's state."""
+    _samples("samples", samples)
+
+    def observe(net, row):
+        p = poreSpace(net, samples, seed)
+        return {"porosity": p["porosity"], "largest_pore": p["largest"],
+                "mean_inscribed": float(p["inscribed"].mean()) if len(p["inscribed"]) else 0.0}
+    return observe

@@ -1,0 +1,70 @@
+"""The main job's physics beyond the reference: polydisperse fibers, uniaxial compression, the
+shear modulus and the pore space as per-increment observables (seconds each)."""
+import json
+import os
+
+import numpy as np
+import pytest
+
+from yadefiber import compress as C
+
+from test_compress import readCsv, runScript
+
+BASE = ["--fibers", "40", "--rho0", "0.33", "--rho1", "0.45", "--increment", "0.1", "--seed", "2", "--threads", "1",
+        "--no-plot", "--quiet"]
+
+
+def test_a_polydisperse_run_records_its_distribution_and_averages(tmp_path):
+    out = str(tmp_path / "p")
+    r = runScript(BASE + ["--lengths", "8:1,16:3", "--out", out])
+    assert r.returncode == 0, r.stderr
+    s = json.load(open(os.path.join(out, "summary.json")))
+    L = s["lengths"]
+    assert L["distribution"] == {"kind": "discrete", "values": [8, 16], "probabilities": [0.25, 0.75]}
+    net, _ = C.loadCheckpoint(os.path.join(out, "checkpoint.npz"))
+    a = np.diff(np.asarray(net.fiberOffsets))
+    assert set(a) <= {8, 16} and L["alpha_number"] == pytest.approx(a.mean())
+    assert L["alpha_length_weighted"] == pytest.approx((a * a).sum() / a.sum())
+    assert s["alpha"] == pytest.approx(a.mean())
+    assert float(readCsv(os.path.join(out, "compress.csv"))[-1]["density"]) == pytest.approx(0.45)
+
+
+def test_oedometric_compression_from_the_command_line(tmp_path):
+    out = str(tmp_path / "u")
+    r = runScript(BASE + ["--alpha", "10", "--uniaxial", "x", "--out", out])
+    assert r.returncode == 0, r.stderr
+    rows = readCsv(os.path.join(out, "compress.csv"))
+    assert all(row["stress_axial"] != "" and row["stress_lateral1"] != "" for row in rows)
+    net, _ = C.loadCheckpoint(os.path.join(out, "checkpoint.npz"))
+    h = np.array([[float(net.hSize[i][j]) for j in range(3)] for i in range(3)])
+    assert h[1, 1] == h[2, 2] and h[0, 0] < h[1, 1]  # the cube shrank along x only
+    assert float(rows[-1]["density"]) == pytest.approx(0.45)
+
+
+def test_shear_modulus_and_pores_as_columns(tmp_path):
+    out = str(tmp_path / "g")
+    r = runScript(BASE + ["--alpha", "10", "--shear-modulus", "--pores", "--out", out])
+    assert r.returncode == 0, r.stderr
+    for row in readCsv(os.path.join(out, "compress.csv")):
+        if float(row["contacts_per_fiber"]) >= 1:
+            assert 0 < float(row["shear_modulus"]) < float(row["shear_modulus_affine"])
+        else:
+            assert row["shear_modulus"] == ""
+        assert 0 < float(row["porosity"]) < 1 and float(row["largest_pore"]) > float(row["mean_inscribed"]) > 0
+
+
+@pytest.mark.parametrize("args,name", [
+    (["--lateral-stress", "1e-3"], "--lateral-stress"),
+    (["--uniaxial", "z", "--lateral-stress", "-1"], "--lateral-stress"),
+    (["--lengths", "8:x"], "--lengths"),
+    (["--lengths", "1:1"], "--lengths"),
+    (["--lengths", "8:1", "--no-overlap"], "--no-overlap"),
+    (["--uniaxial", "z", "--pores"], "--pores"),
+    (["--uniaxial", "z", "--unload"], "--uniaxial"),
+    (["--shear-modulus", "--shear-gamma", "0"], "--shear-gamma"),
+])
+def test_bad_physics_options_are_one_line_errors(args, name, tmp_path):
+    r = runScript(BASE + ["--alpha", "10", "--out", str(tmp_path / "bad")] + args)
+    assert r.returncode == 2
+    assert r.stderr.startswith("compress.py: error: invalid %s" % name) and r.stderr.count("\n") == 1, r.stderr
+    assert not os.path.exists(str(tmp_path / "bad"))
