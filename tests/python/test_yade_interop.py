@@ -232,7 +232,7 @@ def test_attach_lets_o_run_relax_the_network(yade, O):
     assert plot.data["pressure"][-1] == net.pressure()
     yadeview.detach(runner)
     assert not any("advance(%d)" % d.key in getattr(e, "command", "") for e in O.engines)
-    with pytest.raises(KeyError, match="not a fiber driver"):
+    with pytest.raises(KeyError, match="not a fiber engine"):
         yadeview.driver(d.key)
 
 

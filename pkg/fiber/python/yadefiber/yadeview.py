@@ -8,10 +8,12 @@ YADE, so that YADE's 3D view, :yref:`yade.export.VTKExporter`, :yref:`VTKRecorde
 * :func:`mirror` creates (first call) or updates (later calls) one :yref:`Sphere` body per node, radius
   ``D/2`` (length), centre at the node position (unwrapped, the same numbers as ``net.pos``), and sets
   ``O.periodic = True`` and ``O.cell.hSize = net.hSize``.
-* :func:`attach` puts a :yref:`PyRunner` into ``O.engines`` that advances the fiber relaxation by
-  ``stepsPerIteration`` fiber steps per YADE iteration and refreshes the mirror, so that ``O.run(n, True)``
-  and the GUI's play button relax the network.
-* :func:`addPlotData` records energy, pressure and contacts per fiber with ``yade.plot.addData``.
+* :func:`attach` appends a :func:`yadefiber.engines.FiberRelaxer` to ``O.engines``: it advances the fiber
+  relaxation by ``stepsPerIteration`` fiber steps per YADE iteration and refreshes the mirror, so that
+  ``O.run(n, True)`` and the GUI's play button relax the network (engines for compression, the clock,
+  ``O.cell`` as a control and ``O.save``/``O.load``: :mod:`yadefiber.engines`).
+* :func:`addPlotData` records energy, pressure, stress and contacts per fiber with ``yade.plot.addData``;
+  :func:`getStress` is the network's stress tensor where a YADE user looks for it.
 
 The mirrored bodies are passive: non-dynamic (:yref:`Body.dynamic` = False, zero velocity, so YADE's
 :yref:`NewtonIntegrator` leaves them where they are) and unbounded (:yref:`Body.bounded` = False: no
@@ -23,8 +25,8 @@ one :yref:`FrictMat` labelled ``'yadefiber'`` (its values do not matter, fiber p
 
 Body ids of each network are remembered here (per network object), so :func:`mirror` updates the same
 bodies even when other bodies were added in between; after ``O.reset()`` (bodies gone) it creates them
-again. ``O.save``/``O.load`` keep the bodies and their ids; the Python objects (network, integrator) do not
-live in the saved scene: after loading in a new session rebuild the network and call :func:`attach` again.
+again. ``O.save``/``O.load`` keep the bodies and their ids; the network and its engine are kept in
+``O.tags`` by the fiber engines and rebuilt by :func:`yadefiber.engines.restore` after ``O.load``.
 
 Usage, in a script run by ``yade -x script.py``::
 
@@ -34,25 +36,22 @@ Usage, in a script run by ``yade -x script.py``::
     O.engines = []   # the fiber engine owns the motion
     yadeview.attach(net, yadefiber.FireIntegrator(tolerance=1e-5), stepsPerIteration=100, plotEvery=1)
     O.run(20, True)
-    from yade import plot; plot.plots = {'iter': ('energy',)}; plot.plot()
+    from yade import plot; plot.plots = {'iter': ('energy',)}   # then plot.plot() draws it
 
 In plain ``python3`` (no yade) every function raises :class:`RuntimeError` saying it needs a yade session;
 importing this module itself does not import yade.
 """
 import builtins
 import colorsys
-import itertools
 import sys
 import weakref
 
-__all__ = ["mirror", "bodyIds", "attach", "detach", "driver", "advance", "addPlotData", "FiberDriver"]
+__all__ = ["mirror", "bodyIds", "attach", "detach", "driver", "advance", "addPlotData", "getStress"]
 
 MATERIAL_LABEL = "yadefiber"
 """Label of the :yref:`FrictMat` shared by all mirrored bodies (the marker that tells them from others)."""
 
 _mirrors = {}  # id(net) -> (weakref to net, [body ids]); the weakref tells a reused id() from the same net
-_drivers = {}  # integer key -> FiberDriver, looked up by the PyRunner command
-_keys = itertools.count(1)
 
 
 def _yade(caller):
@@ -69,6 +68,18 @@ def _checkNetwork(caller, net):
     import yadefiber
     if not isinstance(net, yadefiber.FiberNetwork):
         raise TypeError("yadefiber.yadeview.%s: net must be a yadefiber.FiberNetwork, not %s" % (caller, type(net).__name__))
+
+
+def _checkFinite(caller, net):
+    """ValueError naming the first node whose position or velocity is not finite (NaN or inf)."""
+    import numpy as np
+    for name in ("pos", "vel"):
+        a = np.asarray(getattr(net, name))
+        bad = ~np.isfinite(a).all(axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError("yadefiber.yadeview.%s: node %d has a non-finite %s %s (%d such nodes); the network's "
+                             "state is broken, nothing was put into O.bodies" % (caller, i, name, a[i].tolist(), int(bad.sum())))
 
 
 def _material(O, w):
@@ -117,7 +128,8 @@ def mirror(net, color="fiber"):
     Later calls with the same network: set positions (velocities zero) and radius of the same bodies, no
     bodies added; other bodies added in between are not touched. When the stored bodies are gone (after
     ``O.reset()`` or erasing them), new ones are created. Every call sets ``O.periodic = True`` and
-    ``O.cell.hSize = net.hSize`` (cell vectors as columns, length).
+    ``O.cell.hSize = net.hSize`` (cell vectors as columns, length). Raises ValueError naming the first node
+    whose position or velocity is not finite (NaN or inf), before any body is created or changed.
     """
     O, w = _yade("mirror")
     _checkNetwork("mirror", net)
@@ -125,6 +137,7 @@ def mirror(net, color="fiber"):
         raise ValueError("yadefiber.yadeview.mirror: color=%r; allowed: 'fiber' or an (r, g, b) tuple in [0, 1]" % (color,))
     from yade.minieigenHP import Vector3
     pos = net.pos
+    _checkFinite("mirror", net)
     radius = 0.5 * net.D
     ids = _storedIds(net)
     if ids is not None and len(ids) == net.numNodes and _validIds(O, ids):
@@ -168,66 +181,36 @@ def bodyIds(net):
     return list(_storedIds(net) or [])
 
 
-class FiberDriver(object):
-    """What :func:`attach` registers: the network, the integrator and the schedule of one PyRunner.
-
-    Attributes: ``key`` (int, the number in the PyRunner command), ``net``, ``integrator``,
-    ``stepsPerIteration`` (fiber steps per YADE iteration), ``mirrorEvery`` and ``plotEvery`` (in YADE
-    iterations, 0 = never), ``doneHook`` (Python source run in ``__main__`` once the relaxation converged,
-    or None), ``iterations`` (YADE iterations driven so far), ``fiberSteps`` (fiber steps so far),
-    ``lastResult`` (the :class:`yadefiber.RelaxResult` of the last iteration, None before the first),
-    ``runner`` (the PyRunner).
-    """
-
-    def __init__(self, key, net, integrator, stepsPerIteration, mirrorEvery, plotEvery, doneHook):
-        """Made by :func:`attach` (arguments as there, already validated); not meant to be called directly."""
-        self.key = key
-        self.net = net
-        self.integrator = integrator
-        self.stepsPerIteration = stepsPerIteration
-        self.mirrorEvery = mirrorEvery
-        self.plotEvery = plotEvery
-        self.doneHook = doneHook
-        self.iterations = 0
-        self.fiberSteps = 0
-        self.lastResult = None
-        self.runner = None
-        self._hookDone = False
-
-    def __repr__(self):
-        return "FiberDriver(key=%d, stepsPerIteration=%d, iterations=%d, fiberSteps=%d, lastResult=%r)" % (
-            self.key, self.stepsPerIteration, self.iterations, self.fiberSteps, self.lastResult)
-
-
-def _nonNegativeInt(caller, name, value, minimum=0):
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise ValueError("yadefiber.yadeview.%s: %s=%r; allowed: an integer >= %d" % (caller, name, value, minimum))
-    return value
+def _adopt(net, ids):
+    """Remember ``ids`` as the bodies of ``net`` (a network rebuilt from a saved scene whose bodies survived)."""
+    for k in [k for k, (ref, _) in _mirrors.items() if ref() is None]:
+        del _mirrors[k]
+    _mirrors[id(net)] = (weakref.ref(net), list(ids))
 
 
 def attach(net, integrator, stepsPerIteration=100, mirrorEvery=1, plotEvery=0, doneHook=None, label=None,
            append=True):
-    """Let YADE's loop drive the fiber relaxation: a :yref:`PyRunner` that advances ``net`` every iteration.
+    """Let YADE's loop drive the fiber relaxation: append a :func:`yadefiber.engines.FiberRelaxer` to ``O.engines``.
 
     :param FiberNetwork net: the network; it is mirrored at once (:func:`mirror`).
     :param integrator: a :class:`yadefiber.QuenchedVerletIntegrator` or :class:`yadefiber.FireIntegrator`
         (anything with ``run(net, maxSteps)``).
-    :param int stepsPerIteration: fiber time steps per YADE iteration (>= 1, default 100). YADE's ``O.dt``
-        and ``O.time`` are not used; the runner runs at every iteration including the first (``initRun``), so
-        ``O.run(k, True)`` advances ``k * stepsPerIteration`` fiber steps at most.
+    :param int stepsPerIteration: fiber time steps per YADE iteration (>= 1, default 100); the engine runs at
+        every iteration including the first, so ``O.run(k, True)`` advances ``k * stepsPerIteration`` fiber
+        steps at most.
     :param int mirrorEvery: refresh the bodies every this many YADE iterations (>= 0, default 1; 0 = never).
     :param int plotEvery: call :func:`addPlotData` every this many YADE iterations (>= 0, default 0 = never).
     :param str doneHook: Python source executed in ``__main__`` once, at the first iteration whose relaxation
         converged (as YADE's ``doneHook``), e.g. ``'O.pause()'``; None (default) = nothing.
-    :param str label: :yref:`Engine.label` of the runner (YADE then binds it as a variable in ``__main__``).
-    :param bool append: append the runner to ``O.engines`` (default True); False only returns it.
-    :returns: the PyRunner; its :class:`FiberDriver` is ``yadeview.driver(runner)``.
+    :param str label: :yref:`Engine.label` of the engine (YADE then binds it as a variable in ``__main__``).
+    :param bool append: append the engine to ``O.engines`` (default True); False only returns it.
+    :returns: the engine (a PyRunner; see :mod:`yadefiber.engines` for what one iteration does: the clock
+        ``O.dt``/``O.time``, ``O.cell`` as a control, YADE's time steppers switched off, O.save/O.load).
 
-    The runner's command is ``from yadefiber import yadeview; yadeview.advance(key)`` with an integer key
-    into this module's registry, since PyRunner executes a string in ``__main__``. Exceptions of the
-    relaxation (e.g. :class:`yadefiber.InstabilityError`) propagate and stop the YADE loop.
+    Exceptions of the relaxation (e.g. :class:`yadefiber.InstabilityError`) propagate and stop the YADE loop.
     """
     O, w = _yade("attach")
+    from . import engines
     _checkNetwork("attach", net)
     if not callable(getattr(integrator, "run", None)):
         raise TypeError("yadefiber.yadeview.attach: integrator must have run(net, maxSteps) (QuenchedVerletIntegrator "
@@ -237,83 +220,75 @@ def attach(net, integrator, stepsPerIteration=100, mirrorEvery=1, plotEvery=0, d
     _nonNegativeInt("attach", "plotEvery", plotEvery)
     if doneHook is not None and not isinstance(doneHook, str):
         raise TypeError("yadefiber.yadeview.attach: doneHook must be a string of Python source or None, not %r" % (doneHook,))
-    key = next(_keys)
-    d = FiberDriver(key, net, integrator, stepsPerIteration, mirrorEvery, plotEvery, doneHook)
-    _drivers[key] = d
-    mirror(net)
-    kw = dict(command="from yadefiber import yadeview as _yadefiberView; _yadefiberView.advance(%d)" % key, iterPeriod=1,
-              initRun=True)
-    if label is not None:
-        kw["label"] = label
-    d.runner = w.PyRunner(**kw)
+    e = engines.FiberRelaxer(net, integrator, stepsPerIteration=stepsPerIteration, mirrorEvery=mirrorEvery,
+                             plotEvery=plotEvery, doneHook=doneHook, label=label)
     if append:
-        O.engines = O.engines + [d.runner]
-    return d.runner
+        O.engines = O.engines + [e]
+    return e
 
 
-def _driverFor(caller, what):
-    if isinstance(what, FiberDriver):
-        return what
-    if isinstance(what, int) and not isinstance(what, bool):
-        key = what
-    else:
-        cmd = getattr(what, "command", None)
-        key = None
-        if isinstance(cmd, str) and "advance(" in cmd:
-            try:
-                key = int(cmd.rsplit("advance(", 1)[1].split(")")[0])
-            except ValueError:
-                key = None
-    d = _drivers.get(key)
-    if d is None:
-        raise KeyError("yadefiber.yadeview.%s: %r is not a fiber driver of this session (keys: %s); drivers do not "
-                       "survive a new session, call yadeview.attach again" % (caller, what, sorted(_drivers)))
-    return d
+def _nonNegativeInt(caller, name, value, minimum=0):
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError("yadefiber.yadeview.%s: %s=%r; allowed: an integer >= %d" % (caller, name, value, minimum))
+    return value
 
 
 def driver(what):
-    """The :class:`FiberDriver` of a runner returned by :func:`attach`, or of its integer key."""
+    """The fiber engine of :func:`attach` (or of :mod:`yadefiber.engines`) named by itself, its key or label.
+
+    It carries ``net``, ``integrator``, ``key``, ``stepsPerIteration``, ``mirrorEvery``, ``plotEvery``,
+    ``doneHook``, ``iterations`` (its iterations so far), ``fiberSteps``, ``fiberTime`` and ``lastResult``
+    (the :class:`yadefiber.RelaxResult` of its last iteration). KeyError if it is not a fiber engine of this
+    session."""
     _yade("driver")
-    return _driverFor("driver", what)
+    from . import engines
+    return engines.engine(what)
 
 
 def detach(what):
-    """Remove a driver (runner, key or :class:`FiberDriver`) from the registry and its runner from ``O.engines``."""
-    O, w = _yade("detach")
-    d = _driverFor("detach", what)
-    marker = "advance(%d)" % d.key
-    O.engines = [e for e in O.engines if not (isinstance(getattr(e, "command", None), str) and e.command.endswith(marker))]
-    del _drivers[d.key]
+    """Remove a fiber engine (itself, its key or its label) from ``O.engines`` and from the registry."""
+    _yade("detach")
+    from . import engines
+    engines.detach(what)
 
 
-def advance(key):
-    """One YADE iteration of driver ``key`` (called by the PyRunner of :func:`attach`; rarely by hand).
-
-    Runs ``integrator.run(net, stepsPerIteration)``, then refreshes the mirror and records plot data when due,
-    then runs ``doneHook`` once if the relaxation converged. Returns the :class:`yadefiber.RelaxResult`.
-    """
+def advance(what):
+    """One iteration of a fiber engine by hand (what its PyRunner does each YADE iteration); returns the
+    engine's ``lastResult``."""
     _yade("advance")
-    d = _driverFor("advance", key)
-    r = d.integrator.run(d.net, d.stepsPerIteration)
-    d.iterations += 1
-    d.fiberSteps += r.steps
-    d.lastResult = r
-    if d.mirrorEvery and d.iterations % d.mirrorEvery == 0:
-        mirror(d.net)
-    if d.plotEvery and d.iterations % d.plotEvery == 0:
-        addPlotData(d.net, result=r, fiberSteps=d.fiberSteps)
-    if d.doneHook and r.converged and not d._hookDone:
-        d._hookDone = True
-        import __main__
-        exec(d.doneHook, __main__.__dict__)
-    return r
+    from . import engines
+    e = engines.engine(what)
+    e._iteration()
+    return e.lastResult
+
+
+def getStress(net=None):
+    """The network's stress, as ``yade.utils.getStress()`` gives a YADE scene's: a Matrix3 in YADE's sign
+    convention (compression negative), ``net.stress()`` (virial, energy/length^3, in units of K/D^3).
+
+    :param net: the network; None (default): the network of the only fiber engine in ``O.engines`` (or the
+        only mirrored network); ValueError when there is none or more than one.
+    Use it in ``yade.plot`` data as YADE's own: ``plot.addData(sxx=yadeview.getStress()[0, 0])``."""
+    O, w = _yade("getStress")
+    if net is None:
+        from . import engines
+        nets = [e.net for e in engines.fiberEngines()]
+        if not nets:
+            nets = [ref() for ref, _ in _mirrors.values() if ref() is not None]
+        if len(nets) != 1:
+            raise ValueError("yadefiber.yadeview.getStress: net=None needs exactly one fiber network in the scene, "
+                             "found %d; pass net=" % len(nets))
+        net = nets[0]
+    _checkNetwork("getStress", net)
+    return net.stress()
 
 
 def addPlotData(net, result=None, **extra):
     """Record the state of ``net`` with ``yade.plot.addData``; returns the dict of recorded values.
 
-    Keys: ``iter`` (O.iter), ``energy`` (total), ``stretch``, ``bend``, ``contact`` (energies, in units of the
-    stiffnesses K), ``pressure`` (positive in compression, energy/length^3), ``density`` (relative density
+    Keys: ``iter`` (O.iter), ``time`` (O.time, the fiber engines' clock), ``energy`` (total), ``stretch``, ``bend``, ``contact`` (energies, in units of the
+    stiffnesses K), ``pressure`` (positive in compression, energy/length^3), ``sxx``, ``syy``, ``szz`` (the diagonal of
+    :func:`getStress`, YADE's sign: compression negative), ``density`` (relative density
     rho), ``z`` (contacts per fiber, 2 C/N_F, :meth:`FiberNetwork.contacts` with its default effective
     diameter 0.996 D), ``maxStrain`` (largest stretch strain); with ``result`` (a RelaxResult) also
     ``residual``; any ``extra`` keywords are recorded too (e.g. ``fiberSteps=...``).
@@ -322,9 +297,10 @@ def addPlotData(net, result=None, **extra):
     _checkNetwork("addPlotData", net)
     from yade import plot
     e = net.energy()
-    data = dict(iter=O.iter, energy=e["total"], stretch=e["stretch"], bend=e["bend"], contact=e["contact"],
-                pressure=net.pressure(), density=net.density, z=net.contacts()["perFiber"],
-                maxStrain=net.maxStretchStrain())
+    s = net.stress()
+    data = dict(iter=O.iter, time=O.time, energy=e["total"], stretch=e["stretch"], bend=e["bend"], contact=e["contact"],
+                pressure=net.pressure(), sxx=s[0, 0], syy=s[1, 1], szz=s[2, 2], density=net.density,
+                z=net.contacts()["perFiber"], maxStrain=net.maxStretchStrain())
     if result is not None:
         data["residual"] = result.residual
     data.update(extra)

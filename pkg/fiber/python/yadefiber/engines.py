@@ -1,0 +1,592 @@
+"""Fiber engines for ``O.engines``: relaxation and isotropic compression of a :class:`FiberNetwork` as YADE engines.
+
+Two factories return engines that a YADE user orders, labels and switches off as YADE's own:
+
+* :func:`FiberRelaxer` advances the static relaxation of a network (a
+  :class:`yadefiber.QuenchedVerletIntegrator` or :class:`yadefiber.FireIntegrator`) by ``stepsPerIteration``
+  fiber steps per YADE iteration;
+* :func:`FiberPeriIsoCompressor` runs the reference's isostatic compression
+  (:class:`yadefiber.compress.FiberIsoCompressor`), one compression increment (affine map of the fiber
+  centres, then a full relaxation) per YADE iteration, to a target density (``goal``) or through a list of
+  target stresses (``stresses``, as :yref:`PeriIsoCompressor`).
+
+Debian's YADE ships no C++ headers, so these engines are :yref:`PyRunner` engines underneath (a Python
+subclass whose command calls back into this module). They take YADE's vocabulary: ``label``, ``dead``,
+``iterPeriod`` (the PyRunner's own attributes), ``doneHook`` (Python source run in ``__main__`` once, when the
+relaxation converged or the last target was reached), and for the compressor ``stresses``, ``goal``,
+``maxUnbalanced`` and ``keepProportions``.
+
+What an engine does at each of its iterations, in this order:
+
+1. YADE's time steppers (:yref:`GlobalStiffnessTimeStepper` of the default engines) are switched off
+   (``dead = True``, ``O.dynDt = False``): nothing but the fiber engine sets ``O.dt``.
+2. ``O.cell`` is a control: if ``O.cell.hSize`` differs from what the engine last showed (a user's change,
+   or YADE's own integration of ``O.cell.velGrad``), the network follows with the reference's per-fiber
+   affine map, ``net.deformCell(O.cell.hSize, 'fibers')`` (each fiber translated rigidly with its centre
+   of mass on the affine map).
+3. The fiber work: a relaxation chunk, or a compression increment.
+4. The clock: ``O.dt`` is set to the fiber time of this iteration (fiber steps done times the integrator's
+   base time step ``integrator.timeStep(net)``, in units of sqrt(m D^2 / K); FIRE's adaptive step is a
+   minimisation device, its base step dt0 is used), divided by ``iterPeriod``. YADE adds ``O.dt`` to
+   ``O.time`` at the end of every iteration, so ``O.time`` is the fiber time and ``O.iter`` counts the
+   engine's iterations (chunks, or increments); ``engine.fiberSteps`` counts fiber steps.
+5. ``O.cell.hSize = net.hSize``; the bodies of :func:`yadefiber.yadeview.mirror` are refreshed every
+   ``mirrorEvery`` iterations and :func:`yadefiber.yadeview.addPlotData` is called every ``plotEvery``.
+
+Save and load: the engines' state (network, integrator, compressor record, counters, the mirrored body
+ids) is written into ``O.tags`` (key ``'yadefiber:'`` + the engine's key, JSON with the arrays' raw bytes
+in base64) whenever ``O.save`` or ``O.saveTmp`` is called (this module wraps these two methods of
+``yade.wrapper.Omega`` once an engine exists; :func:`sync` does the same by hand). In a new session,
+``O.load(file)`` then :func:`restore` rebuilds the engines in place in ``O.engines``, and ``O.run``
+continues bit for bit as the saved session would have (same positions, velocities, parameters, integrator
+settings, compressor record). Two limits: FIRE's running state (its adaptive dt, mixing factor and
+counters) is saved only if the integrator exposes it as writable attributes, so a FIRE relaxation is
+continued exactly only at a restart point (the compressor restarts FIRE at every increment, so it
+continues exactly); the stress-controlled compressor restarts the bracketing of its current target.
+
+Usage, in a script run by ``yade -n -x script.py``::
+
+    import yadefiber
+    from yadefiber import engines
+    net = yadefiber.FiberNetwork.random(nFibers=20, alpha=8, density=0.05, seed=1)
+    O.engines = [engines.FiberPeriIsoCompressor(net, goal=0.08, increment=0.1, maxSteps=2000,
+                                                plotEvery=1, label='fiberComp', doneHook='O.pause()')]
+    O.run(100, True)
+    print(O.iter, fiberComp.done, fiberComp.rows[-1]['density'])
+    O.save('/tmp/yadefiber-doc.yade.gz')   # later, in a new session:
+    O.load('/tmp/yadefiber-doc.yade.gz'); engines.restore()
+
+Importing this module does not import yade; the factories raise :class:`RuntimeError` outside a yade session.
+"""
+import base64
+import json
+import math
+import uuid
+
+import numpy as np
+
+from . import state as _state
+from . import yadeview as _view
+
+__all__ = ["FiberRelaxer", "FiberPeriIsoCompressor", "restore", "sync", "engine", "fiberEngines", "detach",
+           "TAG_PREFIX"]
+
+#: Prefix of the ``O.tags`` keys that hold the saved state of the engines.
+TAG_PREFIX = "yadefiber:"
+_engines = {}  # key -> engine object of this session
+_classes = {}  # the engine classes, made once yade is there
+_PYRUNNER_ATTRS = ("iterPeriod", "iterLast", "nDo", "nDone", "initRun", "firstIterRun", "virtPeriod", "virtLast",
+                   "realPeriod", "realLast", "dead", "label", "ignoreErrors", "updateGlobals", "ompThreads")
+
+
+def _command(key):
+    # no name bound in __main__, where PyRunner executes its command
+    return "__import__('yadefiber.engines', fromlist=['_tick'])._tick(%r)" % key
+
+
+def _keyOf(e):
+    cmd = getattr(e, "command", None)
+    if isinstance(cmd, str) and "yadefiber.engines" in cmd and "_tick(" in cmd:
+        try:
+            return cmd.rsplit("_tick(", 1)[1].split(")")[0].strip("'\"")
+        except IndexError:
+            return None
+    return None
+
+
+def _tick(key):
+    """One iteration of the engine ``key`` (the PyRunner's command calls this)."""
+    e = _engines.get(key)
+    if e is None:
+        raise KeyError("yadefiber.engines: the fiber engine %r is not in this session: after O.load call "
+                       "yadefiber.engines.restore() (it rebuilds the engines from the state O.save kept)" % key)
+    e._iteration()
+
+
+def _mat(m):
+    """3x3 numpy array of a Matrix3, nested list or array."""
+    try:
+        return np.array([[float(m[i, j]) for j in range(3)] for i in range(3)])
+    except (TypeError, IndexError):
+        return np.array(m, dtype=float).reshape(3, 3)
+
+
+def _positiveInt(name, value, minimum=0):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError("yadefiber.engines: %s=%r; allowed: an integer >= %d" % (name, value, minimum))
+    return int(value)
+
+
+def _baseTimeStep(integ, net):
+    ts = getattr(integ, "timeStep", None)
+    return float(ts(net)) if callable(ts) else 0.0
+
+
+# ---- the engine classes ---------------------------------------------------------------------------
+def _engineClasses():
+    if _classes:
+        return _classes["relaxer"], _classes["compressor"]
+    O, w = _view._yade("engines")
+
+    class _FiberEngine(w.PyRunner):
+        """Common part of the fiber engines (a PyRunner; see the module doc for one iteration)."""
+        kind = None
+
+        def _setup(self, key, net, stepsPerIteration, mirrorEvery, plotEvery, doneHook, label, dead, iterPeriod,
+                   initRun):
+            kw = dict(command=_command(key), iterPeriod=_positiveInt("iterPeriod", iterPeriod, 1), initRun=bool(initRun),
+                      dead=bool(dead))
+            if label is not None:
+                if not isinstance(label, str):
+                    raise TypeError("yadefiber.engines: label must be a string, not %r" % (label,))
+                kw["label"] = label
+            w.PyRunner.__init__(self, **kw)
+            if doneHook is not None and not isinstance(doneHook, str):
+                raise TypeError("yadefiber.engines: doneHook must be a string of Python source or None, not %r"
+                                % (doneHook,))
+            #: key of this engine in the module's registry (a string in the PyRunner command)
+            self.key = key
+            #: the FiberNetwork driven
+            self.net = net
+            #: fiber steps per YADE iteration (relaxer) or per half increment budget (not used by the compressor)
+            self.stepsPerIteration = stepsPerIteration
+            #: refresh the mirrored bodies every this many iterations of the engine (0 = never)
+            self.mirrorEvery = _positiveInt("mirrorEvery", mirrorEvery)
+            #: call yadeview.addPlotData every this many iterations of the engine (0 = never)
+            self.plotEvery = _positiveInt("plotEvery", plotEvery)
+            #: Python source run in __main__ once when done (None = nothing)
+            self.doneHook = doneHook
+            #: iterations of this engine so far
+            self.iterations = 0
+            #: fiber steps so far
+            self.fiberSteps = 0
+            #: fiber time so far (fiber steps times the integrator's base time step)
+            self.fiberTime = 0.0
+            #: True once the relaxation converged (relaxer) or the last target was reached (compressor)
+            self.done = False
+            self._hookDone = False
+            self._hShown = None
+
+        @property
+        def runner(self):
+            """The engine itself (it is the PyRunner; kept for yadeview.driver(...).runner)."""
+            return self
+
+        def _show(self, O, forceMirror=False):
+            if forceMirror or (self.mirrorEvery and self.iterations % self.mirrorEvery == 0):
+                _view.mirror(self.net)
+            O.periodic = True
+            O.cell.hSize = self.net.hSize
+            self._hShown = _mat(O.cell.hSize)
+
+        def _muteTimeSteppers(self, O, w):
+            for e in O.engines:
+                if isinstance(e, w.TimeStepper) and not e.dead:
+                    e.dead = True
+            if O.dynDt:
+                O.dynDt = False
+
+        def _followCell(self, O):
+            if not O.periodic or self._hShown is None:
+                return
+            h = _mat(O.cell.hSize)
+            if not np.array_equal(h, self._hShown):
+                self.net.deformCell(h.tolist(), "fibers")
+
+        def _iteration(self):
+            O, w = _view._yade("engine")
+            self._muteTimeSteppers(O, w)
+            self._followCell(O)
+            steps, t, finished = self._advance()
+            self.iterations += 1
+            self.fiberSteps += steps
+            self.fiberTime += t
+            O.dt = t / self.iterPeriod
+            self._show(O)
+            if self.plotEvery and self.iterations % self.plotEvery == 0:
+                self._plot()
+            if finished:
+                self.done = True
+            if self.done and self.doneHook and not self._hookDone:
+                self._hookDone = True
+                import __main__
+                exec(self.doneHook, __main__.__dict__)
+
+        def _plot(self):
+            _view.addPlotData(self.net, result=getattr(self, "lastResult", None), fiberSteps=self.fiberSteps,
+                              fiberTime=self.fiberTime)
+
+        # -- state for O.save -------------------------------------------------------------------
+        def _commonState(self):
+            return {"kind": self.kind, "key": self.key, "net": _state.networkState(self.net),
+                    "bodyIds": _view._storedIds(self.net), "hShown": self._hShown,
+                    "settings": {"stepsPerIteration": self.stepsPerIteration, "mirrorEvery": self.mirrorEvery,
+                                 "plotEvery": self.plotEvery, "doneHook": self.doneHook},
+                    "counters": {"iterations": self.iterations, "fiberSteps": self.fiberSteps,
+                                 "fiberTime": self.fiberTime, "done": self.done, "hookDone": self._hookDone}}
+
+        def _setCommon(self, d):
+            c = d["counters"]
+            self.iterations, self.fiberSteps, self.fiberTime = int(c["iterations"]), int(c["fiberSteps"]), float(c["fiberTime"])
+            self.done, self._hookDone = bool(c["done"]), bool(c["hookDone"])
+            self._hShown = None if d["hShown"] is None else np.asarray(d["hShown"], dtype=float)
+            if d.get("bodyIds"):
+                _view._adopt(self.net, [int(i) for i in d["bodyIds"]])
+
+        def __repr__(self):
+            return "<%s label=%r key=%s iterations=%d fiberSteps=%d done=%s>" % (
+                type(self).__name__, self.label, self.key, self.iterations, self.fiberSteps, self.done)
+
+    class FiberRelaxerEngine(_FiberEngine):
+        """A fiber relaxation in O.engines (made by :func:`FiberRelaxer`; attributes documented there)."""
+        kind = "relaxer"
+
+        def _advance(self):
+            r = self.integrator.run(self.net, self.stepsPerIteration)
+            self.lastResult = r
+            return r.steps, r.steps * _baseTimeStep(self.integrator, self.net), bool(r.converged)
+
+        def _state(self):
+            d = self._commonState()
+            d["integrator"] = _state.integratorState(self.integrator)
+            return d
+
+    class FiberPeriIsoCompressorEngine(_FiberEngine):
+        """An isostatic fiber compression in O.engines (made by :func:`FiberPeriIsoCompressor`)."""
+        kind = "compressor"
+
+        @property
+        def rows(self):
+            """The compressor's record: one dict per increment (see yadefiber.compress)."""
+            return self.compressor.rows
+
+        @property
+        def lastResult(self):
+            return None
+
+        def _advance(self):
+            comp = self.compressor
+            if self.done:
+                return 0, 0.0, True
+            if self.goal is not None:
+                if self.index >= len(self.schedule):
+                    return 0, 0.0, True
+                phase = "load" if self.schedule[-1] >= self.schedule0 else "unload"
+                row = comp.step(self.schedule[self.index], phase)
+                self.index += 1
+                finished = self.index >= len(self.schedule)
+            else:
+                row = None
+                while self.index < len(self.stresses):
+                    if self._gen is None:
+                        self._gen = comp.compressToStress([-self.stresses[self.index]], increment=self.increment,
+                                                          stressTolerance=self.stressTolerance)
+                    try:
+                        row = next(self._gen)
+                        break
+                    except StopIteration:  # this target is reached: the next one
+                        self._gen = None
+                        self.index += 1
+                if row is None:  # the last target is reached
+                    return 0, 0.0, True
+                finished = False
+            steps = int(row["steps"])
+            return steps, steps * _baseTimeStep(comp.relaxer, self.net), finished
+
+        def _plot(self):
+            r = self.compressor.rows[-1] if self.compressor.rows else {}
+            _view.addPlotData(self.net, fiberSteps=self.fiberSteps, fiberTime=self.fiberTime,
+                              increment=r.get("increment", 0), stable=r.get("stable"))
+
+        def _state(self):
+            c = self.compressor
+            d = self._commonState()
+            d["compressor"] = {"relax": c.relax if isinstance(c.relax, str) else None, "tolerance": c.tolerance,
+                               "maxSteps": c.maxSteps, "effectiveDiameter": c.effectiveDiameter,
+                               "stabilityTolerance": c.stabilityTolerance, "retainFraction": c.retainFraction,
+                               "trace": c.trace, "freeStop": c.freeStop, "checkpoint": c.checkpoint,
+                               "checkpointEvery": c.checkpointEvery, "rows": c.rows, "traces": c.traces,
+                               "partial": c.partial, "wallTotal": c.wallTotal,
+                               "relaxer": _state.integratorState(c.relaxer)}
+            d["control"] = {"goal": self.goal, "stresses": self.stresses, "increment": self.increment,
+                            "stressTolerance": self.stressTolerance, "schedule": self.schedule,
+                            "schedule0": self.schedule0, "index": self.index}
+            return d
+
+    _classes["relaxer"] = FiberRelaxerEngine
+    _classes["compressor"] = FiberPeriIsoCompressorEngine
+    return FiberRelaxerEngine, FiberPeriIsoCompressorEngine
+
+
+def _register(e):
+    _engines[e.key] = e
+    _installSaveHook()
+    return e
+
+
+# ---- factories ------------------------------------------------------------------------------------
+def FiberRelaxer(net, integrator=None, stepsPerIteration=100, mirrorEvery=1, plotEvery=0, doneHook=None, label=None,
+                 dead=False, iterPeriod=1, initRun=True):
+    """An engine for ``O.engines`` that relaxes ``net`` by ``stepsPerIteration`` fiber steps per YADE iteration.
+
+    :param FiberNetwork net: the network (mirrored at once into ``O.bodies``, :func:`yadeview.mirror`).
+    :param integrator: a :class:`yadefiber.QuenchedVerletIntegrator` or :class:`yadefiber.FireIntegrator`
+        (default: ``FireIntegrator(tolerance=1e-5)``).
+    :param int stepsPerIteration: fiber steps per iteration of the engine (>= 1, default 100).
+    :param int mirrorEvery: refresh the bodies every this many iterations (>= 0, default 1, 0 = never).
+    :param int plotEvery: record :func:`yadeview.addPlotData` every this many iterations (>= 0, default 0).
+    :param str doneHook: Python source run in ``__main__`` once, at the first iteration whose relaxation
+        converged (e.g. ``'O.pause()'``); None (default) = nothing.
+    :param str label: YADE label (bound as a variable in ``__main__`` when put into ``O.engines``).
+    :param bool dead: YADE's switch (default False).
+    :param int iterPeriod: run every this many YADE iterations (>= 1, default 1).
+    :param bool initRun: run at the first iteration too (default True, unlike a plain PyRunner).
+    :returns: the engine, a PyRunner subclass with attributes ``net``, ``integrator``, ``key``, ``iterations``,
+        ``fiberSteps``, ``fiberTime``, ``lastResult`` (the last :class:`yadefiber.RelaxResult`), ``done``, and the
+        parameters above (writable).
+    """
+    import yadefiber
+    R, _ = _engineClasses()
+    _view._checkNetwork("FiberRelaxer", net)
+    if integrator is None:
+        integrator = yadefiber.FireIntegrator(tolerance=1e-5)
+    if not callable(getattr(integrator, "run", None)):
+        raise TypeError("yadefiber.engines.FiberRelaxer: integrator must have run(net, maxSteps) "
+                        "(QuenchedVerletIntegrator or FireIntegrator), not %s" % type(integrator).__name__)
+    _positiveInt("stepsPerIteration", stepsPerIteration, 1)
+    e = R()
+    e._setup(uuid.uuid4().hex[:12], net, int(stepsPerIteration), mirrorEvery, plotEvery, doneHook, label, dead,
+             iterPeriod, initRun)
+    e.integrator = integrator
+    e.lastResult = None
+    O, _ = _view._yade("FiberRelaxer")
+    e._show(O, forceMirror=True)
+    O.dt = stepsPerIteration * _baseTimeStep(integrator, net) / e.iterPeriod
+    return _register(e)
+
+
+def FiberPeriIsoCompressor(net, goal=None, stresses=None, increment=0.05, relax="fire", tolerance=1e-5,
+                           maxUnbalanced=None, maxSteps=100000, keepProportions=True, stressTolerance=0.02,
+                           mirrorEvery=1, plotEvery=0, doneHook=None, label=None, dead=False, iterPeriod=1,
+                           initRun=True, **compressorOptions):
+    """An engine for ``O.engines``: isostatic compression of ``net``, one increment per YADE iteration.
+
+    Drives :class:`yadefiber.compress.FiberIsoCompressor` (``engine.compressor``): each iteration maps the
+    fiber centres affinely to the next density, zeroes the velocities and relaxes (FIRE restarted, or
+    quenched Verlet) with a budget of ``maxSteps`` steps, and appends a row to ``engine.rows``.
+
+    :param FiberNetwork net: the network (mirrored at once).
+    :param float goal: strain control: target relative density in (0, 1), reached in increments of relative
+        size ``increment`` (the schedule of :func:`yadefiber.compress.densitySchedule`; a goal below the
+        current density unloads).
+    :param stresses: stress control, as :yref:`PeriIsoCompressor.stresses`: target mean stresses, one after
+        the other, in YADE's sign convention (compression negative; units K_B / D^3); the target pressure is
+        ``-stress``, reached within ``stressTolerance`` (relative) by
+        :meth:`FiberIsoCompressor.compressToStress`. Exactly one of ``goal`` and ``stresses``.
+    :param float increment: relative density step (default 0.05).
+    :param str relax: ``'fire'`` (default) or ``'quench'`` (the reference's quenched Verlet).
+    :param float tolerance: residual max|F_i| D/K_B at which a relaxation counts as converged (default 1e-5).
+    :param float maxUnbalanced: YADE's name for ``tolerance`` (the residual above; YADE's own unbalanced force
+        is normalised differently); overrides ``tolerance`` when given.
+    :param int maxSteps: step budget per increment (default 100000).
+    :param bool keepProportions: True (the only value): the cell is scaled isotropically, keeping its shape.
+    :param float stressTolerance: relative tolerance on the target pressures (default 0.02).
+    :param mirrorEvery, plotEvery, doneHook, label, dead, iterPeriod, initRun: as :func:`FiberRelaxer`;
+        ``doneHook`` runs once after the last target was reached.
+    :param compressorOptions: further keywords of FiberIsoCompressor (effectiveDiameter, stabilityTolerance,
+        retainFraction, trace, freeStop, checkpoint, checkpointEvery).
+    :returns: the engine, a PyRunner subclass with ``compressor``, ``rows``, ``done``, ``iterations``,
+        ``fiberSteps``, ``fiberTime``, ``goal``, ``stresses``, ``index`` (next target / schedule position).
+    """
+    from .compress import FiberIsoCompressor, densitySchedule
+    _, C = _engineClasses()
+    _view._checkNetwork("FiberPeriIsoCompressor", net)
+    if (goal is None) == (stresses is None):
+        raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: give exactly one of goal (target density, strain "
+                         "control) and stresses (target stresses, stress control); got goal=%r, stresses=%r"
+                         % (goal, stresses))
+    if keepProportions is not True:
+        raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: keepProportions=%r; allowed: True (the fiber "
+                         "compressor scales the cell isotropically, keeping its proportions)" % (keepProportions,))
+    if not (isinstance(increment, (int, float)) and math.isfinite(increment) and 0 < increment < 1):
+        raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: increment=%r; allowed: a relative density step "
+                         "in (0, 1)" % (increment,))
+    if maxUnbalanced is not None:
+        tolerance = maxUnbalanced
+    if stresses is not None:
+        stresses = [float(s) for s in stresses] if isinstance(stresses, (list, tuple)) else [float(stresses)]
+        for s in stresses:
+            if not (math.isfinite(s) and s < 0):
+                raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: stresses entry %r; allowed: finite and "
+                                 "< 0 (compression is negative, as in YADE)" % (s,))
+        if not stresses:
+            raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: stresses=[]; allowed: at least one target")
+    schedule = []
+    if goal is not None:
+        schedule = densitySchedule(net.density, goal, increment)
+    comp = FiberIsoCompressor(net, relax=relax, tolerance=tolerance, maxSteps=maxSteps, **compressorOptions)
+    e = C()
+    e._setup(uuid.uuid4().hex[:12], net, None, mirrorEvery, plotEvery, doneHook, label, dead, iterPeriod, initRun)
+    e.compressor = comp
+    e.goal = None if goal is None else float(goal)
+    e.stresses = stresses
+    e.increment = float(increment)
+    e.stressTolerance = float(stressTolerance)
+    e.schedule = schedule
+    e.schedule0 = float(net.density)
+    e.index = 0
+    e._gen = None
+    O, _ = _view._yade("FiberPeriIsoCompressor")
+    e._show(O, forceMirror=True)
+    return _register(e)
+
+
+# ---- registry, save and restore -------------------------------------------------------------------
+def engine(what):
+    """The fiber engine of this session named by its key, its label, or itself (KeyError otherwise)."""
+    if isinstance(what, str) and what in _engines:
+        return _engines[what]
+    key = _keyOf(what)
+    if key in _engines:
+        return _engines[key]
+    for e in _engines.values():
+        if isinstance(what, str) and e.label == what:
+            return e
+    raise KeyError("yadefiber.engines: %r is not a fiber engine of this session (keys: %s); after O.load call "
+                   "yadefiber.engines.restore()" % (what, sorted(_engines)))
+
+
+def fiberEngines():
+    """The fiber engines of ``O.engines``, in their order."""
+    O, _ = _view._yade("fiberEngines")
+    return [_engines[k] for k in (_keyOf(e) for e in O.engines) if k in _engines]
+
+
+def detach(what):
+    """Remove a fiber engine (object, key or label) from ``O.engines`` and from this module's registry."""
+    O, _ = _view._yade("detach")
+    e = engine(what)
+    O.engines = [x for x in O.engines if _keyOf(x) != e.key]
+    del _engines[e.key]
+
+
+def _encode(obj):
+    def conv(o):
+        if isinstance(o, np.ndarray):
+            a = np.ascontiguousarray(o)
+            return {"__ndarray__": base64.b64encode(a.tobytes()).decode("ascii"), "dtype": a.dtype.str,
+                    "shape": list(a.shape)}
+        if isinstance(o, np.generic):
+            return o.item()
+        raise TypeError("yadefiber.engines: cannot save a %s in O.tags" % type(o).__name__)
+    return json.dumps(obj, default=conv)
+
+
+def _decode(text):
+    def hook(d):
+        if "__ndarray__" in d:
+            return np.frombuffer(base64.b64decode(d["__ndarray__"]), dtype=np.dtype(d["dtype"])).reshape(d["shape"]).copy()
+        return d
+    return json.loads(text, object_hook=hook)
+
+
+def sync():
+    """Write the state of every fiber engine of ``O.engines`` into ``O.tags`` (what ``O.save`` then keeps).
+
+    Called by ``O.save`` and ``O.saveTmp`` themselves (wrapped by this module); returns the keys written.
+    Tags of fiber engines no longer in ``O.engines`` are emptied."""
+    O, _ = _view._yade("sync")
+    present = [k for k in (_keyOf(e) for e in O.engines) if k in _engines]
+    for k in list(O.tags.keys()):
+        if k.startswith(TAG_PREFIX) and k[len(TAG_PREFIX):] not in present and O.tags[k]:
+            O.tags[k] = ""
+    for k in present:
+        O.tags[TAG_PREFIX + k] = _encode(_engines[k]._state())
+    return present
+
+
+_saveHook = {}
+
+
+def _installSaveHook():
+    if _saveHook:
+        return
+    import yade.wrapper
+    Om = yade.wrapper.Omega
+    for name in ("save", "saveTmp"):
+        orig = getattr(Om, name)
+
+        def wrapped(self, *args, _orig=orig, **kw):
+            if _engines:
+                sync()
+            return _orig(self, *args, **kw)
+        wrapped.__doc__ = (orig.__doc__ or "") + "\n(yadefiber: writes the fiber engines' state into O.tags first.)"
+        _saveHook[name] = orig
+        setattr(Om, name, wrapped)
+
+
+def _rebuild(d):
+    import yadefiber
+    from .compress import FiberIsoCompressor
+    R, C = _engineClasses()
+    net = _state.networkFromState(d["net"])
+    s = d["settings"]
+    if d["kind"] == "relaxer":
+        e = R()
+        e._setup(d["key"], net, int(s["stepsPerIteration"]), s["mirrorEvery"], s["plotEvery"], s["doneHook"], None,
+                 False, 1, True)
+        e.integrator = _state.integratorFromState(d["integrator"])
+        e.lastResult = None
+    elif d["kind"] == "compressor":
+        c = d["compressor"]
+        relaxer = _state.integratorFromState(c["relaxer"])
+        opts = {k: c[k] for k in ("effectiveDiameter", "stabilityTolerance", "retainFraction", "trace", "freeStop",
+                                  "checkpoint", "checkpointEvery")}
+        comp = FiberIsoCompressor(net, relax=c["relax"] or "fire", tolerance=c["tolerance"], maxSteps=c["maxSteps"],
+                                  relaxer=relaxer, **opts)
+        comp.rows, comp.traces, comp.partial, comp.wallTotal = c["rows"], c["traces"], c["partial"], c["wallTotal"]
+        e = C()
+        e._setup(d["key"], net, None, s["mirrorEvery"], s["plotEvery"], s["doneHook"], None, False, 1, True)
+        e.compressor = comp
+        ctl = d["control"]
+        e.goal, e.stresses, e.increment = ctl["goal"], ctl["stresses"], ctl["increment"]
+        e.stressTolerance, e.schedule, e.schedule0, e.index = (ctl["stressTolerance"], list(ctl["schedule"]),
+                                                                ctl["schedule0"], int(ctl["index"]))
+        e._gen = None
+    else:
+        raise _state.StateError("yadefiber.engines: saved engine of unknown kind %r" % (d.get("kind"),))
+    e._setCommon(d)
+    del yadefiber
+    return e
+
+
+def restore():
+    """After ``O.load`` (in any session): rebuild the fiber engines from the state ``O.save`` kept in ``O.tags``.
+
+    Each plain PyRunner of ``O.engines`` that was a fiber engine is replaced, at its place and with its
+    PyRunner attributes (label, dead, iterPeriod, iterLast, ...), by the rebuilt engine; the mirrored bodies
+    are recognised as the new network's. ``O.run`` then continues where the saved scene stopped. Returns the
+    restored engines, in ``O.engines`` order. Raises :class:`yadefiber.state.StateError` for a fiber engine in
+    ``O.engines`` without saved state (a scene saved without this module's ``O.save`` hook)."""
+    O, _ = _view._yade("restore")
+    _installSaveHook()
+    engs = list(O.engines)
+    out = []
+    for i, old in enumerate(engs):
+        key = _keyOf(old)
+        if key is None:
+            continue
+        tag = TAG_PREFIX + key
+        text = O.tags[tag] if O.tags.has_key(tag) else ""
+        if not text:
+            raise _state.StateError("yadefiber.engines.restore: O.engines[%d] is the fiber engine %s, but O.tags has "
+                                    "no saved state for it (%r); was the scene saved with O.save after import "
+                                    "yadefiber.engines?" % (i, key, tag))
+        e = _rebuild(_decode(text))
+        for a in _PYRUNNER_ATTRS:
+            setattr(e, a, getattr(old, a))
+        _engines[key] = e
+        engs[i] = e
+        out.append(e)
+    O.engines = engs
+    return out
