@@ -267,3 +267,22 @@ def test_attach_rejects_bad_schedule(yade, O, kw, match):
 def test_attach_rejects_non_integrator(yade, O):
     with pytest.raises(TypeError, match="integrator"):
         yadeview.attach(overlapping(), "fire")
+
+
+@pytest.mark.parametrize("field, value", [("pos", float("nan")), ("vel", float("inf"))])
+def test_mirror_refuses_a_non_finite_state(yade, O, field, value):
+    """A NaN or inf written through the pos/vel views never becomes a body: ValueError naming the node,
+    first mirror and update alike (the bodies keep their last good positions)."""
+    net = overlapping()
+    bad = yadefiber.FiberNetwork.random(20, 8, 0.3, seed=2)
+    getattr(bad, field)[17, 1] = value
+    with pytest.raises(ValueError, match=r"node 17 has a non-finite %s" % field):
+        yadeview.mirror(bad)
+    assert len(O.bodies) == 0
+    ids = yadeview.mirror(net)
+    good = np.array(getattr(net, field)[5])
+    getattr(net, field)[5, 0] = value
+    with pytest.raises(ValueError, match=r"node 5 has a non-finite %s" % field):
+        yadeview.mirror(net)
+    getattr(net, field)[5] = good
+    assertMirrored(O, net, ids)

@@ -21,16 +21,19 @@ What an engine does at each of its iterations, in this order:
 1. YADE's time steppers (:yref:`GlobalStiffnessTimeStepper` of the default engines) are switched off
    (``dead = True``, ``O.dynDt = False``): nothing but the fiber engine sets ``O.dt``.
 2. ``O.cell`` is a control: if ``O.cell.hSize`` differs from what the engine last showed (a user's change,
-   or YADE's own integration of ``O.cell.velGrad``), the network follows with the reference's per-fiber
-   affine map, ``net.deformCell(O.cell.hSize, 'fibers')`` (each fiber translated rigidly with its centre
-   of mass on the affine map).
+   or YADE's :yref:`NewtonIntegrator` integrating ``O.cell.velGrad``), the network follows with the
+   reference's per-fiber affine map, ``net.deformCell(O.cell.hSize, 'fibers')`` (each fiber translated
+   rigidly with its centre of mass on the affine map, its shape kept).
 3. The fiber work: a relaxation chunk, or a compression increment.
 4. The clock: ``O.dt`` is set to the fiber time of this iteration (fiber steps done times the integrator's
    base time step ``integrator.timeStep(net)``, in units of sqrt(m D^2 / K); FIRE's adaptive step is a
    minimisation device, its base step dt0 is used), divided by ``iterPeriod``. YADE adds ``O.dt`` to
    ``O.time`` at the end of every iteration, so ``O.time`` is the fiber time and ``O.iter`` counts the
    engine's iterations (chunks, or increments); ``engine.fiberSteps`` counts fiber steps.
-5. ``O.cell.hSize = net.hSize``; the bodies of :func:`yadefiber.yadeview.mirror` are refreshed every
+5. Without a live NewtonIntegrator in ``O.engines`` (which would do it, as in YADE), a non-zero
+   ``O.cell.velGrad`` is integrated by the engine over this iteration's fiber time t:
+   ``hSize += t velGrad hSize``, the network following as in 2.
+6. ``O.cell.hSize = net.hSize``; the bodies of :func:`yadefiber.yadeview.mirror` are refreshed every
    ``mirrorEvery`` iterations and :func:`yadefiber.yadeview.addPlotData` is called every ``plotEvery``.
 
 Save and load: the engines' state (network, integrator, compressor record, counters, the mirrored body
@@ -193,6 +196,17 @@ def _engineClasses():
             if not np.array_equal(h, self._hShown):
                 self.net.deformCell(h.tolist(), "fibers")
 
+        def _integrateVelGrad(self, O, w, t):
+            # YADE's NewtonIntegrator integrates O.cell.velGrad; without one, the engine does it over its own
+            # fiber time t, with YADE's first-order update hSize += t velGrad hSize
+            if not O.periodic or t == 0 or any(isinstance(e, w.NewtonIntegrator) and not e.dead for e in O.engines):
+                return
+            # the Python setter of O.cell.velGrad writes Cell.nextVelGrad, which NewtonIntegrator would take over
+            L = _mat(getattr(O.cell, "nextVelGrad", O.cell.velGrad))
+            if L.any():
+                h = _mat(self.net.hSize)
+                self.net.deformCell((h + t * (L @ h)).tolist(), "fibers")
+
         def _iteration(self):
             O, w = _view._yade("engine")
             self._muteTimeSteppers(O, w)
@@ -202,6 +216,7 @@ def _engineClasses():
             self.fiberSteps += steps
             self.fiberTime += t
             O.dt = t / self.iterPeriod
+            self._integrateVelGrad(O, w, t)
             self._show(O)
             if self.plotEvery and self.iterations % self.plotEvery == 0:
                 self._plot()
