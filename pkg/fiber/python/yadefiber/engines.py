@@ -294,8 +294,7 @@ def _engineClasses():
                 row = None
                 while self.index < len(self.stresses):
                     if self._gen is None:
-                        self._gen = comp.compressToStress([-self.stresses[self.index]], increment=self.increment,
-                                                          stressTolerance=self.stressTolerance)
+                        self._newTarget()
                     try:
                         row = next(self._gen)
                         break
@@ -307,6 +306,20 @@ def _engineClasses():
                 finished = False
             steps = int(row["steps"])
             return steps, steps * _baseTimeStep(comp.relaxer, self.net), finished
+
+        def _newTarget(self, replay=()):
+            """The stress control of the current target: compressToStress on a stand-in of the compressor
+            that first replays the rows ``replay`` already recorded for this target (rebuilding the
+            generator's bracket exactly, after a restore), then runs the real compressor."""
+            if not replay:
+                self.genStart = len(self.compressor.rows)
+                self.genStartState = [float(self.net.density), float(self.net.pressure())]
+            stand = _Replay(self.compressor, self.genStartState, list(replay))
+            self._gen = stand.compressToStress([-self.stresses[self.index]], increment=self.increment,
+                                               stressTolerance=self.stressTolerance)
+            for _ in replay:
+                next(self._gen)
+            stand.live = True
 
         def _plot(self):
             r = self.compressor.rows[-1] if self.compressor.rows else {}
@@ -325,7 +338,9 @@ def _engineClasses():
                                "relaxer": _state.integratorState(c.relaxer)}
             d["control"] = {"goal": self.goal, "stresses": self.stresses, "increment": self.increment,
                             "stressTolerance": self.stressTolerance, "schedule": self.schedule,
-                            "schedule0": self.schedule0, "index": self.index}
+                            "schedule0": self.schedule0, "index": self.index,
+                            "genStart": self.genStart if self._gen is not None else None,
+                            "genStartState": self.genStartState if self._gen is not None else None}
             return d
 
     _classes["relaxer"] = FiberRelaxerEngine
@@ -337,6 +352,48 @@ def _register(e):
     _engines[e.key] = e
     _installSaveHook()
     return e
+
+
+class _Replay(object):
+    """Stands for a FiberIsoCompressor inside its compressToStress generator. While ``live`` is False it
+    plays back recorded rows: ``net`` reports the density and pressure of the recorded states (the start
+    state, then each row's), ``step`` returns the next recorded row; the generator so rebuilds its own
+    bracket from the record. Once ``live``, everything is the real compressor's."""
+
+    def __init__(self, comp, start, rows):
+        self.comp, self.rows, self.k, self.live = comp, rows, 0, False
+        self.states = [tuple(start)] + [(r["density"], r["pressure"]) for r in rows]
+
+    @property
+    def net(self):
+        if self.live:
+            return self.comp.net
+        density, pressure = self.states[self.k]
+        return _RecordedState(density, pressure)
+
+    def step(self, targetDensity, phase="load"):
+        if self.live:
+            return self.comp.step(targetDensity, phase)
+        row = self.rows[self.k]
+        self.k += 1
+        return row
+
+    def compressToStress(self, *args, **kw):
+        from .compress import FiberIsoCompressor
+        return FiberIsoCompressor.compressToStress(self, *args, **kw)
+
+    def __getattr__(self, name):
+        return getattr(self.comp, name)
+
+
+class _RecordedState(object):
+    """density and pressure() of a recorded state (for _Replay)."""
+
+    def __init__(self, density, pressure):
+        self.density, self._p = density, pressure
+
+    def pressure(self):
+        return self._p
 
 
 # ---- factories ------------------------------------------------------------------------------------
@@ -451,6 +508,8 @@ def FiberPeriIsoCompressor(net, goal=None, stresses=None, increment=0.05, relax=
     e.schedule0 = float(net.density)
     e.index = 0
     e._gen = None
+    e.genStart = None
+    e.genStartState = None
     O, _ = _view._yade("FiberPeriIsoCompressor")
     e._show(O, forceMirror=True)
     return _register(e)
@@ -568,6 +627,11 @@ def _rebuild(d):
         e.stressTolerance, e.schedule, e.schedule0, e.index = (ctl["stressTolerance"], list(ctl["schedule"]),
                                                                 ctl["schedule0"], int(ctl["index"]))
         e._gen = None
+        e.genStart = e.genStartState = None
+        if ctl.get("genStart") is not None:  # in the middle of a stress target: rebuild its bracket
+            e.genStartState = [float(v) for v in ctl["genStartState"]]
+            e._newTarget(replay=comp.rows[int(ctl["genStart"]):])
+            e.genStart = int(ctl["genStart"])
     else:
         raise _state.StateError("yadefiber.engines: saved engine of unknown kind %r" % (d.get("kind"),))
     e._setCommon(d)
