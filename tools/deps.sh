@@ -13,6 +13,7 @@ PKGS=(
   python3-numpy python3-matplotlib python3-pytest
   lammps openmpi-bin         # independent code for the LAMMPS export test and the benchmark
   xvfb xauth                 # headless X server: the GUI test runs yade's 3D view under Xvfb
+  python3-vtk9               # VTK library: yadefiber.paraview writes the ParaView files (as YADE's recorders)
 )
 missing=()
 for p in "${PKGS[@]}"; do
