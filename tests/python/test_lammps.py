@@ -158,3 +158,14 @@ def test_export_rejects_what_it_cannot_express(tmp_path):
     lower = yadefiber.FiberNetwork(pos, net.fiberOffsets, hSize=[[L, 0, 0], [0.2 * L, L, 0], [0, 0, L]])
     with pytest.raises(ValueError, match="upper triangular"):
         ylmp.export(lower, str(tmp_path))
+
+
+def test_default_angle_style_is_the_faithful_table(tmp_path):
+    """export() without angleStyle writes the compensated angle table, so a triple 1e-4 rad from
+    straight gets its exact bending force (angle harmonic gives 0.1 of it, test above)."""
+    net = threeNodes(1e-4)
+    paths = ylmp.export(net, str(tmp_path), pairStyle="python", angleTablePoints=18001)
+    script = open(paths["input"]).read()
+    assert "angle_style table linear 18001" in script and "angle_style harmonic" not in script
+    E, F = runLammps(str(tmp_path))
+    assert relError(F, net.forces()) < 1e-6

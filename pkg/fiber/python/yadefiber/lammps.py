@@ -5,7 +5,9 @@ The bead-chain model (Rodney, Fivel & Dendievel, PRL 95, 108004 (2005), Eq. 1) m
 
     stretch  KS/2 (1 - r/D)^2          bond_style harmonic   K = KS/(2 D^2), r0 = D
                                        (LAMMPS: E = K (r - r0)^2)
-    bending  KB/2 (theta - pi)^2       angle_style harmonic  K = KB/2, theta0 = 180
+    bending  KB/2 (theta - pi)^2       angle_style table (default): E and a force column
+                                       compensating LAMMPS's sin clamp (below), or
+                                       angle_style harmonic  K = KB/2, theta0 = 180
                                        (LAMMPS: E = K (theta - theta0)^2)
     Hertz    KI/2 (1 - r/D)^(5/2)      pair_style python (exact, slow) or pair_style table
              for r < D, every pair     (tabulated, fast; error in docs/LAMMPS.md)
@@ -23,8 +25,8 @@ Restrictions and traps (details and measured errors in docs/LAMMPS.md):
 - LAMMPS's ``angle_style harmonic`` (and ``table``) compute the exact energy, but divide the
   angular force by sin(theta) clamped below at 1e-3: for a triple within about 1e-3 rad of straight
   the bending force is too small by the factor sin(pi - theta)/1e-3 (at straight both are zero).
-  Relaxed fibers are nearly straight, so this matters. ``angleStyle='table'`` writes a table whose
-  force column is pre-multiplied by 1e-3/sin(theta) inside that range, which undoes the clamp up to
+  Relaxed fibers are nearly straight, so this matters. ``angleStyle='table'`` (the default) writes a
+  table whose force column is pre-multiplied by 1e-3/sin(theta) inside that range, which undoes the clamp up to
   the table's interpolation error (measured: exact harmonic export off by 2.8 % of the largest
   force on a FIRE-relaxed dense network; angle table with 180001 points: 1.7e-12).
 - ``pairStyle='python'`` needs LAMMPS built with the PYTHON package; it is exact but each pair
@@ -212,23 +214,25 @@ def defaultTimeStep(net, dtFactor=0.16):
     return math.sqrt(dtFactor * net.mass * net.D ** 2 / kEff)
 
 
-def export(net, directory, pairStyle="table", angleStyle="harmonic", tablePoints=200001,
+def export(net, directory, pairStyle="table", angleStyle="table", tablePoints=200001,
            tableInner=None, angleTablePoints=180001, steps=0, timestep=None, thermoEvery=None,
            dumpForces=True, commCutoff=None, name="fiber"):
-    """export(net, directory, pairStyle='table', angleStyle='harmonic', ...) -> dict of paths.
+    """export(net, directory, pairStyle='table', angleStyle='table', ...) -> dict of paths.
 
     Writes ``<name>.data`` (atom_style molecular, one molecule per fiber, image flags) and
-    ``in.<name>`` (units lj, bond harmonic K = KS/(2 D^2) r0 = D, angle harmonic K = KB/2
-    theta0 = 180, Hertz pair term, special_bonds lj 0 1 1 so only consecutive nodes are excluded)
+    ``in.<name>`` (units lj, bond harmonic K = KS/(2 D^2) r0 = D, the bending angle term, Hertz pair term, special_bonds lj 0 1 1 so only consecutive nodes are excluded)
     into `directory` (created), plus the pair/angle table or the pair_style python module.
     Run it with ``cd directory && lmp -in in.<name>`` (or ``mpirun -np P lmp -in in.<name>``).
 
     pairStyle: 'table' (default; linear, uniform in r^2, `tablePoints` points from `tableInner`,
         default 0.02 D, to D) or 'python' (exact, slow; needs LAMMPS's PYTHON package; the run
         directory must be the working directory or on PYTHONPATH).
-    angleStyle: 'harmonic' (exact energy, but LAMMPS clamps sin(theta) >= 1e-3 in the force: a
-        triple within ~1e-3 rad of straight gets too small a bending force) or 'table'
-        (`angleTablePoints` points over 0..180 degrees, force column compensating the clamp).
+    angleStyle: 'table' (default; `angleTablePoints` points over 0..180 degrees, force column
+        compensating LAMMPS's clamp of sin(theta)) or 'harmonic' (angle harmonic K = KB/2,
+        theta0 = 180: exact energy, but LAMMPS clamps sin(theta) >= 1e-3 in the force, so a triple
+        within ~1e-3 rad of straight gets too small a bending force: on a slightly relaxed network
+        of 40 fibers, alpha = 10, rho = 0.5, the force error reaches 0.003-2.5 of the largest
+        force, against 1e-9-1e-7 with 'table'; docs/LAMMPS.md).
     steps: 0 = ``run 0`` (energies and forces of this configuration); > 0 adds ``fix nve`` (plain
         velocity Verlet, no quench) with `timestep` (default: our QuenchedVerletIntegrator's dt).
     The script prints one line ``FIBER_ENERGY pe ebond eangle evdwl`` (full precision) at the end
