@@ -56,8 +56,8 @@ Usage, in a script run by ``yade -n -x script.py``::
                                                 plotEvery=1, label='fiberComp', doneHook='O.pause()')]
     O.run(100, True)
     print(O.iter, fiberComp.done, fiberComp.rows[-1]['density'])
-    O.save('/tmp/yadefiber-doc.yade.gz')   # later, in a new session:
-    O.load('/tmp/yadefiber-doc.yade.gz'); engines.restore()
+    O.save('fibers.yade.gz')   # later, in a new session:
+    O.load('fibers.yade.gz'); engines.restore()
 
 Importing this module does not import yade; the factories raise :class:`RuntimeError` outside a yade session.
 """

@@ -27,12 +27,12 @@ Usage (plain ``python3`` or a yade script)::
     from yadefiber.compress import FiberIsoCompressor, densitySchedule
     from yadefiber.paraview import FiberVTKWriter
     net = yadefiber.FiberNetwork.random(nFibers=20, alpha=8, density=0.05, seed=1)
-    writer = FiberVTKWriter(net, '/tmp/yadefiber-vtk')          # then open /tmp/yadefiber-vtk/fibers.pvd
+    writer = FiberVTKWriter(net, 'vtk')        # then open vtk/fibers.pvd in ParaView
     comp = FiberIsoCompressor(net, maxSteps=2000, onIncrement=writer)   # one frame per increment
     rows = list(comp.compress(densitySchedule(net.density, 0.07, 0.1)))
     print(len(writer.frames))
 
-In a yade script, a frame per engine iteration: ``O.engines += [PyRunner(command='writer.write(time=O.time)',
+In a yade script, a frame per engine iteration: ``O.engines += [PyRunner(command='writer.write(time=O.iter)',
 iterPeriod=1)]`` after ``writer = FiberVTKWriter(net, 'vtk')`` in ``__main__``.
 """
 import math
