@@ -61,6 +61,8 @@ def test_relaxer_carries_the_clock_and_mutes_the_time_stepper(yade, O):
     assert O.time == pytest.approx(200 * dt, rel=1e-14)
     assert fiberRelax.fiberTime == pytest.approx(200 * dt, rel=1e-14)  # noqa: F821
     assert O.engines[3].dead and not O.dynDt
+    assert isinstance(eng, engines.FiberRelaxer) and isinstance(eng, yade.wrapper.PyRunner)
+    assert not isinstance(eng, engines.FiberPeriIsoCompressor)
     # the engine is nothing but the relaxation: the same positions as a plain run of 200 steps
     yadefiber.QuenchedVerletIntegrator(tolerance=0.0).run(ref, 200)
     np.testing.assert_array_equal(np.array(net.pos), np.array(ref.pos))

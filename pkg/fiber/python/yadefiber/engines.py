@@ -62,6 +62,7 @@ Usage, in a script run by ``yade -n -x script.py``::
 Importing this module does not import yade; the factories raise :class:`RuntimeError` outside a yade session.
 """
 import base64
+import inspect
 import json
 import math
 import uuid
@@ -397,7 +398,7 @@ class _RecordedState(object):
 
 
 # ---- factories ------------------------------------------------------------------------------------
-def FiberRelaxer(net, integrator=None, stepsPerIteration=100, mirrorEvery=1, plotEvery=0, doneHook=None, label=None,
+def _makeRelaxer(net, integrator=None, stepsPerIteration=100, mirrorEvery=1, plotEvery=0, doneHook=None, label=None,
                  dead=False, iterPeriod=1, initRun=True):
     """An engine for ``O.engines`` that relaxes ``net`` by ``stepsPerIteration`` fiber steps per YADE iteration.
 
@@ -437,7 +438,7 @@ def FiberRelaxer(net, integrator=None, stepsPerIteration=100, mirrorEvery=1, plo
     return _register(e)
 
 
-def FiberPeriIsoCompressor(net, goal=None, stresses=None, increment=0.05, relax="fire", tolerance=1e-5,
+def _makeCompressor(net, goal=None, stresses=None, increment=0.05, relax="fire", tolerance=1e-5,
                            maxUnbalanced=None, maxSteps=100000, keepProportions=True, stressTolerance=0.02,
                            mirrorEvery=1, plotEvery=0, doneHook=None, label=None, dead=False, iterPeriod=1,
                            initRun=True, **compressorOptions):
@@ -513,6 +514,33 @@ def FiberPeriIsoCompressor(net, goal=None, stresses=None, increment=0.05, relax=
     O, _ = _view._yade("FiberPeriIsoCompressor")
     e._show(O, forceMirror=True)
     return _register(e)
+
+
+class _EngineFactory(type):
+    """Metaclass of the engine factories. Calling FiberRelaxer(...) makes a PyRunner subclass instance (the class
+    exists only inside yade, so the factory is a class of its own); isinstance(engine, FiberRelaxer) tells the
+    engine's kind."""
+
+    def __instancecheck__(cls, obj):
+        return getattr(obj, "kind", None) == cls._kind and getattr(obj, "key", None) in _engines
+
+
+class FiberRelaxer(metaclass=_EngineFactory):
+    _kind = "relaxer"
+    __doc__ = _makeRelaxer.__doc__
+    __signature__ = inspect.signature(_makeRelaxer)
+
+    def __new__(cls, *args, **kw):
+        return _makeRelaxer(*args, **kw)
+
+
+class FiberPeriIsoCompressor(metaclass=_EngineFactory):
+    _kind = "compressor"
+    __doc__ = _makeCompressor.__doc__
+    __signature__ = inspect.signature(_makeCompressor)
+
+    def __new__(cls, *args, **kw):
+        return _makeCompressor(*args, **kw)
 
 
 # ---- registry, save and restore -------------------------------------------------------------------

@@ -266,6 +266,7 @@ class FiberVTKWriter(object):
     """
 
     def __init__(self, net, directory, name="fibers", mode="split"):
+        """See the class doc; ValueError/TypeError naming a bad argument; ImportError without VTK."""
         _checkNetwork(net)
         if mode not in MODES:
             raise ValueError("yadefiber.paraview.FiberVTKWriter: mode=%r; allowed: %s"
