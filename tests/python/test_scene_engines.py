@@ -186,3 +186,16 @@ def test_max_unbalanced_is_the_tolerance_and_dead_is_respected(yade, O):
     O.engines = [e]
     O.run(2, True)
     assert e.iterations == 0 and net.density == pytest.approx(0.1, rel=1e-12)
+
+
+def test_iter_period_spreads_the_fiber_time_over_the_period(yade, O):
+    """iterPeriod=2: the engine runs at iterations 0, 2, 4, ...; O.dt = its fiber time / 2, so O.time is
+    the fiber time at every iteration where it runs."""
+    from yadefiber import engines
+    net = separated()
+    q = yadefiber.QuenchedVerletIntegrator(tolerance=0.0)
+    e = engines.FiberRelaxer(net, q, stepsPerIteration=10, iterPeriod=2)
+    O.engines = [e]
+    O.run(4, True)
+    assert e.iterations == 2 and e.fiberSteps == 20
+    assert O.time == pytest.approx(e.fiberTime, rel=1e-14) and e.fiberTime == pytest.approx(20 * q.timeStep(net))

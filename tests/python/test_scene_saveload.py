@@ -23,6 +23,11 @@ net = yadefiber.FiberNetwork.random(15, 8, 0.3, seed=5)
 O.engines = O.engines + [engines.FiberRelaxer(net, yadefiber.QuenchedVerletIntegrator(tolerance=0.0),
                                               stepsPerIteration=40, plotEvery=1, label='fiberEngine')]
 """,
+    "relaxer-fire": """
+net = yadefiber.FiberNetwork.random(15, 8, 0.3, seed=5)
+O.engines = O.engines + [engines.FiberRelaxer(net, yadefiber.FireIntegrator(tolerance=1e-12),
+                                              stepsPerIteration=40, label='fiberEngine')]
+""",
     "compressor-fire": """
 net = yadefiber.FiberNetwork.random(12, 8, 0.08, seed=6)
 O.engines = O.engines + [engines.FiberPeriIsoCompressor(net, goal=0.14, increment=0.08, relax='fire',
@@ -106,7 +111,14 @@ def runs(tmp_path_factory):
     return d, runYade(d, "A"), runYade(d, "B")
 
 
-@pytest.mark.parametrize("case", sorted(SETUP))
+FIRE_MID_RELAXATION = pytest.mark.xfail(
+    reason="FireIntegrator's running state (adaptive dt, mixing factor, counters) is not a writable attribute "
+           "in this build, so a FIRE relaxation saved mid-way continues from restarted FIRE parameters; passes "
+           "once the integrator exposes it (yadefiber.state saves every writable attribute)", strict=False)
+
+
+@pytest.mark.parametrize("case", [pytest.param(c, marks=FIRE_MID_RELAXATION) if c == "relaxer-fire" else c
+                                  for c in sorted(SETUP)])
 def test_save_load_restore_continues_bit_for_bit(runs, case):
     d, A, B = runs
     a, b = A[case], B[case]
