@@ -199,3 +199,27 @@ def test_iter_period_spreads_the_fiber_time_over_the_period(yade, O):
     O.run(4, True)
     assert e.iterations == 2 and e.fiberSteps == 20
     assert O.time == pytest.approx(e.fiberTime, rel=1e-14) and e.fiberTime == pytest.approx(20 * q.timeStep(net))
+
+
+def test_load_in_the_same_session_needs_restore_and_goes_back(yade, O, tmp_path):
+    """O.save, run on, O.load: the engine does not run on from the session's later state (its PyRunner
+    asks for restore()); restore() brings back the saved network."""
+    from yadefiber import engines
+    net = yadefiber.FiberNetwork.random(12, 8, 0.3, seed=3)
+    O.engines = [engines.FiberRelaxer(net, yadefiber.QuenchedVerletIntegrator(tolerance=0.0), stepsPerIteration=30,
+                                      label="fr")]
+    O.run(2, True)
+    saved = np.array(net.pos)
+    fn = str(tmp_path / "s.yade.gz")
+    O.save(fn)
+    O.run(2, True)
+    assert not np.array_equal(np.array(net.pos), saved)
+    O.load(fn)
+    with pytest.raises(Exception, match=r"restore\(\)"):
+        O.run(1, True)
+    O.load(fn)
+    (e,) = engines.restore()
+    assert np.array_equal(np.array(e.net.pos), saved) and e.iterations == 2 and O.iter == 2
+    O.run(2, True)
+    again = net.copy()  # the first run's state after 4 iterations
+    np.testing.assert_array_equal(np.array(e.net.pos), np.array(again.pos))

@@ -40,7 +40,8 @@ Save and load: the engines' state (network, integrator, compressor record, count
 ids) is written into ``O.tags`` (key ``'yadefiber:'`` + the engine's key, JSON with the arrays' raw bytes
 in base64) whenever ``O.save`` or ``O.saveTmp`` is called (this module wraps these two methods of
 ``yade.wrapper.Omega`` once an engine exists; :func:`sync` does the same by hand). In a new session,
-``O.load(file)`` then :func:`restore` rebuilds the engines in place in ``O.engines``, and ``O.run``
+``O.load(file)`` then :func:`restore` rebuilds the engines in place in ``O.engines`` (also in the same
+session: ``O.load`` is wrapped too, so that a loaded engine never runs on from the session's later state), and ``O.run``
 continues bit for bit as the saved session would have (same positions, velocities, parameters, integrator
 settings, compressor record). Two limits: FIRE's running state (its adaptive dt, mixing factor and
 counters) is saved only if the integrator exposes it as writable attributes, so a FIRE relaxation is
@@ -610,6 +611,18 @@ def sync():
 _saveHook = {}
 
 
+def _forgetLoaded():
+    """After a scene was loaded: the fiber engines of this session whose keys the loaded O.engines holds are
+    the saved ones' ancestors, in a later state; drop them so that their PyRunners ask for restore() instead
+    of running on from the in-memory state."""
+    import builtins
+    O = getattr(builtins, "O", None)
+    if O is None:
+        return
+    for k in (_keyOf(e) for e in O.engines):
+        _engines.pop(k, None)
+
+
 def _installSaveHook():
     if _saveHook:
         return
@@ -625,6 +638,17 @@ def _installSaveHook():
         wrapped.__doc__ = (orig.__doc__ or "") + "\n(yadefiber: writes the fiber engines' state into O.tags first.)"
         _saveHook[name] = orig
         setattr(Om, name, wrapped)
+    for name in ("load", "loadTmp", "reload"):
+        orig = getattr(Om, name)
+
+        def wrappedLoad(self, *args, _orig=orig, **kw):
+            r = _orig(self, *args, **kw)
+            _forgetLoaded()
+            return r
+        wrappedLoad.__doc__ = (orig.__doc__ or "") + ("\n(yadefiber: the fiber engines of the loaded scene then need "
+                                                      "yadefiber.engines.restore().)")
+        _saveHook[name] = orig
+        setattr(Om, name, wrappedLoad)
 
 
 def _rebuild(d):
