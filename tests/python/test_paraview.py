@@ -63,7 +63,6 @@ def test_split_fibers_stay_in_the_cell_and_carry_their_nodes(tmp_path):
     fib, cel = w.write()
     pts, lines, point, fiber, field = readPolyData(fib)
     h = arr(net.hSize)
-    L = np.abs(h).max()
     pos, off, F = np.array(net.pos), np.array(net.fiberOffsets), np.array(net.forces())
     node = point["node"]
     # inside the cell box

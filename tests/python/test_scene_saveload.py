@@ -6,12 +6,11 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 
 import numpy as np
 import pytest
 
-from conftest import INSIDE_YADE, SOURCE_DIR
+from conftest import INSIDE_YADE
 
 YADE = shutil.which("yade")
 pytestmark = [pytest.mark.skipif(YADE is None, reason="yade not installed"),

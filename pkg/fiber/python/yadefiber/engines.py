@@ -652,7 +652,6 @@ def _installSaveHook():
 
 
 def _rebuild(d):
-    import yadefiber
     from .compress import FiberIsoCompressor
     R, C = _engineClasses()
     net = _state.networkFromState(d["net"])
@@ -687,7 +686,6 @@ def _rebuild(d):
     else:
         raise _state.StateError("yadefiber.engines: saved engine of unknown kind %r" % (d.get("kind"),))
     e._setCommon(d)
-    del yadefiber
     return e
 
 
