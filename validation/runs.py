@@ -35,11 +35,13 @@ RHO_C_REF = 4.6  # alpha * rho_c of the reference
 
 
 def _run(name, alpha, seed, nf=400, K=1.0, inc=0.04, tol=1e-5, relax="fire", steps=100000, group="reference",
-         rho1Factor=2.2, rho0Factor=0.5, KS=None, trace=False, freeStop=None, overlap=True):
+         rho1Factor=2.2, rho0Factor=0.5, KS=None, trace=False, freeStop=None, overlap=True, shearModulus=False,
+         uniaxial=None, lengths=None):
     rc = RHO_C_REF / alpha
     return dict(name=name, group=group, alpha=alpha, seed=seed, fibers=nf, KS=K if KS is None else KS, KI=K, KB=1.0,
                 rho0=round(rho0Factor * rc, 6), rho1=round(min(rho1Factor * rc, 0.7), 6), increment=inc, tol=tol,
-                relax=relax, steps=steps, trace=trace, freeStop=freeStop, overlap=overlap)
+                relax=relax, steps=steps, trace=trace, freeStop=freeStop, overlap=overlap, shearModulus=shearModulus,
+                uniaxial=uniaxial, lengths=lengths)
 
 
 #: The reference's own protocol (issue 26): quenched velocity Verlet, K_B dt^2/(m D^2) = 0.16, a
@@ -87,6 +89,19 @@ def sweepRuns():
     return out
 
 
+def moduliRuns():
+    """The moduli beyond the reference (issue 30), alpha = 20 and 50, configurations 1 and 2:
+    the isostatic compression with the shear modulus G measured at every increment with z >= 1
+    (B comes from the same curve), and the oedometric compression along z (lateral cell fixed)
+    over the same densities. Converged FIRE, as the reference campaign."""
+    out = []
+    for alpha in (20, 50):
+        for seed in (1, 2):
+            out.append(_run("a%d-G-s%d" % (alpha, seed), alpha, seed, shearModulus=True, group="moduli"))
+            out.append(_run("a%d-oedo-s%d" % (alpha, seed), alpha, seed, uniaxial="z", group="moduli"))
+    return out
+
+
 def campaign():
     """The list of runs (dicts), cheapest group first."""
     runs = []
@@ -110,6 +125,7 @@ def campaign():
 
     runs.extend(protocolRuns())
     runs.extend(sweepRuns())
+    runs.extend(moduliRuns())
 
     def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
         extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv1e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early
@@ -150,6 +166,12 @@ def command(run, threads=1):
         args += ["--free-stop", run["freeStop"]]
     if not run.get("overlap", True):
         args.append("--no-overlap")
+    if run.get("shearModulus"):
+        args.append("--shear-modulus")
+    if run.get("uniaxial"):
+        args += ["--uniaxial", run["uniaxial"]]
+    if run.get("lengths"):
+        args += ["--lengths", run["lengths"]]
     return base + [str(a) for a in args]
 
 
