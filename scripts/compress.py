@@ -140,8 +140,8 @@ def buildParser(suppress=False):
              "given]")
     add("--shear-modulus", dest="shearModulus", action="store_true", default=False,
         help="measure the shear modulus G (relaxed and affine, yadefiber.mechanics.ShearProbe: simple shear +-gamma "
-             "in xy, FIRE to 1e-6) of every increment with z >= 1 [off unless given]")
-    add("--shear-gamma", dest="shearGamma", type=float, default=1e-4,
+             "in xy from the state relaxed further, FIRE to 1e-7) of every increment with z >= 1 [off unless given]")
+    add("--shear-gamma", dest="shearGamma", type=float, default=1e-3,
         help="with --shear-modulus: the shear amplitude gamma, in (0, 0.5)")
     add("--pores", action="store_true", default=False,
         help="measure the pore space of every increment (yadefiber.pores: porosity, largest empty sphere, mean "
@@ -304,7 +304,7 @@ def settingsOf(a):
 
 #: The parameters of summary.json with their value for runs written before the parameter existed.
 PARAMETER_DEFAULTS = dict(trace=False, freeStop=None, rho1Path=None, lengths=None, uniaxial=None, lateralStress=None,
-                          shearModulus=False, shearGamma=1e-4, pores=False)
+                          shearModulus=False, shearGamma=1e-3, pores=False)
 
 
 def parseLengths(text):
@@ -562,7 +562,7 @@ def main(argv):
                 freeStop=a.freeStop, checkpointEvery=a.checkpointEvery, **extra)
     if a.shearModulus:
         from yadefiber.mechanics import shearObserver
-        comp.observers.append(shearObserver(gamma=a.shearGamma, tolerance=min(a.tol, 1e-6) if a.tol > 0 else 1e-6))
+        comp.observers.append(shearObserver(gamma=a.shearGamma))
     if a.pores:
         from yadefiber import pores
         comp.observers.append(pores.observer(seed=a.seed))

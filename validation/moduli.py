@@ -97,8 +97,8 @@ def fits(rep, runs, key, rhoKey="density"):
 def section(rep, runs, figdir):
     mod = [r for r in runs if r["spec"]["group"] == "moduli"]
     out = ["## Beyond the reference: shear modulus and oedometric compression", "",
-           "The shear modulus G = d sigma_xy / d gamma by simple shear +-1e-4 of each relaxed state with z >= 1 "
-           "(yadefiber.mechanics.ShearProbe: fibers' centres on the affine map, FIRE to 1e-6; G affine with every "
+           "The shear modulus G = d sigma_xy / d gamma by simple shear +-1e-3 of each state with z >= 1 relaxed "
+           "further (yadefiber.mechanics.ShearProbe: fibers' centres on the affine map, FIRE to 1e-7; G affine with every "
            "node on the map, unrelaxed), the bulk modulus B = dP/dln rho of the same isostatic compression, and "
            "sigma_zz of an oedometric compression along z (lateral cell fixed) over the same densities from the "
            "same start. Fits beyond rho_c of the isostatic run (its primary criterion), configurations pooled.", ""]

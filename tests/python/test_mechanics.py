@@ -151,3 +151,21 @@ def test_bad_uniaxial_input_is_refused_by_name():
         FiberUniaxialCompressor(net, lateralStress=float("inf"))
     with pytest.raises(ValueError, match="invalid maxLateralIterations"):
         FiberUniaxialCompressor(net, lateralStress=1e-3, maxLateralIterations=0)
+
+
+def test_a_state_relaxed_less_deeply_than_the_probe_gives_a_linear_positive_modulus():
+    # the probe relaxes its copy of the state first: a state handed over at a coarse tolerance
+    # near the transition (alpha rho = 5.5) still gives one G, the same for gamma = 1e-3, 5e-4
+    # and 1e-4 and between 0 and G_affine. Without that first relaxation the two sheared states
+    # each carry the state's own further relaxation into their stress difference: G then came
+    # out -0.015, -0.007 and 0.031 for the three amplitudes.
+    net = yadefiber.FiberNetwork.random(nFibers=80, alpha=10, density=0.3, seed=1)
+    comp = C.FiberIsoCompressor(net, relax="fire", tolerance=1e-3, maxSteps=200000)
+    for _ in comp.compress(C.densitySchedule(0.3, 0.55, 0.05)):
+        pass
+    probe = ShearProbe(tolerance=1e-8)
+    m = [probe.measure(net, gamma=g) for g in (1e-3, 5e-4, 1e-4)]
+    assert m[0]["base_steps"] > 0
+    for x in m:
+        assert 0 < x["G"] < x["G_affine"]
+        assert x["G"] == pytest.approx(m[0]["G"], rel=0.02)

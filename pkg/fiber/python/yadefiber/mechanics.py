@@ -19,6 +19,11 @@ dE/dgamma = V sigma_ij exactly, so G_affine = (1/V) d^2E/dgamma^2, and relaxatio
 the energy of the sheared states, G <= G_affine (up to the relaxation tolerance). 1 - G/G_affine
 is the non-affine part of the response.
 
+The state is first relaxed (on a copy) to the probe's own tolerance, and both shears start from
+that minimum: G is a difference of two stresses divided by 2 gamma, and a state relaxed less
+deeply than the sheared ones would add its own further relaxation to that difference (with the
+compression's 1e-5 and a probe at 1e-6, gamma = 1e-4 gave G of either sign, larger than G_affine).
+
 Usage::
 
     import yadefiber
@@ -75,13 +80,13 @@ class ShearProbe:
     """Shear modulus of a state by simple shear +-gamma, relaxed and affine.
 
     relax: 'fire' (default) or 'quench', as FiberIsoCompressor; tolerance: residual max|F|
-        D/K_B of the relaxations (default 1e-6: G is a difference of two stresses, so the
-        sheared states are relaxed one decade deeper than the compression's 1e-5); maxSteps:
-        step budget of each relaxation (default 200000).
+        D/K_B of the relaxations, the state's own first and then the sheared ones' (default
+        1e-7: G is a difference of two stresses, so they are relaxed two decades deeper than the
+        compression's 1e-5); maxSteps: step budget of each relaxation (default 200000).
     plane: the shear plane, 'xy' (x -> x + gamma y, default), 'yz' or 'zx' (or their reverses).
     """
 
-    def __init__(self, relax="fire", tolerance=1e-6, maxSteps=200000, plane="xy"):
+    def __init__(self, relax="fire", tolerance=1e-7, maxSteps=200000, plane="xy"):
         self.tolerance = _finite("tolerance", tolerance, positive=relax == "fire")
         if isinstance(maxSteps, bool) or not isinstance(maxSteps, (int, np.integer)) or maxSteps < 1:
             raise ValueError("invalid maxSteps = %r: must be an integer >= 1" % (maxSteps,))
@@ -106,14 +111,16 @@ class ShearProbe:
         return c, self._make().run(c, self.maxSteps), e
 
     def measure(self, net, gamma=1e-3, relaxed=True):
-        """Shear modulus of ``net``'s state (a FiberNetwork, relaxed by the caller) by shears of
-        +-gamma (> 0, finite, < 0.5). Returns a dict:
+        """Shear modulus of ``net``'s state (a FiberNetwork; a copy is relaxed to the probe's
+        tolerance first when relaxed is true) by shears of +-gamma (> 0, finite, < 0.5). Returns
+        a dict:
 
         G: (sigma(+gamma) - sigma(-gamma)) / (2 gamma) after relaxation (None if relaxed=False);
         G_affine: the same with every node on the affine map, unrelaxed;
         G_energy: (E(+gamma) - 2 E(0) + E(-gamma)) / (gamma^2 V), affine (equals G_affine to
             O(gamma^2));
-        nonaffine: 1 - G / G_affine; sigma0: the shear stress before shearing;
+        nonaffine: 1 - G / G_affine; sigma0: the shear stress before shearing; base_steps: the
+            steps that relaxed the state itself;
         energy_affine, energy_start, energy_relaxed: E per side ('+', '-') right after the affine
             shear, right after the per-fiber shear (where the relaxation starts) and after it;
         converged: both relaxations reached the tolerance; steps: their steps; gamma, plane."""
@@ -122,9 +129,14 @@ class ShearProbe:
         gamma = _finite("gamma", gamma, positive=True)
         if gamma >= 0.5:
             raise ValueError("invalid gamma = %r: must be a small shear in (0, 0.5)" % (gamma,))
+        out = {"base_steps": 0}
+        if relaxed:
+            net = _state.networkFromState(_state.networkState(net))
+            net.vel[:] = 0.0
+            out["base_steps"] = self._make().run(net, self.maxSteps).steps
         V = net.volume
         e0 = net.energy()["total"]
-        out = {"gamma": gamma, "plane": self.plane, "sigma0": shearStress(net, self.plane)}
+        out.update({"gamma": gamma, "plane": self.plane, "sigma0": shearStress(net, self.plane)})
         aff = {s: self.sheared(net, s * gamma, "nodes")[0] for s in (1, -1)}
         sa = {s: shearStress(aff[s], self.plane) for s in aff}
         ea = {s: aff[s].energy()["total"] for s in aff}
@@ -152,7 +164,7 @@ class ShearProbe:
         return a, b, diff
 
 
-def shearObserver(gamma=1e-4, tolerance=1e-6, relax="fire", maxSteps=200000, zMin=1.0, plane="xy"):
+def shearObserver(gamma=1e-3, tolerance=1e-7, relax="fire", maxSteps=200000, zMin=1.0, plane="xy"):
     """An observer for FiberIsoCompressor.observers: the shear modulus (shear_modulus, relaxed,
     and shear_modulus_affine) of every increment's relaxed state with at least zMin contacts
     per fiber (the free-fiber state has no modulus to measure); empty columns before."""
