@@ -13,6 +13,9 @@ PKGS=(
   python3-numpy python3-matplotlib python3-pytest
   lammps openmpi-bin         # independent code for the LAMMPS export test and the benchmark
   xvfb xauth                 # headless X server: the GUI test runs yade's 3D view under Xvfb
+  python3-lammps             # LAMMPS's Python module: the MPI compression driver (yadefiber.lammps_compress)
+  liblammps-dev              # the liblammps.so link python3-lammps loads (liblammps0 has only .so.0)
+  python3-mpi4py             # MPI from Python: the driver's per-fiber centres and gathers
 )
 missing=()
 for p in "${PKGS[@]}"; do

@@ -302,6 +302,8 @@ class Driver:
                 err = (str(e), e.status)
             except (UsageError, ValueError, OSError) as e:
                 err = (str(e), status)
+            except Exception as e:  # anything else on rank 0 must not leave the others waiting
+                err = ("%s: %s" % (type(e).__name__, e), 1)
         err = self.comm.bcast(err, root=0)
         if err:
             raise DriverError(err[0], err[1])
