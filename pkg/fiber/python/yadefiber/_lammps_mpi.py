@@ -52,7 +52,7 @@ CORRECTION = ("d_fiberEx", "d_fiberEy", "d_fiberEz")
 DISPLACEMENT = ("d_fiberDx", "d_fiberDy", "d_fiberDz")
 #: The oldest LAMMPS release with every feature used here: the ``lammps`` Python package with
 #: ``lammps.numpy`` (stable release 29 Oct 2020); FIRE 2.0's ``min_modify`` keywords and
-#: ``norm max`` are older (3 Mar 2020). Tested with 29 Sep 2021 update 2 (Debian's 20220106).
+#: ``norm max`` came earlier in 2020. Tested only with 29 Sep 2021 update 2 (Debian's 20220106).
 MIN_LAMMPS_VERSION = 20201029
 #: The ghost cut-off of the exported input script, in units of D (``comm_modify cutoff``).
 COMM_CUTOFF = 2.5
