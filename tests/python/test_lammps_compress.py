@@ -15,11 +15,11 @@ nothing about either code. Tolerances, with the measured differences in brackets
 - contacts per fiber: at most one contact, 2/N_F (0 or 1 contact). z counts node pairs closer
   than 0.996 D; two states relaxed to max|F| D/K_B <= 1e-6 differ by up to ~1e-6 D, so a pair
   within that of 0.996 D may count in one and not the other.
-- E/N_F: 1e-4 relative (1.5e-7). A state relaxed to residual r is within ~N r^2 / k_soft of
+- E/N_F: 1e-4 relative (9e-8). A state relaxed to residual r is within ~N r^2 / k_soft of
   its minimum, 600 x 1e-12 / 1e-4 ~ 6e-6 K_B with the softest modes of an entangled network,
   ~1e-4 of E; the tables add 1e-8 (docs/LAMMPS.md).
-- pressure: 1e-3 relative (1.5e-4): the virial is linear in the residual forces times
-  distances, less averaged than the energy.
+- pressure: 1e-3 relative (7e-6; 1.5e-4 over ten 1 % increments): the virial is linear in
+  the residual forces times distances, less averaged than the energy.
 """
 import csv
 import json
