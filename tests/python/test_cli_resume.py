@@ -153,7 +153,7 @@ def test_second_writer_into_a_running_directory_is_refused(tmp_path):
     first = startAndWait(STRESS, out, lambda ph: len(ph) >= 1)
     assert first is not None
     try:
-        assert os.path.exists(os.path.join(out, C.DirectoryLock.NAME))
+        assert os.path.exists(os.path.join(out, C.DirectoryLock.fileName))
         for args in (STRESS + ["--out", out], ["--resume", out, "--quiet", "--no-plot"]):
             p = runScript(args)
             assert p.returncode == 2, (p.returncode, p.stderr)
@@ -162,7 +162,7 @@ def test_second_writer_into_a_running_directory_is_refused(tmp_path):
     finally:
         _, err = first.communicate(timeout=120)
     assert first.returncode == 0, err
-    assert not os.path.exists(os.path.join(out, C.DirectoryLock.NAME))  # released at the end
+    assert not os.path.exists(os.path.join(out, C.DirectoryLock.fileName))  # released at the end
     # the first run's result is whole: the refused writers changed nothing
     rows = readCsv(os.path.join(out, "compress.csv"))
     assert [int(r["increment"]) for r in rows] == list(range(1, len(rows) + 1))
@@ -175,11 +175,11 @@ def test_stale_lock_of_a_dead_process_is_taken_over(tmp_path):
     out.mkdir()
     dead = subprocess.Popen([sys.executable, "-c", "pass"])
     dead.wait()
-    (out / C.DirectoryLock.NAME).write_text("%d\n" % dead.pid)
+    (out / C.DirectoryLock.fileName).write_text("%d\n" % dead.pid)
     p = runScript(TINY + ["--out", str(out), "--no-plot"])
     assert p.returncode == 0, p.stderr
     assert "took over the lock" in p.stdout and str(dead.pid) in p.stdout
-    assert not (out / C.DirectoryLock.NAME).exists()
+    assert not (out / C.DirectoryLock.fileName).exists()
 
 
 def test_lock_in_process():
@@ -257,7 +257,7 @@ def test_full_disk_ends_with_one_line_and_resume_then_completes(tmp_path, stress
         assert "No space left on device" in lines[0] and "Traceback" not in err
         left = sorted(os.listdir(out))
         assert not [n for n in left if ".tmp" in n], left
-        assert C.DirectoryLock.NAME not in left
+        assert C.DirectoryLock.fileName not in left
         # a stale temporary of an older version (killed while the disk was full) is cleaned up
         open(os.path.join(out, "checkpoint.npz.tmp.999999"), "wb").close()
         os.unlink(filler)

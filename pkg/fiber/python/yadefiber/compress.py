@@ -796,11 +796,13 @@ class DirectoryLock:
         with DirectoryLock("out/run"):     # DirectoryLocked if another process holds it
             ...                            # write the run's files
     """
-    NAME = "compress.lock"
+    #: the lock file's name inside the directory
+    fileName = "compress.lock"
 
     def __init__(self, directory):
+        """A lock on ``directory`` (not taken until acquire())."""
         self.directory = directory
-        self.path = os.path.join(directory, self.NAME)
+        self.path = os.path.join(directory, self.fileName)
         self.fd = None
         #: the PID of a dead previous holder whose lock was taken over, or None
         self.stalePid = None

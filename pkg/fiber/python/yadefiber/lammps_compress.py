@@ -273,6 +273,7 @@ class _Record:
 
     def __init__(self, rows, wallTotal):
         self.rows, self.traces, self.partial, self.wallTotal = rows, [], None, wallTotal
+        self.stressControl = None
 
 
 class Driver:
@@ -282,6 +283,7 @@ class Driver:
     updated from LAMMPS after every increment), ``rows`` (the record) and writes the files."""
 
     def __init__(self, a, comm):
+        """a: the validated options; comm: the mpi4py communicator."""
         self.a, self.comm = a, comm
         self.rank = comm.Get_rank()
         self.net, self.rows, self.wallTotal = None, [], 0.0
@@ -369,6 +371,7 @@ class Driver:
         self.onRoot(self.pull)
 
     def save(self, finished):
+        """Rank 0: checkpoint, CSV and summary of the record so far."""
         from . import compress as C
         C.saveCheckpoint(self.paths["checkpoint"], self.net, _Record(self.rows, self.wallTotal),
                          extra={"lammps": self.extra})
@@ -376,6 +379,7 @@ class Driver:
         return writeSummary(self.paths["summary"], self.a, self.rows, self.wallTotal, finished, self.extra)
 
     def contacts(self):
+        """Contacts per fiber of rank 0's network, by our rule."""
         return self.net.contacts(self.a.effectiveDiameter * self.net.D)["perFiber"]
 
     def increment(self, target):

@@ -87,6 +87,7 @@ class ShearProbe:
     """
 
     def __init__(self, relax="fire", tolerance=1e-7, maxSteps=200000, plane="xy"):
+        """See the class doc; ValueError naming a bad parameter."""
         self.tolerance = _finite("tolerance", tolerance, positive=relax == "fire")
         if isinstance(maxSteps, bool) or not isinstance(maxSteps, (int, np.integer)) or maxSteps < 1:
             raise ValueError("invalid maxSteps = %r: must be an integer >= 1" % (maxSteps,))
@@ -221,6 +222,7 @@ class FiberUniaxialCompressor(FiberIsoCompressor):
 
     def __init__(self, net, axis="z", lateralStress=None, lateralTolerance=0.05, maxLateralIterations=30,
                  **kw):
+        """See the class doc; the other keywords are FiberIsoCompressor's."""
         self.axis = axisIndex(axis)
         if lateralStress is not None:
             lateralStress = _finite("lateralStress", lateralStress, positive=True)
@@ -237,14 +239,17 @@ class FiberUniaxialCompressor(FiberIsoCompressor):
         self.lateralIterations = 0
 
     def lateral(self):
+        """The two lateral axes (indices)."""
         return [k for k in range(3) if k != self.axis]
 
     def deform(self, targetDensity):
+        """The cell vector along the axis scaled by rho / targetDensity, fibers on the map."""
         h = np.array([[float(self.net.hSize[i][j]) for j in range(3)] for i in range(3)])
         h[:, self.axis] *= self.net.density / targetDensity
         self.net.deformCell(h.tolist(), "fibers")
 
     def relaxHere(self):
+        """FiberIsoCompressor's relaxation, then, for a triaxial test, the lateral control."""
         steps, res, conv, zMid = super().relaxHere()
         self.lateralIterations = 0
         if self.lateralStress is None:
@@ -284,6 +289,7 @@ class FiberUniaxialCompressor(FiberIsoCompressor):
                            % (target, lat, self.maxLateralIterations, self.lateralTolerance))
 
     def extraObservables(self):
+        """stress_axial, stress_lateral1/2 (positive in compression), lateral_iterations."""
         s = normalStresses(self.net)
         a, b = self.lateral()
         out = {"stress_axial": s[self.axis], "stress_lateral1": s[a], "stress_lateral2": s[b]}

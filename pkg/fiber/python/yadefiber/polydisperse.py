@@ -56,6 +56,7 @@ class LengthDistribution:
     (discrete and uniform), or None; describe() a JSON-friendly dict."""
 
     def __init__(self, spec):
+        """spec as in the module doc; ValueError naming what is wrong."""
         self.spec = spec
         self.values = self.probs = None
         if isinstance(spec, (int, np.integer)) and not isinstance(spec, bool):
@@ -94,6 +95,7 @@ class LengthDistribution:
                              "name ('uniform', 'lognormal')" % (spec,))
 
     def sample(self, n, rng):
+        """n aspect ratios (int array) drawn with the numpy Generator rng."""
         if self.values is not None:
             return rng.choice(self.values, size=n, p=self.probs)
         out = np.empty(n, dtype=np.int64)
@@ -109,9 +111,11 @@ class LengthDistribution:
                          % (self.lo, self.hi))
 
     def pmf(self):
+        """(values, probabilities) of a discrete or uniform law, None for the lognormal."""
         return (self.values, self.probs) if self.values is not None else None
 
     def describe(self):
+        """The distribution as a JSON-friendly dict (kind and its parameters)."""
         d = {"kind": self.kind}
         if self.values is not None:
             d.update(values=[int(v) for v in self.values], probabilities=[float(p) for p in self.probs])
