@@ -1,7 +1,10 @@
 #include "FiberNetwork.hpp"
 
+#include <unistd.h>
+
 #include <algorithm>
 #include <cmath>
+#include <sstream>
 
 namespace yadefiber {
 
@@ -22,6 +25,7 @@ FiberNetwork::FiberNetwork(const PeriodicCell& cell, std::vector<Vec3> p,
     : pos(std::move(p)), cell_(cell), params_(params), offsets_(std::move(fiberOffsets)) {
   params_.validate();
   const Index n = static_cast<Index>(pos.size());
+  if (n > kMaxNodes) requireFeasibleSize("pos", "of " + std::to_string(n) + " rows", n);
   if (offsets_.size() < 2)
     throwBadParameter("fiberOffsets", "of length " + std::to_string(offsets_.size()),
                       "needs at least 2 entries (one fiber): [0, n_0, n_0 + n_1, ..., N]");
@@ -45,6 +49,7 @@ FiberNetwork::FiberNetwork(const PeriodicCell& cell, std::vector<Vec3> p,
   force.assign(n, Vec3::Zero());
   skin_ = listSkin_ = 0.3 * params_.D;
   cell_.requireCutoff(params_.D, "interaction cutoff D");
+  requireValidState();
 }
 
 Index FiberNetwork::fiberOf(Index i) const {
@@ -78,6 +83,7 @@ Vec3 FiberNetwork::fiberCentre(Index f) const {
 void FiberNetwork::deformCell(const Mat3& hNew, AffineMode mode) {
   PeriodicCell next(hNew);  // validates
   next.requireCutoff(params_.D, "interaction cutoff D");
+  if (mode != AffineMode::None) requireValidState();  // (a NaN would spread over its fiber)
   const Mat3 F = hNew * cell_.invHSize();  // affine map x -> F x
   const Index nf = numFibers();
   if (mode == AffineMode::Nodes) {
@@ -174,6 +180,7 @@ std::uint64_t spreadBits(std::uint64_t v) {
 }  // namespace
 
 std::vector<Index> FiberNetwork::sortFibers() {
+  requireValidState();
   const Index nf = numFibers();
   std::vector<std::uint64_t> key(nf);
   constexpr Real kCells = 1 << 21;
@@ -218,7 +225,44 @@ void FiberNetwork::requireFiniteState() const {
                                    std::to_string(fiberOf(i)) + ")",
                         "positions must be finite");
     if (!vel[i].allFinite())
-      throwBadParameter("vel", "with a non-finite row " + std::to_string(i), "velocities must be finite");
+      throwBadParameter("vel", "with a non-finite row " + std::to_string(i) + " (fiber " + std::to_string(fiberOf(i)) + ")",
+                        "velocities must be finite");
+  }
+}
+
+void FiberNetwork::requireValidState(Index lo, Index hi) const {
+  if (hi < 0) hi = numNodes();
+  const Mat3& hInv = cell_.invHSize();
+  for (Index i = lo; i < hi; ++i) {
+    const Vec3 s = hInv * pos[i];
+    if (pos[i].allFinite() && vel[i].allFinite() && s.cwiseAbs().maxCoeff() <= kMaxCellImages) continue;
+    requireFiniteState();  // (names the first non-finite node)
+    std::ostringstream o;
+    o.precision(6);
+    o << "with row " << i << " (fiber " << fiberOf(i) << ") at (" << formatReal(pos[i][0]) << ", "
+      << formatReal(pos[i][1]) << ", " << formatReal(pos[i][2]) << "), " << s.cwiseAbs().maxCoeff()
+      << " cell images from the cell at the origin";
+    throwBadParameter("pos", o.str(),
+                      "every node must lie within 2^20 = 1048576 cell images of it (fractional coordinates "
+                      "|s_k| <= 2^20, s = hSize^-1 x): beyond, the unwrapped coordinates lose the precision "
+                      "of separations and bond lengths");
+  }
+}
+
+void FiberNetwork::requireFeasibleSize(const std::string& name, const std::string& value, Index numNodes) {
+  if (numNodes > kMaxNodes)
+    throwBadParameter(name, value,
+                      "gives " + std::to_string(numNodes) + " nodes, more than the " + std::to_string(kMaxNodes) +
+                          " a network can number (32-bit node numbers in the neighbour list)");
+  const double need = static_cast<double>(numNodes) * kMinBytesPerNode;
+  const long pages = sysconf(_SC_PHYS_PAGES), pageSize = sysconf(_SC_PAGE_SIZE);
+  const double have = pages > 0 && pageSize > 0 ? static_cast<double>(pages) * static_cast<double>(pageSize) : 0;
+  if (have > 0 && need > have) {
+    std::ostringstream o;
+    o.precision(3);
+    o << "gives " << numNodes << " nodes, which need at least " << need / 1e9 << " GB (" << kMinBytesPerNode
+      << " B per node) where this machine has " << have / 1e9 << " GB of memory";
+    throwBadParameter(name, value, o.str());
   }
 }
 

@@ -199,8 +199,30 @@ class FiberNetwork {
   /// forces follow their nodes. Returns the order: new fiber f is old fiber order[f].
   std::vector<Index> sortFibers();
 
-  /// Reject non-finite positions/velocities with a clear error naming the node.
+  /// Reject non-finite positions/velocities with a clear error naming the node (the check of
+  /// a neighbour-list build).
   void requireFiniteState() const;
+  /// The check of every public entry point that reads the state (one pass over the nodes per
+  /// call, never per step of a run): requireFiniteState, and every node within kMaxCellImages
+  /// cell images of the cell at the origin, |s_k| <= kMaxCellImages for its fractional
+  /// coordinates s = hSize^-1 x (std::invalid_argument naming the node and the bound). Positions
+  /// are unwrapped, so a coordinate carries its cell image in its high bits: at 2^20 images its
+  /// rounding step is 2^-32 of the cell vector (2.3e-10 of it), and far beyond, separations and
+  /// the squares of bond lengths lose every bit or overflow (a node at x = 1e155 gives inf and
+  /// NaN energies). A network's chains span at most their length; runs move a node less than
+  /// D/2 per step. Nodes lo .. hi-1 only when given (a fiber's centre reads only its nodes).
+  void requireValidState(Index lo = 0, Index hi = -1) const;
+  static constexpr Real kMaxCellImages = 1048576;  // 2^20
+  /// The node numbering limit: the neighbour list stores node numbers in 32 bits (2^32 - 1 is
+  /// the sorting networks' sentinel).
+  static constexpr Index kMaxNodes = (Index(1) << 32) - 2;
+  /// A lower bound on the bytes a network needs per node, for refusing sizes up front: the
+  /// node arrays (positions, velocities, forces: 72), the neighbour list's positions at the
+  /// build, offsets and owner bytes (33) and a few partners (4 each, 16 at least).
+  static constexpr Index kMinBytesPerNode = 121;
+  /// Refuse numNodes nodes up front (std::invalid_argument naming `name` = value) when they
+  /// exceed kMaxNodes or their kMinBytesPerNode per node the machine's physical memory.
+  static void requireFeasibleSize(const std::string& name, const std::string& value, Index numNodes);
 
   // Structure-of-arrays node data (public for the engines; sizes never change).
   std::vector<Vec3> pos, vel, force;

@@ -231,7 +231,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
     throwInstability(net, step, bad, "has a non-finite velocity", hNow);
   };
 
-  net.requireFiniteState();
+  net.requireValidState();
   // only this run moves the nodes: each step reports its drift bound hx * vmax (a back-off,
   // unbounded here, makes the next update check), so that the neighbour list's staleness
   // pass is skipped while the drifts provably left it fresh

@@ -45,6 +45,29 @@ inline void keepTwoLargest(Real v, Real& m1, Real& m2) {
 }
 }  // namespace
 
+Eigen::Vector3i NeighborList::binCounts(const Vec3& widths, Real rl, Index n) {
+  // as many bins as fit (width >= rl), at most 1024 per axis (bin numbers fit 32 bits)
+  Eigen::Vector3i nb;
+  for (int k = 0; k < 3; ++k) nb[k] = static_cast<int>(std::min<Real>(std::floor(widths[k] / rl), 1024));
+  if (nb.minCoeff() < 3) return nb;  // (the O(N^2) loop: no bins)
+  // then wider bins along the axis with the most until the padded grid holds at most
+  // maxPaddedBins(n): fewer bins are wider than rl, which the stencil allows, and list the
+  // same pairs in the same order
+  const std::uint64_t cap = maxPaddedBins(n);
+  auto padded = [&nb]() {
+    return static_cast<std::uint64_t>(nb[0] + 2) * static_cast<std::uint64_t>(nb[1] + 2) *
+           static_cast<std::uint64_t>(nb[2] + 2);
+  };
+  while (padded() > cap) {
+    int k = 0;
+    for (int j = 1; j < 3; ++j)
+      if (nb[j] > nb[k]) k = j;
+    if (nb[k] <= 3) break;  // (cap >= 5^3: not reached)
+    nb[k] = std::max(3, nb[k] - std::max(1, nb[k] / 8));
+  }
+  return nb;
+}
+
 NeighborList::Staleness NeighborList::staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell,
                                                 Real* top2) const {
   if (offsets_.empty() || pos.size() != pos0_.size() || cell.hSize() != h0_) return Staleness::Reset;
@@ -106,11 +129,7 @@ void NeighborList::build(const std::vector<Vec3>& pos, const PeriodicCell& cell,
   cutoff_ = cutoff;
   skin_ = std::max<Real>(0, std::min(skin, maxSkin));
   const Real rl = cutoff_ + skin_;
-  Eigen::Vector3i nb;
-  for (int k = 0; k < 3; ++k) {
-    const Real m = std::floor(cell.perpendicularWidths()[k] / rl);
-    nb[k] = static_cast<int>(std::min<Real>(m, 1024));
-  }
+  const Eigen::Vector3i nb = binCounts(cell.perpendicularWidths(), rl, static_cast<Index>(pos.size()));
   usedCells_ = nb.minCoeff() >= 3;
   if (usedCells_)
     buildCells(pos, cell, links, rl, nb, arena, half);

@@ -63,6 +63,22 @@ class NeighborList {
   /// Whether the list holds only the partners j > i of every node i (build's half).
   bool half() const { return half_; }
   bool usedCellList() const { return usedCells_; }
+  /// The bins of the cell list of n nodes along the three cell vectors, for perpendicular
+  /// widths `widths` and list range rl = cutoff + skin: as many as fit (bin width >= rl), at
+  /// most 1024 per axis, and then fewer along the longest axes until the grid padded by its
+  /// ghost layer, (nb_0 + 2)(nb_1 + 2)(nb_2 + 2), holds at most maxPaddedBins(n) bins; fewer
+  /// than 3 along an axis: no cell list (the O(N^2) loop). Memory and time of a build are thus
+  /// bounded by the nodes, not by the cell volume (a few nodes in a huge cell take a few wide
+  /// bins), and the list is the same for any bin count.
+  static Eigen::Vector3i binCounts(const Vec3& widths, Real rl, Index n);
+  /// The most padded bins of a cell list of n nodes: kBinsPerNode per node, at least
+  /// kMinPaddedBins. (Networks from relative density 0.03 up have fewer bins per node than
+  /// kBinsPerNode in a large cell, about 0.36 / rho at the default skin: the cap leaves their
+  /// bins as they were.)
+  static std::uint64_t maxPaddedBins(Index n) {
+    return std::max<std::uint64_t>(kMinPaddedBins, kBinsPerNode * static_cast<std::uint64_t>(std::max<Index>(n, 0)));
+  }
+  static constexpr std::uint64_t kBinsPerNode = 16, kMinPaddedBins = 4096;
   bool empty() const { return offsets_.empty(); }
   /// Bytes held by the list (for memory accounting).
   std::size_t bytes() const;

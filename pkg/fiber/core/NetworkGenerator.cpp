@@ -2,6 +2,7 @@
 
 #include <cmath>
 #include <random>
+#include <sstream>
 
 namespace yadefiber {
 
@@ -14,11 +15,14 @@ Real cubeEdgeForDensity(Index nFibers, Index alpha, Real density, Real D) {
 namespace {
 
 /// Uniform grid of placed nodes in the cubic periodic box, bins of edge >= D, for the
-/// overlap test of random sequential addition.
+/// overlap test of random sequential addition. At most about NeighborList::maxPaddedBins of
+/// the nodes to place (wider bins in a dilute box), so that memory follows the nodes, not
+/// the box volume.
 class PlacementGrid {
  public:
-  PlacementGrid(Real edge, Real D) : edge_(edge), D2_(D * D) {
-    nb_ = std::max(1, static_cast<int>(std::floor(edge / D)));
+  PlacementGrid(Real edge, Real D, Index numNodes) : edge_(edge), D2_(D * D) {
+    const Real most = std::cbrt(static_cast<Real>(NeighborList::maxPaddedBins(numNodes)));
+    nb_ = std::max(1, static_cast<int>(std::min(most, std::floor(edge / D))));
     bins_.resize(static_cast<std::size_t>(nb_) * nb_ * nb_);
   }
   bool overlaps(const Vec3& x) const {
@@ -73,6 +77,18 @@ std::shared_ptr<FiberNetwork> randomNetwork(Index nFibers, Index alpha, Real den
   if (alpha < 2) throwBadParameter("alpha", std::to_string(alpha), "must be an integer >= 2 (nodes per fiber)");
   if (!(std::isfinite(density) && density > 0 && density < 1))
     throwBadParameter("density", formatReal(density), "must be in (0, 1)");
+  // refused before any allocation: more nodes than a network can number, or than memory holds
+  if (alpha > FiberNetwork::kMaxNodes || nFibers > FiberNetwork::kMaxNodes / alpha) {
+    std::ostringstream o;
+    o.precision(4);
+    o << "gives nFibers x alpha = " << static_cast<double>(nFibers) * static_cast<double>(alpha)
+      << " nodes, more than the " << FiberNetwork::kMaxNodes
+      << " a network can number (32-bit node numbers in the neighbour list); they would need at least "
+      << static_cast<double>(nFibers) * static_cast<double>(alpha) * FiberNetwork::kMinBytesPerNode / 1e9 << " GB";
+    throwBadParameter("nFibers", std::to_string(nFibers), o.str());
+  }
+  FiberNetwork::requireFeasibleSize("nFibers", std::to_string(nFibers) + " (alpha = " + std::to_string(alpha) + ")",
+                                    nFibers * alpha);
   const Real edge = cubeEdgeForDensity(nFibers, alpha, density, params.D);
   if (!(params.D < 0.5 * edge))
     throwBadParameter("density", formatReal(density),
@@ -84,7 +100,7 @@ std::shared_ptr<FiberNetwork> randomNetwork(Index nFibers, Index alpha, Real den
   pos.reserve(static_cast<std::size_t>(nFibers * alpha));
   std::vector<Index> off(1, 0);
   if (maxAttempts < 1) throwBadParameter("maxAttempts", std::to_string(maxAttempts), "must be >= 1");
-  PlacementGrid grid(edge, params.D);
+  PlacementGrid grid(edge, params.D, overlap ? 0 : nFibers * alpha);
   std::vector<Vec3> trial(alpha);
   for (Index f = 0; f < nFibers; ++f) {
     for (Index attempt = 0;; ++attempt) {

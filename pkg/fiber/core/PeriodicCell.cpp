@@ -11,15 +11,16 @@ PeriodicCell::PeriodicCell(const Mat3& hSize) { setHSize(hSize); }
 void PeriodicCell::setHSize(const Mat3& h) {
   requireFinite("hSize", h);
   const Real det = h.determinant();
-  if (!(det > 0)) {
+  const Mat3 inv = h.inverse();
+  if (!(det > 0 && std::isfinite(det) && inv.allFinite())) {
     std::ostringstream o;
     o << "[" << h.row(0) << "; " << h.row(1) << "; " << h.row(2) << "]";
     throwBadParameter("hSize", o.str(),
                       "the cell matrix must have a positive determinant (right-handed, "
-                      "non-degenerate cell vectors as columns)");
+                      "non-degenerate cell vectors as columns), a finite volume and a finite inverse");
   }
   h_ = h;
-  hInv_ = h.inverse();
+  hInv_ = inv;
   volume_ = det;
   ortho_ = (h(0, 1) == 0 && h(0, 2) == 0 && h(1, 0) == 0 && h(1, 2) == 0 && h(2, 0) == 0 &&
             h(2, 1) == 0);
@@ -27,7 +28,7 @@ void PeriodicCell::setHSize(const Mat3& h) {
   invDiag_ = diag_.cwiseInverse();
   for (int k = 0; k < 3; ++k) {
     const Vec3 a = h.col((k + 1) % 3), b = h.col((k + 2) % 3);
-    widths_[k] = volume_ / a.cross(b).norm();
+    widths_[k] = volume_ / a.cross(b).stableNorm();  // (stable: no overflow of the squares)
   }
 }
 

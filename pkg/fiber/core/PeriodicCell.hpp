@@ -14,14 +14,14 @@ class PeriodicCell {
   PeriodicCell();
   explicit PeriodicCell(const Mat3& hSize);
 
-  /// Replace the cell matrix (validated: finite, positive determinant).
+  /// Replace the cell matrix (validated: finite, positive and finite determinant, finite inverse).
   void setHSize(const Mat3& hSize);
   const Mat3& hSize() const { return h_; }
   const Mat3& invHSize() const { return hInv_; }
   bool isOrthorhombic() const { return ortho_; }
   Real volume() const { return volume_; }
   /// Lengths of the three cell vectors (the edge lengths for an orthorhombic cell).
-  Vec3 size() const { return h_.colwise().norm().transpose(); }
+  Vec3 size() const { return h_.colwise().stableNorm().transpose(); }
   /// Distances between opposite faces: V / |a_j x a_k|.
   const Vec3& perpendicularWidths() const { return widths_; }
   Real minWidth() const { return widths_.minCoeff(); }

@@ -290,7 +290,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   const bool quenchOn = quench;
   RelaxResult res;
 
-  net.requireFiniteState();
+  net.requireValidState();
   // only this run moves the nodes: the fused pass reports its largest drift, so that the
   // neighbour list's staleness pass is skipped while the drifts provably left it fresh
   DisplacementTracking tracking(net);

@@ -159,5 +159,88 @@ void assignN3(const std::string& name, bp::object src, std::vector<Vec3>& dst) {
   std::copy(v.begin(), v.end(), dst.begin());  // in place: numpy views stay valid
 }
 
+std::string pyTypeName(bp::object o) { return Py_TYPE(o.ptr())->tp_name; }
+
+void throwBadType(const std::string& name, bp::object o, const std::string& allowed) {
+  PyErr_SetString(PyExc_TypeError, ("invalid " + name + " of Python type " + pyTypeName(o) + ": " + allowed).c_str());
+  throw bp::error_already_set();
+}
+
+double realFrom(const std::string& name, bp::object o) {
+  if (PyBool_Check(o.ptr()) || PyUnicode_Check(o.ptr()) || !PyNumber_Check(o.ptr())) throwBadType(name, o, "must be a number");
+  bp::extract<double> e(o);
+  if (!e.check()) throwBadType(name, o, "must be a number");
+  return e();
+}
+
+Index indexFrom(const std::string& name, bp::object o, const std::string& allowed) {
+  if (PyBool_Check(o.ptr()) || !PyIndex_Check(o.ptr())) {
+    const std::string v = bp::extract<std::string>(bp::str(o))();
+    throwBadParameter(name, v + " (of Python type " + pyTypeName(o) + ")", allowed);
+  }
+  bp::object i(bp::handle<>(PyNumber_Index(o.ptr())));
+  int overflow = 0;
+  const long long x = PyLong_AsLongLongAndOverflow(i.ptr(), &overflow);
+  if (overflow) throwBadParameter(name, bp::extract<std::string>(bp::str(o))(), allowed + " (and fit in 64 bits)");
+  return static_cast<Index>(x);
+}
+
+bool boolFrom(const std::string& name, bp::object o) {
+  if (PyBool_Check(o.ptr())) return o.ptr() == Py_True;
+  if (pyTypeName(o) == "numpy.bool_" || pyTypeName(o) == "numpy.bool") return PyObject_IsTrue(o.ptr()) == 1;
+  throwBadType(name, o, "must be True or False");
+}
+
+std::string strFrom(const std::string& name, bp::object o, const std::string& allowed) {
+  if (!PyUnicode_Check(o.ptr())) throwBadType(name, o, allowed);
+  return bp::extract<std::string>(o)();
+}
+
+CallArgs::CallArgs(const std::string& func, std::vector<Param> sig, bp::tuple args, bp::dict kw, int skip)
+    : func_(func), sig_(std::move(sig)), values_(sig_.size()) {
+  auto fail = [this](const std::string& what) {
+    PyErr_SetString(PyExc_TypeError, (func_ + "() " + what + "; its signature is " + signature()).c_str());
+    throw bp::error_already_set();
+  };
+  const Py_ssize_t given = bp::len(args) - skip;
+  if (given > static_cast<Py_ssize_t>(sig_.size()))
+    fail("takes at most " + std::to_string(sig_.size()) + " arguments (" + std::to_string(given) + " given)");
+  std::vector<bool> set(sig_.size(), false);
+  for (Py_ssize_t k = 0; k < given; ++k) {
+    values_[k] = args[k + skip];
+    set[k] = true;
+  }
+  bp::list keys = kw.keys();
+  for (Py_ssize_t k = 0; k < bp::len(keys); ++k) {
+    const std::string key = bp::extract<std::string>(bp::str(keys[k]))();
+    std::size_t j = 0;
+    while (j < sig_.size() && key != sig_[j].name) ++j;
+    if (j == sig_.size()) fail("got an unexpected keyword argument '" + key + "'");
+    if (set[j]) fail("got multiple values for argument '" + key + "'");
+    values_[j] = kw[keys[k]];
+    set[j] = true;
+  }
+  for (std::size_t j = 0; j < sig_.size(); ++j)
+    if (!set[j]) {
+      if (sig_[j].required) fail("missing the required argument '" + std::string(sig_[j].name) + "'");
+      values_[j] = sig_[j].deflt;
+    }
+}
+
+bp::object CallArgs::operator[](const char* name) const {
+  for (std::size_t j = 0; j < sig_.size(); ++j)
+    if (std::string(sig_[j].name) == name) return values_[j];
+  throw std::logic_error("CallArgs: no parameter " + std::string(name));
+}
+
+std::string CallArgs::signature() const {
+  std::string s = func_ + "(";
+  for (std::size_t j = 0; j < sig_.size(); ++j) {
+    s += (j ? ", " : "") + std::string(sig_[j].name);
+    if (!sig_[j].required) s += "=" + std::string(bp::extract<std::string>(bp::object(sig_[j].deflt).attr("__repr__")())());
+  }
+  return s + ")";
+}
+
 }  // namespace py
 }  // namespace yadefiber

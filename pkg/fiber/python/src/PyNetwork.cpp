@@ -12,44 +12,15 @@ namespace {
 
 using NetPtr = std::shared_ptr<FiberNetwork>;
 
-std::string pyTypeName(bp::object o) { return Py_TYPE(o.ptr())->tp_name; }
-
-/// Raise TypeError naming the parameter, the type received and what is allowed.
-[[noreturn]] void throwBadType(const std::string& name, bp::object o, const std::string& allowed) {
-  PyErr_SetString(PyExc_TypeError, ("invalid " + name + " of Python type " + pyTypeName(o) + ": " + allowed).c_str());
-  throw bp::error_already_set();
-}
-
-/// A real number from Python (int, float, numpy scalar; not str or bool), else TypeError.
-double realFrom(const std::string& name, bp::object o) {
-  if (PyBool_Check(o.ptr()) || PyUnicode_Check(o.ptr()) || !PyNumber_Check(o.ptr())) throwBadType(name, o, "must be a number");
-  bp::extract<double> e(o);
-  if (!e.check()) throwBadType(name, o, "must be a number");
-  return e();
-}
-
-/// An integer from Python (int or numpy integer, through operator.index; not bool or float).
-Index indexFrom(const std::string& name, bp::object o, const std::string& allowed) {
-  if (PyBool_Check(o.ptr()) || !PyIndex_Check(o.ptr())) {
-    const std::string v = bp::extract<std::string>(bp::str(o))();
-    throwBadParameter(name, v + " (of Python type " + pyTypeName(o) + ")", allowed);
-  }
-  bp::object i(bp::handle<>(PyNumber_Index(o.ptr())));
-  int overflow = 0;
-  const long long x = PyLong_AsLongLongAndOverflow(i.ptr(), &overflow);
-  if (overflow) throwBadParameter(name, bp::extract<std::string>(bp::str(o))(), allowed + " (and fit in 64 bits)");
-  return static_cast<Index>(x);
-}
-
 bool isSequence(bp::object o) { return PySequence_Check(o.ptr()) && !PyUnicode_Check(o.ptr()); }
 
-FiberParams makeParams(double D, double KS, double KB, double KI, double mass) {
+FiberParams makeParams(const CallArgs& a) {
   FiberParams p;
-  p.D = D;
-  p.KS = KS;
-  p.KB = KB;
-  p.KI = KI;
-  p.mass = mass;
+  p.D = realFrom("D", a["D"]);
+  p.KS = realFrom("KS", a["KS"]);
+  p.KB = realFrom("KB", a["KB"]);
+  p.KI = realFrom("KI", a["KI"]);
+  p.mass = realFrom("mass", a["mass"]);
   p.validate();
   return p;
 }
@@ -94,24 +65,43 @@ std::vector<Index> offsetsFrom(bp::object o, const std::string& name = "fiberOff
   return off;
 }
 
-NetPtr makeNetwork(bp::object pos, bp::object fiberOffsets, bp::object hSize, bp::object cellSize, double D,
-                   double KS, double KB, double KI, double mass) {
-  const FiberParams p = makeParams(D, KS, KB, KI, mass);
-  const Mat3 h = cellFromArgs(hSize, cellSize);
-  return std::make_shared<FiberNetwork>(PeriodicCell(h), toVec3List("pos", pos), offsetsFrom(fiberOffsets), p);
+// FiberNetwork(...) and FiberNetwork.random(...) take their arguments raw (CallArgs), so that
+// an unknown keyword or a value of the wrong type names the parameter; the keywords and
+// defaults are those of the docstrings.
+std::vector<CallArgs::Param> modelParams(std::vector<CallArgs::Param> first) {
+  for (const char* k : {"D", "KS", "KB", "KI", "mass"}) first.emplace_back(k, bp::object(1.0));
+  return first;
 }
 
-NetPtr makeRandom(bp::object nFibers, bp::object alpha, bp::object density, bp::object seed, double D, double KS,
-                  double KB, double KI, double mass, bool overlap) {
-  auto integer = [](const char* name, bp::object o, Index minimum) -> Index {
+NetPtr makeNetwork(bp::tuple args, bp::dict kw) {
+  const CallArgs a("FiberNetwork",
+                   modelParams({"pos", "fiberOffsets", {"hSize", bp::object()}, {"cellSize", bp::object()}}), args, kw);
+  const FiberParams p = makeParams(a);
+  const Mat3 h = cellFromArgs(a["hSize"], a["cellSize"]);
+  return std::make_shared<FiberNetwork>(PeriodicCell(h), toVec3List("pos", a["pos"]), offsetsFrom(a["fiberOffsets"]), p);
+}
+
+// (the constructor made by make_constructor, which a raw __init__ calls with (self, args, kwargs))
+bp::object networkConstructor;
+bp::object initNetwork(bp::tuple args, bp::dict kw) {
+  return networkConstructor(bp::object(args[0]), bp::tuple(args.slice(1, bp::_)), kw);
+}
+
+bp::object makeRandom(bp::tuple args, bp::dict kw) {
+  std::vector<CallArgs::Param> sig = modelParams({"nFibers", "alpha", "density", {"seed", bp::object(0)}});
+  sig.emplace_back("overlap", bp::object(true));
+  const CallArgs a("FiberNetwork.random", sig, args, kw);
+  auto integer = [&a](const char* name, Index minimum) -> Index {
     const std::string allowed = "must be an integer >= " + std::to_string(minimum);
-    const Index v = indexFrom(name, o, allowed);
+    const Index v = indexFrom(name, a[name], allowed);
     if (v < minimum) throwBadParameter(name, std::to_string(v), allowed);
     return v;
   };
-  const Index nf = integer("nFibers", nFibers, 1), a = integer("alpha", alpha, 2), s = integer("seed", seed, 0);
-  return randomNetwork(nf, a, realFrom("density", density), static_cast<std::uint64_t>(s),
-                       makeParams(D, KS, KB, KI, mass), overlap);
+  const Index nf = integer("nFibers", 1), al = integer("alpha", 2), s = integer("seed", 0);
+  const Real rho = realFrom("density", a["density"]);
+  const FiberParams p = makeParams(a);
+  const bool overlap = boolFrom("overlap", a["overlap"]);
+  return bp::object(randomNetwork(nf, al, rho, static_cast<std::uint64_t>(s), p, overlap));
 }
 
 bp::list sortFibers(FiberNetwork& n) {
@@ -160,17 +150,46 @@ PARAM_ACCESSORS(KI, requireNonNegative)
 PARAM_ACCESSORS(mass, requirePositive)
 #undef PARAM_ACCESSORS
 
+const char* const kModes = "must be 'fibers' (rigid fibers, centres affine), 'nodes' (every node affine) or 'none'";
 AffineMode modeFrom(const std::string& m) {
   if (m == "fibers") return AffineMode::FiberCentres;
   if (m == "nodes") return AffineMode::Nodes;
   if (m == "none") return AffineMode::None;
-  throwBadParameter("mode", "'" + m + "'", "must be 'fibers' (rigid fibers, centres affine), 'nodes' (every node affine) or 'none'");
+  throwBadParameter("mode", "'" + m + "'", kModes);
 }
 
 // --- methods ---------------------------------------------------------------------------
+// Every method that reads the state checks it first, once per call (requireValidState: a
+// non-finite position or velocity, or a node beyond 2^20 cell images, is a ValueError naming
+// the node), and a result that overflows at such a state (extreme stiffnesses or stretches)
+// is a ValueError too, never an inf or NaN handed back.
+FiberNetwork& valid(FiberNetwork& n) {
+  n.requireValidState();
+  return n;
+}
+
+[[noreturn]] void throwOverflow(const FiberNetwork& n, const std::string& what) {
+  const FiberParams& p = n.params();
+  throwBadParameter("state", "(finite and within bounds)",
+                    what + " is not finite: it overflows double precision at these stiffnesses (KS = " +
+                        formatReal(p.KS) + ", KB = " + formatReal(p.KB) + ", KI = " + formatReal(p.KI) +
+                        ") and positions (bond stretches, overlaps) or velocities");
+}
+void requireFiniteResult(const FiberNetwork& n, const std::string& what, Real v) {
+  if (!std::isfinite(v)) throwOverflow(n, what + " (" + formatReal(v) + ")");
+}
+void requireFiniteResult(const FiberNetwork& n, const std::string& what, const Mat3& m) {
+  if (!m.allFinite()) throwOverflow(n, what);
+}
+void requireFiniteForces(const FiberNetwork& n) {
+  for (Index i = 0; i < n.numNodes(); ++i)
+    if (!n.force[i].allFinite()) throwOverflow(n, "the force on node " + std::to_string(i));
+}
+
 bp::dict energy(FiberNetwork& n) {
   Energies e;
-  n.computeForces(&e);
+  valid(n).computeForces(&e);
+  requireFiniteResult(n, "the energy", e.total());
   bp::dict d;
   d["stretch"] = e.stretch;
   d["bend"] = e.bend;
@@ -182,7 +201,8 @@ bp::dict energy(FiberNetwork& n) {
 np::ndarray fiberEnergies(FiberNetwork& n) {
   std::vector<Energies> per;
   Energies e;
-  n.computeForces(&e, nullptr, &per);
+  valid(n).computeForces(&e, nullptr, &per);
+  requireFiniteResult(n, "the energy", e.total());
   np::ndarray a = np::empty(bp::make_tuple(per.size(), 3), np::dtype::get_builtin<double>());
   double* p = reinterpret_cast<double*>(a.get_data());
   for (std::size_t f = 0; f < per.size(); ++f) {
@@ -194,27 +214,42 @@ np::ndarray fiberEnergies(FiberNetwork& n) {
 }
 
 np::ndarray forces(FiberNetwork& n) {
-  n.computeForces();
+  valid(n).computeForces();
+  requireFiniteForces(n);
   return copyN3(n.force);
 }
 
-bp::object stress(FiberNetwork& n) { return toPython(n.stress()); }
-bp::object virial(FiberNetwork& n) {
+Mat3 checkedVirial(FiberNetwork& n) {
   Mat3 w;
-  n.computeForces(nullptr, &w);
-  return toPython(w);
+  valid(n).computeForces(nullptr, &w);
+  requireFiniteResult(n, "the virial", w);
+  return w;
 }
+bp::object stress(FiberNetwork& n) { return toPython(Mat3(-checkedVirial(n) / n.cell().volume())); }
+bp::object virial(FiberNetwork& n) { return toPython(checkedVirial(n)); }
+Real pressure(FiberNetwork& n) { return checkedVirial(n).trace() / (3.0 * n.cell().volume()); }
+Real kineticEnergy(FiberNetwork& n) {
+  const Real e = valid(n).kineticEnergy();
+  requireFiniteResult(n, "the kinetic energy", e);
+  return e;
+}
+Real stretchStrain(FiberNetwork& n) { return maxStretchStrain(valid(n)); }
+void updateNeighbors(FiberNetwork& n, bp::object force) { valid(n).updateNeighbors(boolFrom("force", force)); }
 
-void deformCell(FiberNetwork& n, const Mat3& h, const std::string& mode) { n.deformCell(h, modeFrom(mode)); }
-void scaleCell(FiberNetwork& n, double factor, const std::string& mode) {
-  requirePositive("factor", factor);
-  n.deformCell(factor * n.cell().hSize(), modeFrom(mode));
+void deformCell(FiberNetwork& n, bp::object h, bp::object mode) {
+  const Mat3 m = hSizeFrom(h);
+  n.deformCell(m, modeFrom(strFrom("mode", mode, kModes)));
+}
+void scaleCell(FiberNetwork& n, bp::object factor, bp::object mode) {
+  const Real f = realFrom("factor", factor);
+  requirePositive("factor", f);
+  n.deformCell(f * n.cell().hSize(), modeFrom(strFrom("mode", mode, kModes)));
 }
 
 bp::dict contacts(FiberNetwork& n, bp::object effectiveDiameter) {
   const double dEff =
       effectiveDiameter.is_none() ? 0.996 * n.params().D : realFrom("effectiveDiameter", effectiveDiameter);
-  const ContactStats s = countContacts(n, dEff);
+  const ContactStats s = countContacts(valid(n), dEff);
   bp::dict d;
   d["numContacts"] = s.numContacts;
   d["numClosePairs"] = s.numClosePairs;
@@ -229,7 +264,7 @@ bp::dict contacts(FiberNetwork& n, bp::object effectiveDiameter) {
 }
 
 np::ndarray neighborPairs(FiberNetwork& n) {
-  n.updateNeighbors();
+  valid(n).updateNeighbors();
   const auto& off = n.neighbors().offsets();
   const auto& nb = n.neighbors().neighbors();
   std::vector<std::int64_t> flat;
@@ -244,9 +279,11 @@ np::ndarray neighborPairs(FiberNetwork& n) {
   return a;
 }
 
-bp::object fiberCentre(const FiberNetwork& n, Index f) {
-  if (f < 0 || f >= n.numFibers())
-    throwBadParameter("fiber", std::to_string(f), "must be in [0, " + std::to_string(n.numFibers()) + ")");
+bp::object fiberCentre(const FiberNetwork& n, bp::object fiber) {
+  const std::string allowed = "must be an integer in [0, " + std::to_string(n.numFibers()) + ")";
+  const Index f = indexFrom("fiber", fiber, allowed);
+  if (f < 0 || f >= n.numFibers()) throwBadParameter("fiber", std::to_string(f), allowed);
+  n.requireValidState(n.fiberOffsets()[f], n.fiberOffsets()[f + 1]);  // (the nodes it reads)
   return toPython(n.fiberCentre(f));
 }
 
@@ -258,9 +295,11 @@ Index fiberOf(const FiberNetwork& n, bp::object node) {
 }
 
 NetPtr copyNetwork(const FiberNetwork& n) {
+  n.requireValidState();
   auto c = std::make_shared<FiberNetwork>(n.cell(), n.pos, n.fiberOffsets(), n.params());
   c->vel = n.vel;
   c->setSkin(n.skin());
+  c->setAdaptiveSkin(n.adaptiveSkin());
   c->setFixedNodes(n.fixedNodes());
   c->setExternalForces(n.externalForces());
   return c;
@@ -302,6 +341,7 @@ std::size_t memoryBytes(const FiberNetwork& n) {
 
 void exportNetwork() {
   using namespace boost::python;
+  networkConstructor = make_constructor(&makeNetwork);
   class_<FiberNetwork, NetPtr, boost::noncopyable>(
       "FiberNetwork",
       "A network of bead-chain fibers in a periodic cell (the scene object of yade-fiber).\n\n"
@@ -316,17 +356,12 @@ void exportNetwork() {
       "       net.energy()['total']; net.forces(); net.stress()\n"
       "Related: QuenchedVerletIntegrator, FireIntegrator, FiberIsoCompressor, yadefiber.yadeview.",
       no_init)
-      .def("__init__",
-           make_constructor(&makeNetwork, default_call_policies(),
-                            (arg("pos"), arg("fiberOffsets"), arg("hSize") = object(), arg("cellSize") = object(),
-                             arg("D") = 1.0, arg("KS") = 1.0, arg("KB") = 1.0, arg("KI") = 1.0, arg("mass") = 1.0)),
+      .def("__init__", raw_function(&initNetwork, 1),
            "FiberNetwork(pos, fiberOffsets, hSize=None, cellSize=None, D=1, KS=1, KB=1, KI=1, mass=1)\n"
            "pos: (N, 3) node positions; fiberOffsets: [0, n_0, n_0+n_1, ..., N] (fibers may differ\n"
            "in length); exactly one of hSize (3x3, columns = cell vectors, like O.cell.hSize) or\n"
            "cellSize (3 edge lengths of an orthorhombic cell).")
-      .def("random", &makeRandom,
-           (arg("nFibers"), arg("alpha"), arg("density"), arg("seed") = 0, arg("D") = 1.0, arg("KS") = 1.0,
-            arg("KB") = 1.0, arg("KI") = 1.0, arg("mass") = 1.0, arg("overlap") = true),
+      .def("random", raw_function(&makeRandom),
            "FiberNetwork.random(nFibers, alpha, density, seed=0, D=1, KS=1, KB=1, KI=1, mass=1, overlap=True)\n"
            "nFibers straight fibers of alpha nodes (spacing D), uniform random centres and isotropic\n"
            "directions, in a cube sized so that rho = pi D^3 (3 alpha - 1)/12 nFibers / V = density.\n"
@@ -336,7 +371,8 @@ void exportNetwork() {
       .staticmethod("random")
       .add_property("pos", &getPos, &setPos,
                     "Node positions, (N, 3) float64 numpy array viewing the network's memory (length).\n"
-                    "Writable: edit in place or assign an (N, 3) array. Unwrapped coordinates.")
+                    "Writable: edit in place or assign an (N, 3) array. Unwrapped coordinates, finite and\n"
+                    "within 2^20 cell images of the origin cell (see checkState).")
       .add_property("vel", &getVel, &setVel, "Node velocities, (N, 3) numpy view (length/time); writable.")
       .add_property("fiberOffsets", &getOffsets,
                     "Fiber f owns nodes fiberOffsets[f] .. fiberOffsets[f+1]-1 (int64 numpy copy, N_F + 1 entries).")
@@ -383,9 +419,9 @@ void exportNetwork() {
            "stress() -> Matrix3 virial stress sigma = -(1/V) sum r (x) F (configurational part only),\n"
            "with YADE's sign convention: compression negative. pressure() = -trace(sigma)/3.")
       .def("virial", &virial, "virial() -> Matrix3 W = sum r (x) F over bonds, triples and pairs (energy units).")
-      .def("pressure", &FiberNetwork::pressure,
+      .def("pressure", &pressure,
            "pressure() -> P = trace(W)/(3V) = -dE/dV for affine deformation; positive in compression.")
-      .def("kineticEnergy", &FiberNetwork::kineticEnergy, "kineticEnergy() -> 1/2 m sum |v|^2.")
+      .def("kineticEnergy", &kineticEnergy, "kineticEnergy() -> 1/2 m sum |v|^2.")
       .def("scaleCell", &scaleCell, (arg("factor"), arg("mode") = "fibers"),
            "scaleCell(factor, mode='fibers'): multiply the cell matrix by factor. mode 'fibers' translates\n"
            "each fiber rigidly so that its centre of mass follows the affine map (the reference\n"
@@ -398,9 +434,9 @@ void exportNetwork() {
            "Rule: non-consecutive node pairs closer than effectiveDiameter; two such pairs (i,j), (k,l)\n"
            "of the same two fibers with |i-k| <= 1 and |j-l| <= 1 are one contact (transitively).\n"
            "A fiber touching itself makes one contact counted twice for that fiber.")
-      .def("maxStretchStrain", &maxStretchStrain, "maxStretchStrain() -> max |r/D - 1| over consecutive pairs.")
+      .def("maxStretchStrain", &stretchStrain, "maxStretchStrain() -> max |r/D - 1| over consecutive pairs.")
       .def("neighborPairs", &neighborPairs, "neighborPairs() -> (M, 2) int64 numpy of listed pairs i < j (within D + skin).")
-      .def("updateNeighbors", &FiberNetwork::updateNeighbors, (arg("force") = false),
+      .def("updateNeighbors", &updateNeighbors, (arg("force") = false),
            "updateNeighbors(force=False): rebuild the Verlet list if stale (or always).")
       .def("fiberCentre", &fiberCentre, (arg("fiber")), "fiberCentre(fiber) -> Vector3 centre of mass (unwrapped).")
       .def("fiberOf", &fiberOf, (arg("node")), "fiberOf(node) -> index of the fiber owning node.")
@@ -410,6 +446,15 @@ void exportNetwork() {
            "large networks and better scaling over threads; FiberNetwork.random does it already).\n"
            "Nodes keep their order within a fiber; velocities, fixedNodes and externalForces follow\n"
            "their nodes; pos and vel views stay valid. New fiber f is old fiber order[f] (a list).")
+      .def("checkState", +[](const FiberNetwork& n) { n.requireValidState(); },
+           "checkState(): raise ValueError naming the first node whose position or velocity is not finite,\n"
+           "or that lies beyond 2^20 = 1048576 cell images of the cell at the origin (fractional\n"
+           "coordinates |s_k| <= 2^20, s = hSize^-1 x; beyond, unwrapped coordinates lose the precision\n"
+           "of separations and bond lengths). Every method that reads the state (energy, forces,\n"
+           "stress, virial, pressure, kineticEnergy, contacts, maxStretchStrain, neighborPairs,\n"
+           "fiberCentre, scaleCell, deformCell, sortFibers, copy, the integrators' run) makes this\n"
+           "check once per call, and refuses a result that overflows (ValueError), so that a state\n"
+           "edited through the pos and vel views never gives NaN or inf silently.")
       .def("copy", &copyNetwork, "copy() -> an independent FiberNetwork with the same nodes, velocities, cell and parameters.")
       .def("memoryBytes", &memoryBytes, "memoryBytes() -> bytes held by node arrays, topology and neighbour list.");
 }
