@@ -35,6 +35,24 @@ Real FireIntegrator::initialTimeStep(const FiberNetwork& net) const {
 
 void FireIntegrator::restart() { state_ = State{}; }
 
+bool FireIntegrator::runState(RunState& out) const {
+  if (!state_.net && !state_.adopted) return false;
+  out = state_;
+  return true;
+}
+
+void FireIntegrator::setRunState(const RunState& s) {
+  if (s.numNodes < 1) throwBadParameter("runState numNodes", std::to_string(s.numNodes), "must be >= 1");
+  requirePositive("runState dt", s.dt);
+  if (!(s.alpha >= 0 && s.alpha <= 1)) throwBadParameter("runState alpha", formatReal(s.alpha), "must be in [0, 1]");
+  if (s.nPos < 0) throwBadParameter("runState nPos", std::to_string(s.nPos), "must be >= 0");
+  if (s.steps < 0) throwBadParameter("runState steps", std::to_string(s.steps), "must be >= 0");
+  requireNonNegative("runState lastDrift", s.lastDrift);
+  state_ = State{};
+  static_cast<RunState&>(state_) = s;
+  state_.adopted = true;
+}
+
 namespace {
 
 /// Nodes per block of the node passes. Block results are combined in block order, so nothing
@@ -184,7 +202,20 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   // short calls, e.g. from YADE's loop, behave as one long minimisation), fresh otherwise.
   // Committed once the first force evaluation passed its checks.
   State start = state_;
-  if (start.net != &net || start.numNodes != n) start = State{&net, n, dt0, alphaStart, 0, 0};
+  if (start.adopted) {
+    if (start.numNodes != n)
+      throwBadParameter("runState", "of a network of " + std::to_string(start.numNodes) + " nodes",
+                        "the network given to run() has " + std::to_string(n) +
+                            " nodes: set the state of the network it was saved from (or restart())");
+    start.net = &net;
+    start.adopted = false;
+  } else if (start.net != &net || start.numNodes != n) {
+    start = State{};
+    start.net = &net;
+    start.numNodes = n;
+    start.dt = dt0;
+    start.alpha = alphaStart;
+  }
   // dt of the coming step if it is downhill (P > 0): it grows after nDelay such steps in a row
   const auto downhillDt = [&](Real h, Index nPos) { return nPos + 1 > nDelay ? std::min(h * fInc, dtMax) : h; };
 

@@ -42,13 +42,27 @@ class FireIntegrator {
   /// Forget the FIRE state: the next run() starts with dt0, alphaStart and the initial delay.
   void restart();
 
- private:
-  struct State {
-    const FiberNetwork* net = nullptr;
-    Index numNodes = 0;
-    Real dt = 0, alpha = 0;
-    Index nPos = 0, steps = 0;
+  /// What run() carries from one call to the next besides the network's positions and
+  /// velocities: with them, all that a continued minimisation depends on.
+  struct RunState {
+    Index numNodes = 0;  ///< of the network it belongs to
+    Real dt = 0;         ///< the current time step
+    Real alpha = 0;      ///< the current mixing factor
+    Index nPos = 0;      ///< steps with P > 0 in a row
+    Index steps = 0;     ///< steps since the start (the initial delay counts them)
     Real lastDrift = 0;  ///< time step of the last drift x += lastDrift v (capped by dmax)
+  };
+  /// The running state, or false when there is none (fresh: restart() or never run).
+  bool runState(RunState& out) const;
+  /// Adopt a saved state (validated): the next run() continues it on whichever network it is
+  /// given, which must have s.numNodes nodes (a copy or a restored save of the one it was
+  /// taken from); bit for bit the run the saving integrator would have made.
+  void setRunState(const RunState& s);
+
+ private:
+  struct State : RunState {
+    const FiberNetwork* net = nullptr;
+    bool adopted = false;  ///< set by setRunState: belongs to the next network run() is given
   };
   State state_;
 };

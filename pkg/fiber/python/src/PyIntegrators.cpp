@@ -3,6 +3,7 @@
 #include "../../core/QuenchedVerletIntegrator.hpp"
 #include "Converters.hpp"
 
+#include <algorithm>
 #include <cmath>
 
 namespace yadefiber {
@@ -15,18 +16,6 @@ ResidualNorm normFrom(const std::string& s) {
   if (s == "max") return ResidualNorm::Max;
   if (s == "rms") return ResidualNorm::Rms;
   throwBadParameter("residualNorm", "'" + s + "'", "must be 'max' or 'rms'");
-}
-
-/// A real number from Python (int, float, numpy scalar; not str or bool), else TypeError
-/// naming the parameter.
-double realFrom(const std::string& name, bp::object o) {
-  bp::extract<double> e(o);
-  if (PyBool_Check(o.ptr()) || PyUnicode_Check(o.ptr()) || !PyNumber_Check(o.ptr()) || !e.check()) {
-    PyErr_SetString(PyExc_TypeError,
-                    ("invalid " + name + " of Python type " + Py_TYPE(o.ptr())->tp_name + ": must be a number").c_str());
-    throw bp::error_already_set();
-  }
-  return e();
 }
 
 /// An integer >= 0 from Python (int or numpy integer; not bool or float), else ValueError.
@@ -79,6 +68,50 @@ CHECKED(FireIntegrator, fDec, requireOpenUnit)
 CHECKED(FireIntegrator, alphaStart, requireUnit)
 CHECKED(FireIntegrator, fAlpha, requireHalfOpenUnit)
 #undef CHECKED
+// FireIntegrator.runState: a dict of plain numbers (JSON- and pickle-friendly), or None.
+const char* const kRunStateKeys[] = {"numNodes", "dt", "alpha", "nPos", "steps", "lastDrift"};
+bp::object getRunState(const FireIntegrator& o) {
+  FireIntegrator::RunState s;
+  if (!o.runState(s)) return bp::object();
+  bp::dict d;
+  d["numNodes"] = s.numNodes;
+  d["dt"] = s.dt;
+  d["alpha"] = s.alpha;
+  d["nPos"] = s.nPos;
+  d["steps"] = s.steps;
+  d["lastDrift"] = s.lastDrift;
+  return d;
+}
+void setRunState(FireIntegrator& o, bp::object v) {
+  if (v.is_none()) return o.restart();
+  bp::extract<bp::dict> isDict(v);
+  if (!isDict.check()) throwBadType("runState", v, "must be None or a dict as read from runState");
+  bp::dict d = isDict();
+  std::string keys;
+  for (const char* k : kRunStateKeys) keys += std::string(keys.empty() ? "" : ", ") + k;
+  bp::list given = d.keys();
+  for (Py_ssize_t k = 0; k < bp::len(given); ++k) {
+    const std::string key = bp::extract<std::string>(bp::str(given[k]))();
+    if (std::find(std::begin(kRunStateKeys), std::end(kRunStateKeys), key) == std::end(kRunStateKeys))
+      throwBadParameter("runState", "with the key '" + key + "'", "its keys are " + keys);
+  }
+  for (const char* k : kRunStateKeys)
+    if (!d.has_key(k)) throwBadParameter("runState", "without the key '" + std::string(k) + "'", "its keys are " + keys);
+  auto count = [&d](const char* k) {
+    const Index v = indexFrom(std::string("runState ") + k, d[k], "must be an integer >= 0");
+    if (v < 0) throwBadParameter(std::string("runState ") + k, std::to_string(v), "must be an integer >= 0");
+    return v;
+  };
+  FireIntegrator::RunState s;
+  s.numNodes = count("numNodes");
+  s.dt = realFrom("runState dt", d["dt"]);
+  s.alpha = realFrom("runState alpha", d["alpha"]);
+  s.nPos = count("nPos");
+  s.steps = count("steps");
+  s.lastDrift = realFrom("runState lastDrift", d["lastDrift"]);
+  o.setRunState(s);
+}
+
 Index getNDelay(const FireIntegrator& o) { return o.nDelay; }
 void setNDelay(FireIntegrator& o, bp::object v) { o.nDelay = countFrom("nDelay", v); }
 
@@ -188,6 +221,16 @@ void exportIntegrators() {
       .def("run", &runChecked<FireIntegrator>, (arg("net"), arg("maxSteps")),
            "run(net, maxSteps) -> RelaxResult. The FIRE state (dt, alpha, counters) carries over from the\n"
            "previous call on the same network, so repeated short calls continue one minimisation.")
+      .add_property("runState", &getRunState, &setRunState,
+                    "The running state that run() carries from one call to the next, with the network's\n"
+                    "positions and velocities all that a continued minimisation depends on: None when fresh\n"
+                    "(never run, or after restart()), else a dict of numNodes (of its network), dt (the\n"
+                    "current time step), alpha (the current mixing factor), nPos (steps with P > 0 in a\n"
+                    "row), steps (since the start; the initial delay counts them) and lastDrift (time step\n"
+                    "of the last drift, capped by dmax). Assigning a dict read from another integrator\n"
+                    "makes the next run() continue that minimisation bit for bit, on the network given\n"
+                    "(which must have numNodes nodes: a copy or a restored save of the one it ran on);\n"
+                    "assigning None restarts. Saved by yadefiber.state with the settings.")
       .def("restart", &FireIntegrator::restart,
            "restart(): forget the FIRE state; the next run() starts with dt0, alphaStart and the initial delay.");
 }
