@@ -183,7 +183,7 @@ struct alignas(64) FireSlot {
 
 }  // namespace
 
-RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
+RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps, const RunHooks* hooks) {
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
   const auto t0 = std::chrono::steady_clock::now();
@@ -343,6 +343,10 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   // updateNeighbors that build was, and the next split run starts with that evaluation (no
   // evaluation on the shared arrays between split runs)
   bool rebuilt = false;
+  // The hooks (RunPacer), between chunks of steps, at a completed step (forces evaluated, their
+  // sums taken): not while a split run's force evaluation is pending. The state is then the
+  // one a later run() starts from: stopping there keeps the minimisation's bits.
+  RunPacer pacer(hooks);
   while (!res.converged && res.steps < maxSteps) {
     const bool resume = pendingForces && rebuilt;
     rebuilt = false;
@@ -354,7 +358,15 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       afterForces(res.steps, h, downhillDt(h, nPos));
       continue;
     }
+    if (!pendingForces && pacer.due(res.steps)) {
+      const RunPacer::Verdict v = pacer.check(res.steps);
+      if (v.stop || (v.progress && pacer.report(res.steps, res.residual))) {
+        res.interrupted = true;
+        break;
+      }
+    }
     if (split && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
+      const Index chunkEnd = pacer.nextCheck();  // the split run ends at a completed step there
       if (!domains.matches(net, numThreads, granule)) domains.plan(net, numThreads, granule, 1, threadShares);
       if (vBack.empty()) vBack.resize(3 * n);
       const State s0 = state_;
@@ -473,7 +485,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
               res.converged = residual <= tolerance;
               failForces = !finite;
             }
-            if (!finite || residual <= tolerance || done == maxSteps) break;
+            if (!finite || residual <= tolerance || done == maxSteps || done >= chunkEnd) break;
           }
           domains.store(t, net);
           domains.timed(t, seconds, done - steps0);

@@ -38,7 +38,9 @@ class FireIntegrator {
   /// state (dt, alpha, the P > 0 counter, steps since the start) carries over from the
   /// previous call when it was on the same network, so repeated short calls continue one
   /// minimisation; restart() (or another network) starts afresh.
-  RelaxResult run(FiberNetwork& net, Index maxSteps);
+  /// hooks (optional): stop and progress between chunks of steps (RunHooks; the same
+  /// minimisation).
+  RelaxResult run(FiberNetwork& net, Index maxSteps, const RunHooks* hooks = nullptr);
   /// Forget the FIRE state: the next run() starts with dt0, alphaStart and the initial delay.
   void restart();
 

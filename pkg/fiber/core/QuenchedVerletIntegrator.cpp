@@ -274,7 +274,7 @@ struct alignas(64) StatsSlot {
 
 }  // namespace
 
-RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) const {
+RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps, const RunHooks* hooks) const {
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
   const auto t0 = std::chrono::steady_clock::now();
@@ -451,10 +451,41 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
   // updateNeighbors that build was, and the next split run takes that step (no step on the
   // shared arrays between split runs)
   bool rebuilt = false;
-  while (!res.converged && res.steps < maxSteps) {
+  // The hooks (RunPacer), between chunks of steps: a stop or a progress report wants a
+  // completed step, which a fused step is not (x and v already took the next step's half kick
+  // and drift), so the step before it is made the last of its chunk, as the last step of a
+  // run is (`next` false: its update ends with the quench, the forces stored). The separate
+  // passes of the step after it are the same arithmetic: the trajectory keeps its bits.
+  RunPacer pacer(hooks);
+  Index limit = maxSteps;                                     // lowered by a stop
+  Index completeAt = std::numeric_limits<Index>::max();       // a step that must end completed
+  bool reportDue = false;
+  auto residualNow = [&]() { return tolerance > 0 || res.steps == 0 ? res.residual : residualAfter(lastMaxF2); };
+  while (!res.converged && res.steps < limit) {
+    if (pacer.due(res.steps)) {
+      const RunPacer::Verdict v = pacer.check(res.steps);
+      if (v.stop) {
+        res.interrupted = true;
+        limit = res.steps + (drifted ? 1 : 0);
+        if (!drifted) break;
+      } else if (v.progress) {
+        reportDue = true;
+      }
+    }
+    if (reportDue && !drifted) {
+      reportDue = false;
+      completeAt = std::numeric_limits<Index>::max();
+      if (pacer.report(res.steps, residualNow())) {
+        res.interrupted = true;
+        break;
+      }
+    }
+    if (reportDue && drifted) completeAt = res.steps + 1;
+    const Index stepEnd = std::min(limit, completeAt);  // the steps after which x, v must be completed
     const bool checked = rebuilt;  // this step's updateNeighbors was that rebuild
     rebuilt = false;
     if (split && drifted && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
+      const Index chunkEnd = pacer.nextCheck();  // (> res.steps: the split run ends there)
       if (!domains.matches(net, numThreads, 1, 2)) domains.plan(net, numThreads, 1, 2, threadShares);
       const ThreadDomains::Bound bound0 = ThreadDomains::bound(net);
       const Index steps0 = res.steps;
@@ -473,6 +504,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
           int parity = 0;
           double seconds = 0;  // its part of the steps (ThreadDomains::timed)
           for (bool check = !checked;; check = true) {
+            if (steps >= chunkEnd) break;  // (the same answer in every thread; never at the first)
             // this step's updateNeighbors; a stale list ends the split run before the step
             // (it is rebuilt below)
             if (check && !domains.updateNeighbors(t, net, bound)) {
@@ -480,7 +512,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
               break;
             }
             const auto start = std::chrono::steady_clock::now();
-            const bool next = steps + 1 < maxSteps;
+            const bool next = steps + 1 < stepEnd;
             // forces and update as in the shared step below, on the thread's copies: node i
             // at Xc[3 (i - lo)] in the current one, Xn in the other
             const Real* Xc = domains.ownPositions(t);
@@ -538,7 +570,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps) con
         kickDrift(Xa, Xa, V, F, 3 * b * kUpdateBlock, 3 * std::min(n, (b + 1) * kUpdateBlock), half, h);
       net.addDisplacement(std::numeric_limits<Real>::infinity());  // not measured: check
     }
-    const bool next = fused && res.steps + 1 < maxSteps;
+    const bool next = fused && res.steps + 1 < stepEnd;
     // per block: half kick + quench with the stats (the max-norm residual: max is exact in
     // any order, deterministic), and with a fixed budget the next step's kick and drift
     UpdateStats all;

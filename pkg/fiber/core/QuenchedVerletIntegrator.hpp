@@ -30,8 +30,9 @@ class QuenchedVerletIntegrator {
   void validate() const;
   Real timeStep(const FiberNetwork& net) const;
   /// Advance at most maxSteps steps; throws InstabilityError (state kept at the last good
-  /// step) on non-finite forces or a node that would move more than D/2 in one step.
-  RelaxResult run(FiberNetwork& net, Index maxSteps) const;
+  /// step) on non-finite forces or a node that would move more than D/2 in one step. hooks
+  /// (optional): stop and progress between chunks of steps (RunHooks; the same trajectory).
+  RelaxResult run(FiberNetwork& net, Index maxSteps, const RunHooks* hooks = nullptr) const;
 };
 
 }  // namespace yadefiber

@@ -25,6 +25,36 @@ Real forceResidual(FiberNetwork& net, ResidualNorm norm) {
   return std::sqrt(s / static_cast<Real>(n)) * scale;
 }
 
+RunPacer::RunPacer(const RunHooks* hooks)
+    : hooks_(hooks && (hooks->stop || hooks->progress) ? hooks : nullptr),
+      next_(hooks_ ? 0 : std::numeric_limits<Index>::max()),
+      lastCheck_(Clock::now()),
+      lastProgress_(lastCheck_) {}
+
+RunPacer::Verdict RunPacer::check(Index steps) {
+  Verdict v;
+  if (!hooks_) return v;
+  const auto now = Clock::now();
+  const double dt = std::chrono::duration<double>(now - lastCheck_).count();
+  const Index ds = steps - lastSteps_;
+  const double quantum = std::max(1e-3, hooks_->pollSeconds);
+  // the stride that takes about `quantum` at the measured rate, at most twice the last one
+  Index stride = 2 * stride_;
+  if (ds > 0 && dt > 0) stride = static_cast<Index>(std::min<double>(static_cast<double>(stride), quantum * ds / dt));
+  stride_ = std::max<Index>(1, stride);
+  next_ = steps + stride_;
+  lastCheck_ = now;
+  lastSteps_ = steps;
+  if (hooks_->stop) v.stop = hooks_->stop();
+  v.progress = hooks_->progress && std::chrono::duration<double>(now - lastProgress_).count() >= hooks_->progressSeconds;
+  return v;
+}
+
+bool RunPacer::report(Index steps, Real residual) {
+  lastProgress_ = Clock::now();
+  return hooks_ && hooks_->progress && hooks_->progress(steps, residual);
+}
+
 Real defaultTimeStep(const FiberParams& p, Real dtFactor) {
   requirePositive("dtFactor", dtFactor);
   const Real k = std::max({p.KB, 0.25 * p.KS, 0.25 * p.KI});

@@ -4,6 +4,10 @@
 
 #include "FiberNetwork.hpp"
 
+#include <chrono>
+#include <functional>
+#include <limits>
+
 namespace yadefiber {
 
 /// Outcome of one call to an integrator's run().
@@ -16,6 +20,48 @@ struct RelaxResult {
   /// position buffer, block sums, and the larger of the split runs' private copies and of a
   /// list build's bins (never held together).
   std::size_t scratchBytes = 0;
+  /// The run was stopped before its end by RunHooks (stop, or progress asking to stop), at a
+  /// completed step: a later run() continues it as if it had not stopped.
+  bool interrupted = false;
+};
+
+/// Hooks of a long run: called between chunks of steps, on the thread that called run() and
+/// outside any parallel region (a split run of steps ends at a chunk boundary first), never
+/// per step. Chunks are sized from the measured step rate to take about pollSeconds. Where
+/// they end does not change the trajectory (the same bits as a run without hooks).
+struct RunHooks {
+  /// Asked at every chunk boundary, about every pollSeconds of wall time: true stops the run
+  /// at a completed step (RelaxResult::interrupted), e.g. on a pending Ctrl-C.
+  std::function<bool()> stop;
+  double pollSeconds = 0.1;
+  /// Called with (steps taken in this call, residual after them) at a completed step, at most
+  /// about every progressSeconds (and at most once per chunk); true stops the run as stop.
+  std::function<bool(Index, Real)> progress;
+  double progressSeconds = 1;
+};
+
+/// Where a run's loop meets its RunHooks: due() is one integer comparison per iteration of the
+/// loop; at a due step check() reads the clock, asks stop and says whether progress is due,
+/// and schedules the next due step from the measured rate (the stride at most doubles from
+/// one chunk to the next). Without hooks nothing is ever due.
+class RunPacer {
+ public:
+  explicit RunPacer(const RunHooks* hooks);
+  bool due(Index steps) const { return steps >= next_; }
+  /// The step count at which the next check falls due (a split run ends there).
+  Index nextCheck() const { return next_; }
+  struct Verdict {
+    bool stop = false, progress = false;
+  };
+  Verdict check(Index steps);
+  /// Calls the progress hook; true: stop.
+  bool report(Index steps, Real residual);
+
+ private:
+  using Clock = std::chrono::steady_clock;
+  const RunHooks* hooks_;
+  Index next_, stride_ = 1, lastSteps_ = 0;
+  Clock::time_point lastCheck_, lastProgress_;
 };
 
 enum class ResidualNorm { Max, Rms };

@@ -5,6 +5,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <type_traits>
 
 namespace yadefiber {
 namespace py {
@@ -115,19 +116,73 @@ void setRunState(FireIntegrator& o, bp::object v) {
 Index getNDelay(const FireIntegrator& o) { return o.nDelay; }
 void setNDelay(FireIntegrator& o, bp::object v) { o.nDelay = countFrom("nDelay", v); }
 
-template <class T>
-RelaxResult runChecked(T& integ, FiberNetwork& net, bp::object maxSteps) {
-  const Index steps = countFrom("maxSteps", maxSteps);
-  RelaxResult r;
-  {
-    // release the GIL: other Python threads (YADE's GUI) keep running during a long relaxation
-    struct NoGil {
-      PyThreadState* s = PyEval_SaveThread();
-      ~NoGil() { PyEval_RestoreThread(s); }
-    } noGil;
-    r = integ.run(net, steps);
+// run(net, maxSteps, progress=None, progressEvery=1.0), with the GIL released during the run
+// (other Python threads, e.g. YADE's GUI, keep running). Between chunks of steps (RunHooks,
+// about every 0.1 s) the GIL is taken back for a moment: pending signals are handled
+// (PyErr_CheckSignals: Ctrl-C raises KeyboardInterrupt, or whatever the handler raises) and
+// the progress callback is called; an exception from either stops the run at a completed
+// step and is raised once the run returned.
+class ReleasedGil {
+ public:
+  ReleasedGil() : state_(PyEval_SaveThread()) {}
+  ~ReleasedGil() {
+    PyEval_RestoreThread(state_);
+    if (type_) PyErr_Restore(type_, value_, trace_);  // (raised by the caller: error_already_set)
   }
-  return r;
+  ReleasedGil(const ReleasedGil&) = delete;
+  ReleasedGil& operator=(const ReleasedGil&) = delete;
+  /// f() with the GIL held; a Python exception it leaves is kept, and true returned (stop).
+  template <class F>
+  bool withGil(F&& f) {
+    PyEval_RestoreThread(state_);
+    const bool failed = f() || PyErr_Occurred();
+    if (PyErr_Occurred() && !type_) PyErr_Fetch(&type_, &value_, &trace_);
+    PyErr_Clear();
+    state_ = PyEval_SaveThread();
+    return failed;
+  }
+  bool raised() const { return type_ != nullptr; }
+
+ private:
+  PyThreadState* state_;
+  PyObject *type_ = nullptr, *value_ = nullptr, *trace_ = nullptr;
+};
+
+template <class T>
+bp::object runRaw(bp::tuple args, bp::dict kw) {
+  const CallArgs a(std::string(std::is_same_v<T, FireIntegrator> ? "FireIntegrator" : "QuenchedVerletIntegrator") + ".run",
+                   {"net", "maxSteps", {"progress", bp::object()}, {"progressEvery", bp::object(1.0)}}, args, kw, 1);
+  T& integ = bp::extract<T&>(args[0]);
+  bp::extract<FiberNetwork&> isNet(a["net"]);
+  if (!isNet.check()) throwBadType("net", a["net"], "must be a yadefiber.FiberNetwork");
+  FiberNetwork& net = isNet();
+  const Index steps = countFrom("maxSteps", a["maxSteps"]);
+  const bp::object progress = a["progress"];
+  if (!progress.is_none() && !PyCallable_Check(progress.ptr()))
+    throwBadType("progress", progress, "must be None or a callable progress(steps, residual)");
+  const Real every = realFrom("progressEvery", a["progressEvery"]);
+  requireNonNegative("progressEvery", every);
+  RelaxResult r;
+  bool raised = false;
+  {
+    ReleasedGil gil;
+    RunHooks hooks;
+    hooks.stop = [&gil]() { return gil.withGil([]() { return PyErr_CheckSignals() < 0; }); };
+    if (!progress.is_none()) {
+      hooks.progressSeconds = every;
+      hooks.progress = [&gil, &progress](Index done, Real residual) {
+        return gil.withGil([&]() {
+          PyObject* out = PyObject_CallFunction(progress.ptr(), "Ld", static_cast<long long>(done), residual);
+          Py_XDECREF(out);
+          return out == nullptr;
+        });
+      };
+    }
+    r = integ.run(net, steps, &hooks);
+    raised = gil.raised();
+  }  // (the GIL back, the kept exception restored)
+  if (raised) throw bp::error_already_set();
+  return bp::object(r);
 }
 
 }  // namespace
@@ -138,6 +193,9 @@ void exportIntegrators() {
       .def_readonly("steps", &RelaxResult::steps, "Time steps taken in this call.")
       .def_readonly("residual", &RelaxResult::residual, "Force residual at the end (max or rms |F| times D/K_B).")
       .def_readonly("converged", &RelaxResult::converged, "True when residual <= tolerance was reached.")
+      .def_readonly("interrupted", &RelaxResult::interrupted,
+                    "True when a progress callback stopped the run early (at a completed step; a signal such\n"
+                    "as Ctrl-C raises its exception instead, and no RelaxResult is returned).")
       .def_readonly("wallTime", &RelaxResult::wallTime, "Wall time of the call, seconds.")
       .def_readonly("scratchBytes", &RelaxResult::scratchBytes,
                     "The most bytes of scratch the call held at once, on top of the network's memoryBytes(): "
@@ -179,8 +237,15 @@ void exportIntegrators() {
                     +[](QuenchedVerletIntegrator& o, const std::string& s) { o.residualNorm = normFrom(s); },
                     "'max' (default) or 'rms' norm of the nodal forces for the residual.")
       .def("timeStep", &QuenchedVerletIntegrator::timeStep, (arg("net")), "timeStep(net) -> the dt used for this network.")
-      .def("run", &runChecked<QuenchedVerletIntegrator>, (arg("net"), arg("maxSteps")),
-           "run(net, maxSteps) -> RelaxResult. Velocities carry over between calls.");
+      .def("run", raw_function(&runRaw<QuenchedVerletIntegrator>, 1),
+           "run(net, maxSteps, progress=None, progressEvery=1.0) -> RelaxResult. Velocities carry over between calls." "\n"
+           "Ctrl-C (SIGINT, any Python signal handler) stops a run within about 0.1 s plus a step,\n"
+           "at a completed step, and raises KeyboardInterrupt there: the network keeps that step's\n"
+           "positions and velocities, and a later run() continues as if uninterrupted (the same\n"
+           "bits). progress: None or a callable progress(steps, residual), called with the steps\n"
+           "taken in this call and the residual after them, at most once per progressEvery seconds\n"
+           "(>= 0; default 1.0), at a completed step; an exception it raises stops the run the same\n"
+           "way. Neither changes the trajectory.");
 
   class_<FireIntegrator>(
       "FireIntegrator",
@@ -218,9 +283,16 @@ void exportIntegrators() {
                     +[](FireIntegrator& o, const std::string& s) { o.residualNorm = normFrom(s); },
                     "'max' (default) or 'rms'.")
       .def("timeStep", &FireIntegrator::initialTimeStep, (arg("net")), "timeStep(net) -> initial dt0 for this network.")
-      .def("run", &runChecked<FireIntegrator>, (arg("net"), arg("maxSteps")),
-           "run(net, maxSteps) -> RelaxResult. The FIRE state (dt, alpha, counters) carries over from the\n"
-           "previous call on the same network, so repeated short calls continue one minimisation.")
+      .def("run", raw_function(&runRaw<FireIntegrator>, 1),
+           "run(net, maxSteps, progress=None, progressEvery=1.0) -> RelaxResult. The FIRE state (dt, alpha, counters) carries over from the\n"
+           "previous call on the same network, so repeated short calls continue one minimisation." "\n"
+           "Ctrl-C (SIGINT, any Python signal handler) stops a run within about 0.1 s plus a step,\n"
+           "at a completed step, and raises KeyboardInterrupt there: the network keeps that step's\n"
+           "positions and velocities, and a later run() continues as if uninterrupted (the same\n"
+           "bits). progress: None or a callable progress(steps, residual), called with the steps\n"
+           "taken in this call and the residual after them, at most once per progressEvery seconds\n"
+           "(>= 0; default 1.0), at a completed step; an exception it raises stops the run the same\n"
+           "way. Neither changes the trajectory.")
       .add_property("runState", &getRunState, &setRunState,
                     "The running state that run() carries from one call to the next, with the network's\n"
                     "positions and velocities all that a continued minimisation depends on: None when fresh\n"
