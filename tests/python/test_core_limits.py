@@ -63,6 +63,7 @@ def test_a_bad_position_written_through_the_view_is_refused_naming_the_node(read
 def test_a_nan_velocity_written_through_the_view_is_refused_naming_the_node(reader):
     """(Also by the entry points that do not use velocities: the state is checked whole.)"""
     net = small()
+    net.energy()  # (a fresh neighbour list: nothing rebuilds it, whose build would check positions)
     net.vel[12, 2] = NAN
     with pytest.raises(ValueError, match=r"vel.*row 12 \(fiber 2\)"):
         READERS[reader](net)
