@@ -194,8 +194,8 @@ void exportIntegrators() {
       .def_readonly("residual", &RelaxResult::residual, "Force residual at the end (max or rms |F| times D/K_B).")
       .def_readonly("converged", &RelaxResult::converged, "True when residual <= tolerance was reached.")
       .def_readonly("interrupted", &RelaxResult::interrupted,
-                    "True when a progress callback stopped the run early (at a completed step; a signal such\n"
-                    "as Ctrl-C raises its exception instead, and no RelaxResult is returned).")
+                    "False from Python: a run stopped early (at a completed step) by Ctrl-C or by an exception\n"
+                    "from its progress callback raises that exception instead of returning a RelaxResult.")
       .def_readonly("wallTime", &RelaxResult::wallTime, "Wall time of the call, seconds.")
       .def_readonly("scratchBytes", &RelaxResult::scratchBytes,
                     "The most bytes of scratch the call held at once, on top of the network's memoryBytes(): "
