@@ -35,6 +35,24 @@ Real FireIntegrator::initialTimeStep(const FiberNetwork& net) const {
 
 void FireIntegrator::restart() { state_ = State{}; }
 
+bool FireIntegrator::runState(RunState& out) const {
+  if (!state_.net && !state_.adopted) return false;
+  out = state_;
+  return true;
+}
+
+void FireIntegrator::setRunState(const RunState& s) {
+  if (s.numNodes < 1) throwBadParameter("runState numNodes", std::to_string(s.numNodes), "must be >= 1");
+  requirePositive("runState dt", s.dt);
+  if (!(s.alpha >= 0 && s.alpha <= 1)) throwBadParameter("runState alpha", formatReal(s.alpha), "must be in [0, 1]");
+  if (s.nPos < 0) throwBadParameter("runState nPos", std::to_string(s.nPos), "must be >= 0");
+  if (s.steps < 0) throwBadParameter("runState steps", std::to_string(s.steps), "must be >= 0");
+  requireNonNegative("runState lastDrift", s.lastDrift);
+  state_ = State{};
+  static_cast<RunState&>(state_) = s;
+  state_.adopted = true;
+}
+
 namespace {
 
 /// Nodes per block of the node passes. Block results are combined in block order, so nothing
@@ -165,7 +183,7 @@ struct alignas(64) FireSlot {
 
 }  // namespace
 
-RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
+RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps, const RunHooks* hooks) {
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
   const auto t0 = std::chrono::steady_clock::now();
@@ -184,7 +202,20 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   // short calls, e.g. from YADE's loop, behave as one long minimisation), fresh otherwise.
   // Committed once the first force evaluation passed its checks.
   State start = state_;
-  if (start.net != &net || start.numNodes != n) start = State{&net, n, dt0, alphaStart, 0, 0};
+  if (start.adopted) {
+    if (start.numNodes != n)
+      throwBadParameter("runState", "of a network of " + std::to_string(start.numNodes) + " nodes",
+                        "the network given to run() has " + std::to_string(n) +
+                            " nodes: set the state of the network it was saved from (or restart())");
+    start.net = &net;
+    start.adopted = false;
+  } else if (start.net != &net || start.numNodes != n) {
+    start = State{};
+    start.net = &net;
+    start.numNodes = n;
+    start.dt = dt0;
+    start.alpha = alphaStart;
+  }
   // dt of the coming step if it is downhill (P > 0): it grows after nDelay such steps in a row
   const auto downhillDt = [&](Real h, Index nPos) { return nPos + 1 > nDelay ? std::min(h * fInc, dtMax) : h; };
 
@@ -231,7 +262,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
     throwInstability(net, step, bad, "has a non-finite velocity", hNow);
   };
 
-  net.requireFiniteState();
+  net.requireValidState();
   // only this run moves the nodes: each step reports its drift bound hx * vmax (a back-off,
   // unbounded here, makes the next update check), so that the neighbour list's staleness
   // pass is skipped while the drifts provably left it fresh
@@ -312,6 +343,10 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
   // updateNeighbors that build was, and the next split run starts with that evaluation (no
   // evaluation on the shared arrays between split runs)
   bool rebuilt = false;
+  // The hooks (RunPacer), between chunks of steps, at a completed step (forces evaluated, their
+  // sums taken): not while a split run's force evaluation is pending. The state is then the
+  // one a later run() starts from: stopping there keeps the minimisation's bits.
+  RunPacer pacer(hooks);
   while (!res.converged && res.steps < maxSteps) {
     const bool resume = pendingForces && rebuilt;
     rebuilt = false;
@@ -323,7 +358,15 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
       afterForces(res.steps, h, downhillDt(h, nPos));
       continue;
     }
+    if (!pendingForces && pacer.due(res.steps)) {
+      const RunPacer::Verdict v = pacer.check(res.steps);
+      if (v.stop || (v.progress && pacer.report(res.steps, res.residual))) {
+        res.interrupted = true;
+        break;
+      }
+    }
     if (split && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
+      const Index chunkEnd = pacer.nextCheck();  // the split run ends at a completed step there
       if (!domains.matches(net, numThreads, granule)) domains.plan(net, numThreads, granule, 1, threadShares);
       if (vBack.empty()) vBack.resize(3 * n);
       const State s0 = state_;
@@ -442,7 +485,7 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps) {
               res.converged = residual <= tolerance;
               failForces = !finite;
             }
-            if (!finite || residual <= tolerance || done == maxSteps) break;
+            if (!finite || residual <= tolerance || done == maxSteps || done >= chunkEnd) break;
           }
           domains.store(t, net);
           domains.timed(t, seconds, done - steps0);

@@ -3,7 +3,9 @@
 #include "../../core/QuenchedVerletIntegrator.hpp"
 #include "Converters.hpp"
 
+#include <algorithm>
 #include <cmath>
+#include <type_traits>
 
 namespace yadefiber {
 namespace py {
@@ -15,18 +17,6 @@ ResidualNorm normFrom(const std::string& s) {
   if (s == "max") return ResidualNorm::Max;
   if (s == "rms") return ResidualNorm::Rms;
   throwBadParameter("residualNorm", "'" + s + "'", "must be 'max' or 'rms'");
-}
-
-/// A real number from Python (int, float, numpy scalar; not str or bool), else TypeError
-/// naming the parameter.
-double realFrom(const std::string& name, bp::object o) {
-  bp::extract<double> e(o);
-  if (PyBool_Check(o.ptr()) || PyUnicode_Check(o.ptr()) || !PyNumber_Check(o.ptr()) || !e.check()) {
-    PyErr_SetString(PyExc_TypeError,
-                    ("invalid " + name + " of Python type " + Py_TYPE(o.ptr())->tp_name + ": must be a number").c_str());
-    throw bp::error_already_set();
-  }
-  return e();
 }
 
 /// An integer >= 0 from Python (int or numpy integer; not bool or float), else ValueError.
@@ -79,22 +69,120 @@ CHECKED(FireIntegrator, fDec, requireOpenUnit)
 CHECKED(FireIntegrator, alphaStart, requireUnit)
 CHECKED(FireIntegrator, fAlpha, requireHalfOpenUnit)
 #undef CHECKED
+// FireIntegrator.runState: a dict of plain numbers (JSON- and pickle-friendly), or None.
+const char* const kRunStateKeys[] = {"numNodes", "dt", "alpha", "nPos", "steps", "lastDrift"};
+bp::object getRunState(const FireIntegrator& o) {
+  FireIntegrator::RunState s;
+  if (!o.runState(s)) return bp::object();
+  bp::dict d;
+  d["numNodes"] = s.numNodes;
+  d["dt"] = s.dt;
+  d["alpha"] = s.alpha;
+  d["nPos"] = s.nPos;
+  d["steps"] = s.steps;
+  d["lastDrift"] = s.lastDrift;
+  return d;
+}
+void setRunState(FireIntegrator& o, bp::object v) {
+  if (v.is_none()) return o.restart();
+  bp::extract<bp::dict> isDict(v);
+  if (!isDict.check()) throwBadType("runState", v, "must be None or a dict as read from runState");
+  bp::dict d = isDict();
+  std::string keys;
+  for (const char* k : kRunStateKeys) keys += std::string(keys.empty() ? "" : ", ") + k;
+  bp::list given = d.keys();
+  for (Py_ssize_t k = 0; k < bp::len(given); ++k) {
+    const std::string key = bp::extract<std::string>(bp::str(given[k]))();
+    if (std::find(std::begin(kRunStateKeys), std::end(kRunStateKeys), key) == std::end(kRunStateKeys))
+      throwBadParameter("runState", "with the key '" + key + "'", "its keys are " + keys);
+  }
+  for (const char* k : kRunStateKeys)
+    if (!d.has_key(k)) throwBadParameter("runState", "without the key '" + std::string(k) + "'", "its keys are " + keys);
+  auto count = [&d](const char* k) {
+    const Index v = indexFrom(std::string("runState ") + k, d[k], "must be an integer >= 0");
+    if (v < 0) throwBadParameter(std::string("runState ") + k, std::to_string(v), "must be an integer >= 0");
+    return v;
+  };
+  FireIntegrator::RunState s;
+  s.numNodes = count("numNodes");
+  s.dt = realFrom("runState dt", d["dt"]);
+  s.alpha = realFrom("runState alpha", d["alpha"]);
+  s.nPos = count("nPos");
+  s.steps = count("steps");
+  s.lastDrift = realFrom("runState lastDrift", d["lastDrift"]);
+  o.setRunState(s);
+}
+
 Index getNDelay(const FireIntegrator& o) { return o.nDelay; }
 void setNDelay(FireIntegrator& o, bp::object v) { o.nDelay = countFrom("nDelay", v); }
 
-template <class T>
-RelaxResult runChecked(T& integ, FiberNetwork& net, bp::object maxSteps) {
-  const Index steps = countFrom("maxSteps", maxSteps);
-  RelaxResult r;
-  {
-    // release the GIL: other Python threads (YADE's GUI) keep running during a long relaxation
-    struct NoGil {
-      PyThreadState* s = PyEval_SaveThread();
-      ~NoGil() { PyEval_RestoreThread(s); }
-    } noGil;
-    r = integ.run(net, steps);
+// run(net, maxSteps, progress=None, progressEvery=1.0), with the GIL released during the run
+// (other Python threads, e.g. YADE's GUI, keep running). Between chunks of steps (RunHooks,
+// about every 0.1 s) the GIL is taken back for a moment: pending signals are handled
+// (PyErr_CheckSignals: Ctrl-C raises KeyboardInterrupt, or whatever the handler raises) and
+// the progress callback is called; an exception from either stops the run at a completed
+// step and is raised once the run returned.
+class ReleasedGil {
+ public:
+  ReleasedGil() : state_(PyEval_SaveThread()) {}
+  ~ReleasedGil() {
+    PyEval_RestoreThread(state_);
+    if (type_) PyErr_Restore(type_, value_, trace_);  // (raised by the caller: error_already_set)
   }
-  return r;
+  ReleasedGil(const ReleasedGil&) = delete;
+  ReleasedGil& operator=(const ReleasedGil&) = delete;
+  /// f() with the GIL held; a Python exception it leaves is kept, and true returned (stop).
+  template <class F>
+  bool withGil(F&& f) {
+    PyEval_RestoreThread(state_);
+    const bool failed = f() || PyErr_Occurred();
+    if (PyErr_Occurred() && !type_) PyErr_Fetch(&type_, &value_, &trace_);
+    PyErr_Clear();
+    state_ = PyEval_SaveThread();
+    return failed;
+  }
+  bool raised() const { return type_ != nullptr; }
+
+ private:
+  PyThreadState* state_;
+  PyObject *type_ = nullptr, *value_ = nullptr, *trace_ = nullptr;
+};
+
+template <class T>
+bp::object runRaw(bp::tuple args, bp::dict kw) {
+  const CallArgs a(std::string(std::is_same_v<T, FireIntegrator> ? "FireIntegrator" : "QuenchedVerletIntegrator") + ".run",
+                   {"net", "maxSteps", {"progress", bp::object()}, {"progressEvery", bp::object(1.0)}}, args, kw, 1);
+  T& integ = bp::extract<T&>(args[0]);
+  bp::extract<FiberNetwork&> isNet(a["net"]);
+  if (!isNet.check()) throwBadType("net", a["net"], "must be a yadefiber.FiberNetwork");
+  FiberNetwork& net = isNet();
+  const Index steps = countFrom("maxSteps", a["maxSteps"]);
+  const bp::object progress = a["progress"];
+  if (!progress.is_none() && !PyCallable_Check(progress.ptr()))
+    throwBadType("progress", progress, "must be None or a callable progress(steps, residual)");
+  const Real every = realFrom("progressEvery", a["progressEvery"]);
+  requireNonNegative("progressEvery", every);
+  RelaxResult r;
+  bool raised = false;
+  {
+    ReleasedGil gil;
+    RunHooks hooks;
+    hooks.stop = [&gil]() { return gil.withGil([]() { return PyErr_CheckSignals() < 0; }); };
+    if (!progress.is_none()) {
+      hooks.progressSeconds = every;
+      hooks.progress = [&gil, &progress](Index done, Real residual) {
+        return gil.withGil([&]() {
+          PyObject* out = PyObject_CallFunction(progress.ptr(), "Ld", static_cast<long long>(done), residual);
+          Py_XDECREF(out);
+          return out == nullptr;
+        });
+      };
+    }
+    r = integ.run(net, steps, &hooks);
+    raised = gil.raised();
+  }  // (the GIL back, the kept exception restored)
+  if (raised) throw bp::error_already_set();
+  return bp::object(r);
 }
 
 }  // namespace
@@ -105,6 +193,9 @@ void exportIntegrators() {
       .def_readonly("steps", &RelaxResult::steps, "Time steps taken in this call.")
       .def_readonly("residual", &RelaxResult::residual, "Force residual at the end (max or rms |F| times D/K_B).")
       .def_readonly("converged", &RelaxResult::converged, "True when residual <= tolerance was reached.")
+      .def_readonly("interrupted", &RelaxResult::interrupted,
+                    "False from Python: a run stopped early (at a completed step) by Ctrl-C or by an exception\n"
+                    "from its progress callback raises that exception instead of returning a RelaxResult.")
       .def_readonly("wallTime", &RelaxResult::wallTime, "Wall time of the call, seconds.")
       .def_readonly("scratchBytes", &RelaxResult::scratchBytes,
                     "The most bytes of scratch the call held at once, on top of the network's memoryBytes(): "
@@ -146,8 +237,15 @@ void exportIntegrators() {
                     +[](QuenchedVerletIntegrator& o, const std::string& s) { o.residualNorm = normFrom(s); },
                     "'max' (default) or 'rms' norm of the nodal forces for the residual.")
       .def("timeStep", &QuenchedVerletIntegrator::timeStep, (arg("net")), "timeStep(net) -> the dt used for this network.")
-      .def("run", &runChecked<QuenchedVerletIntegrator>, (arg("net"), arg("maxSteps")),
-           "run(net, maxSteps) -> RelaxResult. Velocities carry over between calls.");
+      .def("run", raw_function(&runRaw<QuenchedVerletIntegrator>, 1),
+           "run(net, maxSteps, progress=None, progressEvery=1.0) -> RelaxResult. Velocities carry over between calls." "\n"
+           "Ctrl-C (SIGINT, any Python signal handler) stops a run within about 0.1 s plus a step,\n"
+           "at a completed step, and raises KeyboardInterrupt there: the network keeps that step's\n"
+           "positions and velocities, and a later run() continues as if uninterrupted (the same\n"
+           "bits). progress: None or a callable progress(steps, residual), called with the steps\n"
+           "taken in this call and the residual after them, at most once per progressEvery seconds\n"
+           "(>= 0; default 1.0), at a completed step; an exception it raises stops the run the same\n"
+           "way. Neither changes the trajectory.");
 
   class_<FireIntegrator>(
       "FireIntegrator",
@@ -185,9 +283,26 @@ void exportIntegrators() {
                     +[](FireIntegrator& o, const std::string& s) { o.residualNorm = normFrom(s); },
                     "'max' (default) or 'rms'.")
       .def("timeStep", &FireIntegrator::initialTimeStep, (arg("net")), "timeStep(net) -> initial dt0 for this network.")
-      .def("run", &runChecked<FireIntegrator>, (arg("net"), arg("maxSteps")),
-           "run(net, maxSteps) -> RelaxResult. The FIRE state (dt, alpha, counters) carries over from the\n"
-           "previous call on the same network, so repeated short calls continue one minimisation.")
+      .def("run", raw_function(&runRaw<FireIntegrator>, 1),
+           "run(net, maxSteps, progress=None, progressEvery=1.0) -> RelaxResult. The FIRE state (dt, alpha, counters) carries over from the\n"
+           "previous call on the same network, so repeated short calls continue one minimisation." "\n"
+           "Ctrl-C (SIGINT, any Python signal handler) stops a run within about 0.1 s plus a step,\n"
+           "at a completed step, and raises KeyboardInterrupt there: the network keeps that step's\n"
+           "positions and velocities, and a later run() continues as if uninterrupted (the same\n"
+           "bits). progress: None or a callable progress(steps, residual), called with the steps\n"
+           "taken in this call and the residual after them, at most once per progressEvery seconds\n"
+           "(>= 0; default 1.0), at a completed step; an exception it raises stops the run the same\n"
+           "way. Neither changes the trajectory.")
+      .add_property("runState", &getRunState, &setRunState,
+                    "The running state that run() carries from one call to the next, with the network's\n"
+                    "positions and velocities all that a continued minimisation depends on: None when fresh\n"
+                    "(never run, or after restart()), else a dict of numNodes (of its network), dt (the\n"
+                    "current time step), alpha (the current mixing factor), nPos (steps with P > 0 in a\n"
+                    "row), steps (since the start; the initial delay counts them) and lastDrift (time step\n"
+                    "of the last drift, capped by dmax). Assigning a dict read from another integrator\n"
+                    "makes the next run() continue that minimisation bit for bit, on the network given\n"
+                    "(which must have numNodes nodes: a copy or a restored save of the one it ran on);\n"
+                    "assigning None restarts. Saved by yadefiber.state with the settings.")
       .def("restart", &FireIntegrator::restart,
            "restart(): forget the FIRE state; the next run() starts with dt0, alphaStart and the initial delay.");
 }
