@@ -110,14 +110,7 @@ def runs(tmp_path_factory):
     return d, runYade(d, "A"), runYade(d, "B")
 
 
-FIRE_MID_RELAXATION = pytest.mark.xfail(
-    reason="FireIntegrator's running state (adaptive dt, mixing factor, counters) is not a writable attribute "
-           "in this build, so a FIRE relaxation saved mid-way continues from restarted FIRE parameters; passes "
-           "once the integrator exposes it (yadefiber.state saves every writable attribute)", strict=False)
-
-
-@pytest.mark.parametrize("case", [pytest.param(c, marks=FIRE_MID_RELAXATION) if c == "relaxer-fire" else c
-                                  for c in sorted(SETUP)])
+@pytest.mark.parametrize("case", sorted(SETUP))
 def test_save_load_restore_continues_bit_for_bit(runs, case):
     d, A, B = runs
     a, b = A[case], B[case]
