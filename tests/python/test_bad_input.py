@@ -233,3 +233,18 @@ def test_dt_zero_means_derived():
     q = yf.QuenchedVerletIntegrator(dt=0.0)
     assert q.timeStep(net) == pytest.approx(math.sqrt(0.16 * net.mass * net.D ** 2 / max(net.KB, net.KS / 4, net.KI / 4)))
     assert yf.QuenchedVerletIntegrator(dt=0.01).timeStep(net) == 0.01
+
+
+def test_attribute_and_method_type_errors_name_the_attribute():
+    import yadefiber
+    q = yadefiber.QuenchedVerletIntegrator()
+    with pytest.raises(TypeError, match=r"invalid QuenchedVerletIntegrator.quench = 'x' of Python type str: must be a bool"):
+        q.quench = "x"
+    with pytest.raises(TypeError, match=r"invalid QuenchedVerletIntegrator.quench = 'x'"):
+        yadefiber.QuenchedVerletIntegrator(quench="x")
+    with pytest.raises(TypeError, match=r"invalid arguments to FireIntegrator.timeStep\(str\)"):
+        yadefiber.FireIntegrator().timeStep("net")
+    net = yadefiber.FiberNetwork.random(nFibers=3, alpha=3, density=0.01, seed=1)
+    with pytest.raises(TypeError, match=r"invalid FiberNetwork.adaptiveSkin = 'x'"):
+        net.adaptiveSkin = "x"
+    assert q.quench is True  # a refused value leaves the attribute as it was

@@ -37,6 +37,47 @@ def _keywordInit(cls):
     return cls
 
 
+def _signature(e):
+    """The C++ signature(s) quoted in a Boost.Python ArgumentError's message."""
+    return " ".join(str(e).split("did not match C++ signature:")[-1].split())
+
+
+def _namedArguments(cls):
+    """Boost.Python's type errors ('Python argument types in None.None(...) did not match C++
+    signature') for the class's attribute setters and methods become TypeErrors naming the
+    attribute or method, the Python types given and the accepted signature."""
+    for name, attr in list(vars(cls).items()):
+        if name.startswith("__"):
+            continue
+        if isinstance(attr, property) and attr.fset is not None:
+            def fset(self, value, _set=attr.fset, _name=name):
+                try:
+                    _set(self, value)
+                except TypeError as e:
+                    if type(e).__name__ != "ArgumentError":
+                        raise
+                    wanted = _signature(e).rsplit(",", 1)[-1].rstrip(")").strip()
+                    raise TypeError("invalid %s.%s = %r of Python type %s: must be a %s" % (
+                        cls.__name__, _name, value, type(value).__name__, wanted)) from None
+            setattr(cls, name, property(attr.fget, fset, attr.fdel, attr.__doc__))
+        elif type(attr).__name__ == "function" and type(attr).__module__ == "Boost.Python":
+            def method(*args, _f=attr, _name=name, **kw):
+                try:
+                    return _f(*args, **kw)
+                except TypeError as e:
+                    if type(e).__name__ != "ArgumentError":
+                        raise
+                    given = ", ".join([type(a).__name__ for a in args[1:]] + ["%s=%s" % (k, type(v).__name__)
+                                                                             for k, v in kw.items()])
+                    raise TypeError("invalid arguments to %s.%s(%s): the accepted signature is %s" % (
+                        cls.__name__, _name, given, _signature(e))) from None
+            method.__name__, method.__qualname__, method.__doc__ = name, cls.__name__ + "." + name, attr.__doc__
+            setattr(cls, name, method)
+    return cls
+
+
+for _cls in (FiberNetwork, QuenchedVerletIntegrator, FireIntegrator):
+    _namedArguments(_cls)
 _keywordInit(QuenchedVerletIntegrator)
 _keywordInit(FireIntegrator)
 
@@ -47,10 +88,14 @@ _state.enablePickle()
 from . import polydisperse as _poly  # noqa: E402
 
 
-def _random(nFibers, alpha, density, seed=0, D=1.0, KS=1.0, KB=1.0, KI=1.0, mass=1.0, overlap=True):
+def _random(*args, **kw):
+    alpha = kw.get("alpha", args[1] if len(args) > 1 else None)
     if isinstance(alpha, bool) or not isinstance(alpha, (list, tuple, dict)):
-        return _poly._monodisperse(nFibers=nFibers, alpha=alpha, density=density, seed=seed, D=D, KS=KS, KB=KB,
-                                   KI=KI, mass=mass, overlap=overlap)
+        return _poly._monodisperse(*args, **kw)  # the core names bad or unknown arguments
+    return _polydisperse(*args, **kw)
+
+
+def _polydisperse(nFibers, alpha, density, seed=0, D=1.0, KS=1.0, KB=1.0, KI=1.0, mass=1.0, overlap=True):
     if not overlap:
         raise ValueError("invalid overlap = False: the non-overlapping start is for monodisperse networks (an "
                          "integer alpha)")
@@ -58,6 +103,7 @@ def _random(nFibers, alpha, density, seed=0, D=1.0, KS=1.0, KB=1.0, KI=1.0, mass
                         mass=mass)
 
 
+_polydisperse.__qualname__ = "FiberNetwork.random"
 _random.__doc__ = (_poly._monodisperse.__doc__ or "") + (
     "\nalpha may also be a length distribution: a list of (alpha, weight) pairs or a dict\n"
     "{'name': 'uniform'|'lognormal', ...} (yadefiber.polydisperse); the density then sums each\n"
