@@ -9,7 +9,9 @@ import pytest
 
 from yadefiber import compress as C
 
-from conftest import SOURCE_DIR
+from conftest import INSIDE_YADE, SOURCE_DIR
+
+pytestmark = pytest.mark.skipif(INSIDE_YADE, reason="runs its own processes (python3 and yade): once, from /usr/bin/python3")
 from test_compress import SCRIPT, TINY, readCsv, runScript
 
 TABLE = os.path.join(SOURCE_DIR, "scripts", "compress.table")

@@ -12,6 +12,9 @@ import yadefiber
 from yadefiber import compress as C
 
 from test_compress import TINY, readCsv, runScript
+from conftest import INSIDE_YADE
+
+pytestmark = pytest.mark.skipif(INSIDE_YADE, reason="runs its own processes (python3 and yade): once, from /usr/bin/python3")
 
 LONG = "x" * 300
 

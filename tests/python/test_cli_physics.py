@@ -9,6 +9,9 @@ import pytest
 from yadefiber import compress as C
 
 from test_compress import readCsv, runScript
+from conftest import INSIDE_YADE
+
+pytestmark = pytest.mark.skipif(INSIDE_YADE, reason="runs its own processes (python3 and yade): once, from /usr/bin/python3")
 
 BASE = ["--fibers", "40", "--rho0", "0.33", "--rho1", "0.45", "--increment", "0.1", "--seed", "2", "--threads", "1",
         "--no-plot", "--quiet"]

@@ -16,6 +16,9 @@ import yadefiber
 from yadefiber import compress as C
 
 from test_compress import SCRIPT, TINY, readCsv, runScript
+from conftest import INSIDE_YADE
+
+pytestmark = pytest.mark.skipif(INSIDE_YADE, reason="runs its own processes (python3 and yade): once, from /usr/bin/python3")
 
 # A run whose stress phase lasts about a second (16 stress-controlled increments after 7 loading
 # ones), long enough to be killed inside it.

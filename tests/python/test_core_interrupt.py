@@ -17,6 +17,9 @@ import numpy as np
 import pytest
 
 import yadefiber as yf
+from conftest import INSIDE_YADE
+
+pytestmark = pytest.mark.skipif(INSIDE_YADE, reason="runs its own processes (python3 and yade): once, from /usr/bin/python3")
 
 
 def network(nFibers=60):

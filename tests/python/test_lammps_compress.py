@@ -36,7 +36,7 @@ import pytest
 import yadefiber
 from yadefiber import compress as C
 
-from conftest import SOURCE_DIR
+from conftest import INSIDE_YADE, SOURCE_DIR
 
 PYTHON = "/usr/bin/python3"
 MPIRUN = shutil.which("mpirun")
@@ -50,8 +50,9 @@ def _haveLammps():
     return r.returncode == 0
 
 
-pytestmark = pytest.mark.skipif(MPIRUN is None or not _haveLammps(),
-                                reason="needs mpirun, mpi4py and LAMMPS's Python module (python3-lammps)")
+pytestmark = [pytest.mark.skipif(INSIDE_YADE, reason="runs its own MPI processes: once, from /usr/bin/python3"),
+              pytest.mark.skipif(MPIRUN is None or not _haveLammps(),
+                                reason="needs mpirun, mpi4py and LAMMPS's Python module (python3-lammps)")]
 
 # the comparison run: 3 increments of 3 % from the relaxed state at rho = 0.5
 RUN = ["--rho1", "0.5463635", "--increment", "0.03", "--tol", "1e-6", "--steps", "20000"]
