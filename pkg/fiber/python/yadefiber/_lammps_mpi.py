@@ -59,14 +59,6 @@ COMM_CUTOFF = 2.5
 #: Our FireIntegrator's defaults as LAMMPS ``min_modify`` keywords (dmax is added in units of D).
 FIRE_MODIFY = ("integrator eulerimplicit tmax 1.0 tmin 0.02 delaystep 5 dtgrow 1.1 dtshrink 0.5 alpha0 0.1 "
                "alphashrink 0.99 halfstepback yes initialdelay yes norm max")
-#: Points of the bending table. The table's force column compensates LAMMPS's clamp of
-#: sin(theta) at 1e-3 and has a kink there (slope K_B above, ~0 below); linear interpolation over
-#: the interval that straddles the kink is off by up to ~K_B h / 4 (h the spacing), which for
-#: export's default 180001 points is 4e-6 K_B / D on a triple 1e-3 rad from straight: measured
-#: 6.0e-6 K_B / D on a relaxed alpha = 20 network at tol 1e-5, the size of the tolerance itself.
-#: With 238762 points a grid point lies within 6e-7 spacings of the kink (238761 asin(1e-3)/pi
-#: = 75.9999994...): measured 1.4e-11 (360001 points, no grid point there: 3.5e-6).
-ANGLE_TABLE_POINTS = 238762
 _FMT = "%.17g"
 
 
@@ -120,7 +112,7 @@ class LammpsFibers:
     net: our network (rank 0 only); workdir: directory for the exported data file, tables, input
         script and LAMMPS's log (rank 0 only, created; on a file system all ranks see);
         tablePoints: points of the Hertz table (yadefiber.lammps.export's default unless given);
-        angleTablePoints: points of the bending table (default ANGLE_TABLE_POINTS).
+        angleTablePoints: points of the bending table (default yadefiber.lammps.ANGLE_TABLE_POINTS).
     """
 
     def __init__(self, comm, net, workdir, tablePoints=None, angleTablePoints=None, lmpFactory=None):
@@ -135,7 +127,8 @@ class LammpsFibers:
                 kw = {}
                 if tablePoints is not None:
                     kw["tablePoints"] = tablePoints
-                kw["angleTablePoints"] = ANGLE_TABLE_POINTS if angleTablePoints is None else angleTablePoints
+                if angleTablePoints is not None:  # else export's default, ANGLE_TABLE_POINTS
+                    kw["angleTablePoints"] = angleTablePoints
                 os.makedirs(workdir, exist_ok=True)
                 paths = _export.export(net, workdir, pairStyle="table", angleStyle="table", steps=0,
                                        dumpForces=False, **kw)

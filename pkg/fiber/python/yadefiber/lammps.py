@@ -28,7 +28,8 @@ Restrictions and traps (details and measured errors in docs/LAMMPS.md):
   Relaxed fibers are nearly straight, so this matters. ``angleStyle='table'`` (the default) writes a
   table whose force column is pre-multiplied by 1e-3/sin(theta) inside that range, which undoes the clamp up to
   the table's interpolation error (measured: exact harmonic export off by 2.8 % of the largest
-  force on a FIRE-relaxed dense network; angle table with 180001 points: 1.7e-12).
+  force on a FIRE-relaxed dense network; angle table with 180001 points: 1.7e-12 there, and up to
+  6e-6 K_B/D on relaxed networks whose triples sit near the kink: hence ANGLE_TABLE_POINTS).
 - ``pairStyle='python'`` needs LAMMPS built with the PYTHON package; it is exact but each pair
   goes through the Python interpreter (use it for checks). ``pairStyle='table'`` (default) is a
   ``linear`` table uniform in r^2 from ``tableInner`` to D; a pair closer than ``tableInner``
@@ -214,8 +215,18 @@ def defaultTimeStep(net, dtFactor=0.16):
     return math.sqrt(dtFactor * net.mass * net.D ** 2 / kEff)
 
 
+#: Points of the bending table. The table's force column compensates LAMMPS's clamp of
+#: sin(theta) at 1e-3 and has a kink there (slope K_B above, ~0 below); linear interpolation over
+#: the interval that straddles the kink is off by up to ~K_B h / 4 (h the spacing), which for
+#: 180001 points is 4e-6 K_B / D on a triple 1e-3 rad from straight: measured
+#: 6.0e-6 K_B / D on a relaxed alpha = 20 network at tol 1e-5, the size of the tolerance itself.
+#: With 238762 points a grid point lies within 6e-7 spacings of the kink (238761 asin(1e-3)/pi
+#: = 75.9999994...): measured 1.4e-11 (360001 points, no grid point there: 3.5e-6).
+ANGLE_TABLE_POINTS = 238762
+
+
 def export(net, directory, pairStyle="table", angleStyle="table", tablePoints=200001,
-           tableInner=None, angleTablePoints=180001, steps=0, timestep=None, thermoEvery=None,
+           tableInner=None, angleTablePoints=ANGLE_TABLE_POINTS, steps=0, timestep=None, thermoEvery=None,
            dumpForces=True, commCutoff=None, name="fiber"):
     """export(net, directory, pairStyle='table', angleStyle='table', ...) -> dict of paths.
 

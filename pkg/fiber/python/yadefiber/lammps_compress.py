@@ -106,7 +106,7 @@ def parseArgs(argv, silent=False):
                    help="points of the Hertz pair table [yadefiber.lammps.export's default]")
     p.add_argument("--angle-table-points", dest="angleTablePoints", type=int, default=None,
                    help="points of the bending angle table [238762: a grid point at the kink of the "
-                        "compensated force column, see yadefiber._lammps_mpi.ANGLE_TABLE_POINTS]")
+                        "compensated force column, see yadefiber.lammps.ANGLE_TABLE_POINTS]")
     p.add_argument("--threads", type=int, default=1, help="OpenMP threads of rank 0's contact count [1]")
     p.add_argument("--out", help="output directory [%s]" % d["out"])
     p.add_argument("--quiet", action="store_true", help="no progress lines")
