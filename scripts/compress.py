@@ -430,35 +430,16 @@ def writeTrace(path, traces):
 
 
 def writeSummary(path, a, comp, finished, stopped=None):
-    tr = C.detectTransition(comp.rows)
-    summary = {
-        "packing_density": {k: (v["packing_density"] if v else None) for k, v in tr.items()},
-        "caging_number": {k: (v["caging_number"] if v else None) for k, v in tr.items()},
-        "transition": tr,
+    summary = C.transitionSummary(comp.rows)
+    summary.update({
         "alpha": a.alpha, "n_fibers": a.fibers, "seed": a.seed,
         "parameters": settingsOf(a),
-        "criteria": {"reference": "first stable increment with >= 1 contact per fiber: its relaxation kept >= %g %% "
-                                  "of the contacts present after the affine map, and it converged or its contacts "
-                                  "changed by <= %g %% between the middle and the end of the budget"
-                                  % (100 * a.retain, 100 * a.stabilityTol),
-                     "trace": "(traced runs) first increment with >= 1 contact per fiber whose contacts changed by "
-                              "<= %g %% over the last decade of its steps (least-squares line through z against "
-                              "log10 step), or that converged" % (100 * C.TRACE_TOLERANCE),
-                     "trace_retain": "(traced runs) the trace criterion, and the relaxation kept >= %g %% of the "
-                                     "contacts present after the affine map" % (100 * a.retain),
-                     "primary": "the trace criterion on a traced run, else the reference criterion (headline "
-                                "packing density and caging number)",
-                     "pressure": "first relaxed increment with contacts and pressure > 1e-6 K_B/D^3 (relaxed: "
-                                 "converged, or on a traced run settled by the trace criterion)",
-                     "energy": "zero of a line through sqrt(E/N_F) vs rho over the first 6 relaxed increments "
-                               "with >= 1 contact per fiber (E ~ (rho - rho_c)^2; relaxed as for pressure)",
-                     "none": "a criterion is null when it is not met in the range run, or would give a caging "
-                             "number of 0"},
+        "criteria": C.criteriaText(a.retain, a.stabilityTol),
         "increments": len(comp.rows), "finished": finished,
         "wall_s_total": comp.wallTotal,
         "threads": yadefiber.numThreads(),
         "software": {"yadefiber": yadefiber.__version__, "python": sys.version.split()[0]},
-    }
+    })
     if a.lengths:
         from yadefiber import polydisperse
         avg = polydisperse.averages(comp.net)

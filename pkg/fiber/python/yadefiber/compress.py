@@ -292,6 +292,53 @@ def contactDefinitions(net):
     return out
 
 
+def criteriaText(retainFraction, stabilityTolerance):
+    """The transition criteria in words, as the summaries of the main job and of the LAMMPS
+    driver record them (a run's own values of the two settings)."""
+    return {"reference": "first stable increment with >= 1 contact per fiber: its relaxation kept >= %g %% of the "
+                         "contacts present after the affine map, and it converged or its contacts changed by <= %g %% "
+                         "between the middle and the end of the budget" % (100 * retainFraction,
+                                                                          100 * stabilityTolerance),
+            "trace": "(traced runs) first increment with >= 1 contact per fiber whose contacts changed by <= %g %% "
+                     "over the last decade of its steps (least-squares line through z against log10 step), or that "
+                     "converged" % (100 * TRACE_TOLERANCE),
+            "trace_retain": "(traced runs) the trace criterion, and the relaxation kept >= %g %% of the contacts "
+                            "present after the affine map" % (100 * retainFraction),
+            "primary": "the trace criterion on a traced run, else the reference criterion (headline packing density "
+                       "and caging number)",
+            "pressure": "first relaxed increment with contacts and pressure > 1e-6 K_B/D^3 (relaxed: converged, or on "
+                        "a traced run settled by the trace criterion)",
+            "energy": "zero of a line through sqrt(E/N_F) vs rho over the first 6 relaxed increments with >= 1 "
+                      "contact per fiber (E ~ (rho - rho_c)^2; relaxed as for pressure)",
+            "none": "a criterion is null when it is not met in the range run, or would give a caging number of 0"}
+
+
+def transitionSummary(rows):
+    """The transition part of a run's summary: packing_density, caging_number and transition, by
+    every criterion of detectTransition."""
+    tr = detectTransition(rows)
+    return {"packing_density": {k: (v["packing_density"] if v else None) for k, v in tr.items()},
+            "caging_number": {k: (v["caging_number"] if v else None) for k, v in tr.items()},
+            "transition": tr}
+
+
+def completeRow(row, previous, zMid, zStart, converged, stabilityTolerance, retainFraction, numFibers):
+    """Add an increment's derived columns to its row (which has the observables): contacts_mid,
+    contacts_start, stable (see the module doc) and bulk_modulus, the backward difference with
+    the previous row (None for the first)."""
+    row["contacts_mid"] = zMid
+    row["contacts_start"] = zStart
+    z = row["contacts_per_fiber"]
+    settled = converged or abs(z - zMid) <= stabilityTolerance * max(z, zMid, 2.0 / numFibers)
+    row["stable"] = bool(settled and z >= retainFraction * zStart)
+    row["bulk_modulus"] = None
+    if previous:
+        dl = math.log(row["density"] / previous["density"])
+        if dl != 0:
+            row["bulk_modulus"] = (row["pressure"] - previous["pressure"]) / dl
+    return row
+
+
 def detectTransition(rows, zMin=1.0, pressureThreshold=1e-6, traceTolerance=TRACE_TOLERANCE, retainFraction=0.9):
     """Packing density rho_c and caging number from a compression record, by several criteria.
 
@@ -555,17 +602,8 @@ class FiberIsoCompressor:
                                       row["energy_per_fiber"], row["pressure"], net.KS, net.KB, net.KI))
             err.step, err.node = steps, None
             raise err
-        row["contacts_mid"] = zMid
-        row["contacts_start"] = zStart
-        z = row["contacts_per_fiber"]
-        settled = conv or abs(z - zMid) <= self.stabilityTolerance * max(z, zMid, 2.0 / net.numFibers)
-        row["stable"] = bool(settled and z >= self.retainFraction * zStart)
-        row["bulk_modulus"] = None
-        if self.rows:
-            prev = self.rows[-1]
-            dl = math.log(row["density"] / prev["density"])
-            if dl != 0:
-                row["bulk_modulus"] = (row["pressure"] - prev["pressure"]) / dl
+        completeRow(row, self.rows[-1] if self.rows else None, zMid, zStart, conv, self.stabilityTolerance,
+                    self.retainFraction, net.numFibers)
         row.update({"residual": res, "steps": steps, "converged": bool(conv), "early_stop": bool(early)})
         row["contacts_change"] = traceChange(part["trace"]) if self.trace else None
         row.update(contactDefinitions(net))

@@ -240,27 +240,19 @@ def writeSummary(path, a, rows, wallTotal, finished, extra):
     wall_s_total, threads, software, criteria) and 'lammps' (version, ranks, styles)."""
     from . import compress as C
     from ._version import __version__
-    tr = C.detectTransition(rows)
-    summary = {
-        "packing_density": {k: (v["packing_density"] if v else None) for k, v in tr.items()},
-        "caging_number": {k: (v["caging_number"] if v else None) for k, v in tr.items()},
-        "transition": tr,
+    summary = C.transitionSummary(rows)
+    criteria = C.criteriaText(a.retain, a.stabilityTol)
+    criteria["primary"] = "the reference criterion (no trace in a LAMMPS run)"
+    summary.update({
         "alpha": a.alpha, "n_fibers": a.fibers, "seed": a.seed,
         "parameters": settingsOf(a),
-        "criteria": {"reference": "first stable increment with >= 1 contact per fiber: its relaxation kept >= %g %% "
-                                  "of the contacts present after the affine map, and it converged or its contacts "
-                                  "changed by <= %g %% between the middle and the end of the budget"
-                                  % (100 * a.retain, 100 * a.stabilityTol),
-                     "primary": "the reference criterion (no trace in a LAMMPS run)",
-                     "pressure": "first converged increment with pressure > 1e-6 K_B/D^3",
-                     "energy": "zero of a line through sqrt(E/N_F) vs rho over the first 6 converged increments "
-                               "with >= 1 contact per fiber (E ~ (rho - rho_c)^2)"},
+        "criteria": criteria,
         "increments": len(rows), "finished": finished,
         "wall_s_total": wallTotal,
         "threads": a.threads,
         "software": {"yadefiber": __version__, "python": sys.version.split()[0]},
         "lammps": extra,
-    }
+    })
     summary["software"]["lammps"] = extra.get("version")
     tmp = path + ".tmp"
     with open(tmp, "w") as f:
@@ -421,18 +413,8 @@ class Driver:
             row = {"increment": len(self.rows) + 1, "phase": "load", "density": net.density,
                    "contacts_per_fiber": self.contacts(), "energy_per_fiber": obs["total"] / nf,
                    "e_stretch": obs["stretch"] / nf, "e_bend": obs["bend"] / nf, "e_contact": obs["contact"] / nf,
-                   "pressure": obs["pressure"], "max_stretch_strain": net.maxStretchStrain(),
-                   "contacts_mid": zMid, "contacts_start": zStart}
-            z = row["contacts_per_fiber"]
-            # scripts/compress.py's (FiberIsoCompressor.step's) stability rule
-            settled = conv or abs(z - zMid) <= a.stabilityTol * max(z, zMid, 2.0 / nf)
-            row["stable"] = bool(settled and z >= a.retain * zStart)
-            row["bulk_modulus"] = None
-            if self.rows:
-                prev = self.rows[-1]
-                dl = math.log(row["density"] / prev["density"])
-                if dl != 0:
-                    row["bulk_modulus"] = (row["pressure"] - prev["pressure"]) / dl
+                   "pressure": obs["pressure"], "max_stretch_strain": net.maxStretchStrain()}
+            C.completeRow(row, self.rows[-1] if self.rows else None, zMid, zStart, conv, a.stabilityTol, a.retain, nf)
             row.update({"residual": obs["residual"], "steps": int(steps), "converged": bool(conv),
                         "early_stop": False, "contacts_change": None})
             row.update(C.contactDefinitions(net))
