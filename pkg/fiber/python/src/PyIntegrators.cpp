@@ -69,6 +69,17 @@ CHECKED(FireIntegrator, fDec, requireOpenUnit)
 CHECKED(FireIntegrator, alphaStart, requireUnit)
 CHECKED(FireIntegrator, fAlpha, requireHalfOpenUnit)
 #undef CHECKED
+/// What both integrators' run() doc strings say about interrupts and progress (a macro, so that
+/// each doc string is one literal).
+#define YADEFIBER_RUN_INTERRUPT_DOC \
+    "Ctrl-C (SIGINT, any Python signal handler) stops a run within about 0.1 s plus a step,\n" \
+    "at a completed step, and raises KeyboardInterrupt there: the network keeps that step's\n" \
+    "positions and velocities, and a later run() continues as if uninterrupted (the same\n" \
+    "bits). progress: None or a callable progress(steps, residual), called with the steps\n" \
+    "taken in this call and the residual after them, at most once per progressEvery seconds\n" \
+    "(>= 0; default 1.0), at a completed step; an exception it raises stops the run the same\n" \
+    "way. Neither changes the trajectory."
+
 // FireIntegrator.runState: a dict of plain numbers (JSON- and pickle-friendly), or None.
 const char* const kRunStateKeys[] = {"numNodes", "dt", "alpha", "nPos", "steps", "lastDrift"};
 bp::object getRunState(const FireIntegrator& o) {
@@ -238,14 +249,8 @@ void exportIntegrators() {
                     "'max' (default) or 'rms' norm of the nodal forces for the residual.")
       .def("timeStep", &QuenchedVerletIntegrator::timeStep, (arg("net")), "timeStep(net) -> the dt used for this network.")
       .def("run", raw_function(&runRaw<QuenchedVerletIntegrator>, 1),
-           "run(net, maxSteps, progress=None, progressEvery=1.0) -> RelaxResult. Velocities carry over between calls." "\n"
-           "Ctrl-C (SIGINT, any Python signal handler) stops a run within about 0.1 s plus a step,\n"
-           "at a completed step, and raises KeyboardInterrupt there: the network keeps that step's\n"
-           "positions and velocities, and a later run() continues as if uninterrupted (the same\n"
-           "bits). progress: None or a callable progress(steps, residual), called with the steps\n"
-           "taken in this call and the residual after them, at most once per progressEvery seconds\n"
-           "(>= 0; default 1.0), at a completed step; an exception it raises stops the run the same\n"
-           "way. Neither changes the trajectory.");
+           "run(net, maxSteps, progress=None, progressEvery=1.0) -> RelaxResult. Velocities carry over between calls.\n"
+           YADEFIBER_RUN_INTERRUPT_DOC);
 
   class_<FireIntegrator>(
       "FireIntegrator",
@@ -285,14 +290,8 @@ void exportIntegrators() {
       .def("timeStep", &FireIntegrator::initialTimeStep, (arg("net")), "timeStep(net) -> initial dt0 for this network.")
       .def("run", raw_function(&runRaw<FireIntegrator>, 1),
            "run(net, maxSteps, progress=None, progressEvery=1.0) -> RelaxResult. The FIRE state (dt, alpha, counters) carries over from the\n"
-           "previous call on the same network, so repeated short calls continue one minimisation." "\n"
-           "Ctrl-C (SIGINT, any Python signal handler) stops a run within about 0.1 s plus a step,\n"
-           "at a completed step, and raises KeyboardInterrupt there: the network keeps that step's\n"
-           "positions and velocities, and a later run() continues as if uninterrupted (the same\n"
-           "bits). progress: None or a callable progress(steps, residual), called with the steps\n"
-           "taken in this call and the residual after them, at most once per progressEvery seconds\n"
-           "(>= 0; default 1.0), at a completed step; an exception it raises stops the run the same\n"
-           "way. Neither changes the trajectory.")
+           "previous call on the same network, so repeated short calls continue one minimisation.\n"
+           YADEFIBER_RUN_INTERRUPT_DOC)
       .add_property("runState", &getRunState, &setRunState,
                     "The running state that run() carries from one call to the next, with the network's\n"
                     "positions and velocities all that a continued minimisation depends on: None when fresh\n"
