@@ -487,8 +487,8 @@ class FiberIsoCompressor:
     # ---- one increment -------------------------------------------------------------------
     def relaxHere(self):
         """Relax the current state with the step budget in two halves; returns
-        (steps, residual, converged, contacts_mid). With trace, in chunks between the trace
-        points instead (see :meth:`relaxTraced`)."""
+        (steps, residual, converged, contacts_mid). A traced increment is relaxed by
+        :meth:`relaxTraced` instead (step() chooses)."""
         net = self.net
         net.vel[:] = 0.0
         if hasattr(self.relaxer, "restart"):
