@@ -40,17 +40,18 @@ endif()
 add_library(fibercore STATIC
   pkg/fiber/core/Types.cpp
   pkg/fiber/core/PeriodicCell.cpp
-  pkg/fiber/core/NeighborList.cpp
+  pkg/fiber/neighbors/NeighborList.cpp
   pkg/fiber/core/FiberNetwork.cpp
-  pkg/fiber/core/ForceField.cpp
-  pkg/fiber/core/ThreadDomains.cpp
+  pkg/fiber/forces/ForceField.cpp
+  pkg/fiber/parallel/ThreadDomains.cpp
   pkg/fiber/core/NetworkGenerator.cpp
   pkg/fiber/core/Contacts.cpp
-  pkg/fiber/core/Relaxation.cpp
-  pkg/fiber/core/QuenchedVerletIntegrator.cpp
-  pkg/fiber/core/FireIntegrator.cpp
+  pkg/fiber/relax/Relaxation.cpp
+  pkg/fiber/relax/QuenchedVerletIntegrator.cpp
+  pkg/fiber/relax/FireIntegrator.cpp
 )
-target_include_directories(fibercore PUBLIC pkg/fiber/core)
+# headers are included by their folder: "core/FiberNetwork.hpp", "forces/ForceLaws.hpp", ...
+target_include_directories(fibercore PUBLIC pkg/fiber)
 target_link_libraries(fibercore PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX)
 
 # ---- the Python module, staged as build/python/yadefiber ------------------------------
@@ -81,7 +82,7 @@ endif()
 # ---- the pore space: CGAL's periodic Delaunay triangulation (header-only, libcgal-dev) ----
 find_package(CGAL 5 REQUIRED)
 add_library(fiberpores STATIC pkg/fiber/pores/PoreSpace.cpp)
-target_include_directories(fiberpores PUBLIC pkg/fiber/pores)
+target_include_directories(fiberpores PUBLIC pkg/fiber)
 target_link_libraries(fiberpores PUBLIC CGAL::CGAL)
 if(NOT FIBER_SANITIZE)
   Python3_add_library(_pores MODULE pkg/fiber/python/src/PyPores.cpp)

@@ -7,8 +7,8 @@
 //   OMP_NUM_THREADS=1 valgrind --tool=callgrind --toggle-collect='*evaluateForces*' BUILD/force_kernel
 //
 // Arguments: [nFibers] [alpha] [density] [evals].
-#include "FireIntegrator.hpp"
-#include "NetworkGenerator.hpp"
+#include "relax/FireIntegrator.hpp"
+#include "core/NetworkGenerator.hpp"
 
 #include <chrono>
 #include <cstdio>

@@ -1,14 +1,19 @@
-# Test tiers (see README "Tests"): C++ unit tests (GoogleTest, < 1 s each), Python tests in
-# /usr/bin/python3 and inside `yade -n -x` (seconds each). Validation runs live in validation/.
+# Test tiers (see README "Tests"): C++ unit and equivalence tests (GoogleTest, < 1 s each), the
+# integration tests of the Python module in /usr/bin/python3 and inside `yade -n -x` (seconds each;
+# label python), the installed module (label install). Validation runs live in validation/.
 find_package(GTest REQUIRED)
 include(GoogleTest)
 
-file(GLOB FIBER_CPP_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/*.cpp)
-if(FIBER_CPP_TESTS)
-  add_executable(fiber_tests ${FIBER_CPP_TESTS})
-  target_link_libraries(fiber_tests PRIVATE fibercore GTest::gtest GTest::gtest_main)
-  gtest_discover_tests(fiber_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "unit")
-endif()
+# C++ tiers, one executable and one ctest label each: unit (physics against analytic results,
+# finite differences and brute force; the components), equivalence (the performance variants
+# give the same bits as the plain passes)
+foreach(tier unit equivalence)
+  file(GLOB FIBER_TIER_TESTS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/${tier}/*.cpp)
+  add_executable(fiber_${tier}_tests ${FIBER_TIER_TESTS})
+  target_link_libraries(fiber_${tier}_tests PRIVATE fibercore GTest::gtest GTest::gtest_main)
+  gtest_discover_tests(fiber_${tier}_tests DISCOVERY_TIMEOUT 60 PROPERTIES LABELS "${tier}")
+endforeach()
+add_custom_target(fiber_tests DEPENDS fiber_unit_tests fiber_equivalence_tests)
 
 if(NOT FIBER_SANITIZE)
   find_program(YADE_EXECUTABLE yade REQUIRED)

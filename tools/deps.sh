@@ -12,6 +12,7 @@ PKGS=(
   libgtest-dev               # C++ unit tests
   libcgal-dev                # CGAL (header-only): the pore space's periodic Delaunay triangulation
   python3-numpy python3-matplotlib python3-pytest
+  python3-yaml               # tests/data/reference.yaml, the core's reference data
   lammps openmpi-bin         # independent code for the LAMMPS export test and the benchmark
   xvfb xauth                 # headless X server: the GUI test runs yade's 3D view under Xvfb
   python3-vtk9               # VTK library: yadefiber.paraview writes the ParaView files (as YADE's recorders)

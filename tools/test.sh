@@ -6,8 +6,8 @@ cd "$(dirname "$0")/.."
 bash tools/install.sh   # deps, Release build, install (the installed-module tests need it)
 cmake -S . -B build-asan -DFIBER_SANITIZE=ON -DCMAKE_BUILD_TYPE=RelWithDebInfo
 cmake --build build-asan -j"$(nproc)" --target fiber_tests
-echo "== C++ unit tests under AddressSanitizer + UndefinedBehaviorSanitizer"
+echo "== C++ unit and equivalence tests under AddressSanitizer + UndefinedBehaviorSanitizer"
 ASAN_OPTIONS=detect_leaks=1:abort_on_error=1 UBSAN_OPTIONS=print_stacktrace=1:halt_on_error=1 \
-  ctest --test-dir build-asan --output-on-failure -L unit -j"$(nproc)"
+  ctest --test-dir build-asan --output-on-failure -L "unit|equivalence" -j"$(nproc)"
 echo "== full suite"
 ctest --test-dir build --output-on-failure

@@ -1,4 +1,4 @@
-#include "Contacts.hpp"
+#include "core/Contacts.hpp"
 
 #include <algorithm>
 #include <numeric>

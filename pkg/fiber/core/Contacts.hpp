@@ -1,7 +1,7 @@
 // yade-fiber: contact counting (the reference's contacts per fiber).
 #pragma once
 
-#include "FiberNetwork.hpp"
+#include "core/FiberNetwork.hpp"
 
 #include <array>
 

@@ -1,4 +1,4 @@
-#include "FiberNetwork.hpp"
+#include "core/FiberNetwork.hpp"
 
 #include <unistd.h>
 

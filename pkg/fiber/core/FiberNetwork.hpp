@@ -1,8 +1,8 @@
 // yade-fiber: the scene object, a network of bead-chain fibers in a periodic cell.
 #pragma once
 
-#include "NeighborList.hpp"
-#include "PeriodicCell.hpp"
+#include "neighbors/NeighborList.hpp"
+#include "core/PeriodicCell.hpp"
 
 namespace yadefiber {
 
@@ -227,8 +227,6 @@ class FiberNetwork {
   // Structure-of-arrays node data (public for the engines; sizes never change).
   std::vector<Vec3> pos, vel, force;
 
-  /// Scratch per fiber for deterministic reductions (sum in fiber order).
-  std::vector<Real>& fiberScratch() { return scratch_; }
   /// The forces a pass over a half list owes the nodes of blocks not yet computed (ForceField.cpp).
   OwedForces& owedForces() { return owed_; }
   std::size_t owedForcesBytes() const { return owed_.bytes(); }

@@ -1,4 +1,4 @@
-#include "NetworkGenerator.hpp"
+#include "core/NetworkGenerator.hpp"
 
 #include <cmath>
 #include <random>

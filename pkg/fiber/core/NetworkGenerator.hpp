@@ -1,7 +1,7 @@
 // yade-fiber: random networks of straight fibers (the reference's initial state).
 #pragma once
 
-#include "FiberNetwork.hpp"
+#include "core/FiberNetwork.hpp"
 
 #include <memory>
 

@@ -1,4 +1,4 @@
-#include "PeriodicCell.hpp"
+#include "core/PeriodicCell.hpp"
 
 #include <sstream>
 

@@ -1,7 +1,7 @@
 // yade-fiber: the periodic cell (YADE's Cell.hSize convention: columns are the cell vectors).
 #pragma once
 
-#include "Types.hpp"
+#include "core/Types.hpp"
 
 #include <cmath>
 

@@ -1,4 +1,4 @@
-#include "Types.hpp"
+#include "core/Types.hpp"
 
 #include <cmath>
 #include <sstream>

@@ -1,4 +1,4 @@
-#include "PoreSpace.hpp"
+#include "pores/PoreSpace.hpp"
 
 #include <CGAL/Exact_predicates_inexact_constructions_kernel.h>
 #include <CGAL/Periodic_3_Delaunay_triangulation_3.h>

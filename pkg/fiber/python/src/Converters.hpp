@@ -7,7 +7,7 @@
 // yadefiber never conflicts.
 #pragma once
 
-#include "../../core/Types.hpp"
+#include "core/Types.hpp"
 
 #include <boost/python.hpp>
 #include <boost/python/numpy.hpp>

@@ -1,5 +1,5 @@
 // yade-fiber Python module _yadefiber (wrapped by the yadefiber package).
-#include "../../core/Types.hpp"
+#include "core/Types.hpp"
 #include "Converters.hpp"
 
 #include <omp.h>

@@ -1,6 +1,6 @@
 // yade-fiber Python bindings: relaxation engines.
-#include "../../core/FireIntegrator.hpp"
-#include "../../core/QuenchedVerletIntegrator.hpp"
+#include "relax/FireIntegrator.hpp"
+#include "relax/QuenchedVerletIntegrator.hpp"
 #include "Converters.hpp"
 
 #include <algorithm>

@@ -1,9 +1,11 @@
 // yade-fiber Python bindings: FiberNetwork.
-#include "../../core/Contacts.hpp"
-#include "../../core/NetworkGenerator.hpp"
+#include "core/Contacts.hpp"
+#include "core/NetworkGenerator.hpp"
 #include "Converters.hpp"
 
 #include <cmath>
+#include <sstream>
+#include <string>
 
 namespace yadefiber {
 namespace py {
@@ -342,6 +344,16 @@ std::size_t memoryBytes(const FiberNetwork& n) {
 void exportNetwork() {
   using namespace boost::python;
   networkConstructor = make_constructor(&makeNetwork);
+  // (the adaptive skin's limits from the constants that set them)
+  std::ostringstream maxSkin;
+  maxSkin << FiberNetwork::kMaxAdaptiveSkin;
+  static const std::string skinDoc =
+      "Verlet-list skin (length, >= 0; default 0.3 D). The list holds pairs closer than D + skin\n"
+      "and is rebuilt when the two largest node displacements since the build add up to more\n"
+      "than the skin, or the cell changed. With adaptiveSkin the skin in use (listSkin) widens\n"
+      "up to " + maxSkin.str() + " D while the list goes stale within " + std::to_string(FiberNetwork::kFastRebuild) +
+      " checks of its build and narrows back to\nthis value once it lasts more than " +
+      std::to_string(FiberNetwork::kSlowRebuild) + ".";
   class_<FiberNetwork, NetPtr, boost::noncopyable>(
       "FiberNetwork",
       "A network of bead-chain fibers in a periodic cell (the scene object of yade-fiber).\n\n"
@@ -391,12 +403,7 @@ void exportNetwork() {
       .add_property("KB", &getKB, &setKB, "Bending stiffness K_B (energy, >= 0; default 1).")
       .add_property("KI", &getKI, &setKI, "Hertz interaction stiffness K_I (energy, >= 0; default 1).")
       .add_property("mass", &getmass, &setmass, "Mass of one node (> 0; default 1).")
-      .add_property("skin", &FiberNetwork::skin, &FiberNetwork::setSkin,
-                    "Verlet-list skin (length, >= 0; default 0.3 D). The list holds pairs closer than D + skin\n"
-                    "and is rebuilt when the two largest node displacements since the build add up to more\n"
-                    "than the skin, or the cell changed. With adaptiveSkin the skin in use (listSkin) widens\n"
-                    "up to 0.6 D while the list goes stale within 10 checks of its build and narrows back to\n"
-                    "this value once it lasts more than 25.")
+      .add_property("skin", &FiberNetwork::skin, &FiberNetwork::setSkin, skinDoc.c_str())
       .add_property("adaptiveSkin", &FiberNetwork::adaptiveSkin, &FiberNetwork::setAdaptiveSkin,
                     "Adapt the list skin to how fast nodes move (default True; forces do not depend on it).")
       .add_property("listSkin", +[](const FiberNetwork& n) { return n.neighbors().skin(); },

@@ -1,5 +1,5 @@
 // yade-fiber Python bindings: the pore space (module yadefiber._pores, used by yadefiber.pores).
-#include "../../pores/PoreSpace.hpp"
+#include "pores/PoreSpace.hpp"
 
 #include <boost/python.hpp>
 #include <boost/python/numpy.hpp>

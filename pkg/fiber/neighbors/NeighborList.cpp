@@ -1,4 +1,4 @@
-#include "NeighborList.hpp"
+#include "neighbors/NeighborList.hpp"
 
 #include <algorithm>
 #include <cmath>

@@ -2,7 +2,7 @@
 // instability checks.
 #pragma once
 
-#include "FiberNetwork.hpp"
+#include "core/FiberNetwork.hpp"
 
 #include <chrono>
 #include <functional>

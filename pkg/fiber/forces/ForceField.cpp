@@ -21,8 +21,8 @@
 //   triple (i-1, i, i+1), a, b from x_i:     a (x) F_{i-1} + b (x) F_{i+1}
 //   pair (i, j), d = minImage(x_j - x_i):    d (x) F_j   (counted once, for i < j)
 // so that P = tr(W)/(3V) = -dE/dV for an affine deformation of all nodes.
-#include "FiberNetwork.hpp"
-#include "ForceLaws.hpp"
+#include "core/FiberNetwork.hpp"
+#include "forces/ForceLaws.hpp"
 
 #include <algorithm>
 #include <stdexcept>

@@ -4,8 +4,8 @@
 
 #include <algorithm>
 
-#include "FiberNetwork.hpp"
-#include "TeamBarrier.hpp"
+#include "core/FiberNetwork.hpp"
+#include "parallel/TeamBarrier.hpp"
 
 namespace yadefiber {
 

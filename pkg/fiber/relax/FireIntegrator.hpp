@@ -4,7 +4,7 @@
 // initial delay before the time step may shrink, and a cap on the step length (dmax).
 #pragma once
 
-#include "Relaxation.hpp"
+#include "relax/Relaxation.hpp"
 
 namespace yadefiber {
 

@@ -1,7 +1,7 @@
 // The barrier of the split runs' steps (TeamBarrier). The split runs themselves are tested
 // against one thread, bit for bit, in test_relaxation.cpp (at 2 and 3 threads: on a two-core
 // machine the latter takes the path that sleeps at once).
-#include "TeamBarrier.hpp"
+#include "parallel/TeamBarrier.hpp"
 #include <gtest/gtest.h>
 #include <omp.h>
 

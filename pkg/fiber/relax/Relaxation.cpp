@@ -1,4 +1,4 @@
-#include "Relaxation.hpp"
+#include "relax/Relaxation.hpp"
 
 #include <algorithm>
 #include <cmath>

@@ -2,9 +2,9 @@
 // are capped by the node count whatever the cell, with the pairs of brute force; states beyond
 // the bound are refused; a run stopped by its hooks ends at a completed step from which another
 // run continues bit for bit, and hooks change no bit of a trajectory. Tier: unit (< 1 s each).
-#include "FireIntegrator.hpp"
-#include "NetworkGenerator.hpp"
-#include "QuenchedVerletIntegrator.hpp"
+#include "relax/FireIntegrator.hpp"
+#include "core/NetworkGenerator.hpp"
+#include "relax/QuenchedVerletIntegrator.hpp"
 
 #include <gtest/gtest.h>
 

@@ -1,8 +1,8 @@
 // Unit tests of the virial: pressure() = -dE/dV and stress() = dE/d(strain) / V by
 // Richardson-extrapolated central differences of affine cell deformations
 // (deformCell(..., AffineMode::Nodes)). Tier: unit (< 1 s each).
-#include "FiberNetwork.hpp"
-#include "NetworkGenerator.hpp"
+#include "core/FiberNetwork.hpp"
+#include "core/NetworkGenerator.hpp"
 
 #include <gtest/gtest.h>
 

@@ -1,6 +1,6 @@
 // Unit tests of randomNetwork (NetworkGenerator.hpp): density formula, isotropy of the
 // directions, uniform centres, straight fibers spaced D, reproducibility. Tier: unit.
-#include "NetworkGenerator.hpp"
+#include "core/NetworkGenerator.hpp"
 
 #include <gtest/gtest.h>
 

@@ -2,9 +2,9 @@
 // extreme stiffness ratios, fibers longer than the cell, two-node fibers, a single fiber and
 // a sheared cell. Forces are checked against central finite differences of the energy, and
 // energies against analytic values or an independent brute-force sum over periodic images.
-#include "FiberNetwork.hpp"
-#include "ForceLaws.hpp"
-#include "NetworkGenerator.hpp"
+#include "core/FiberNetwork.hpp"
+#include "forces/ForceLaws.hpp"
+#include "core/NetworkGenerator.hpp"
 
 #include <gtest/gtest.h>
 

@@ -2,9 +2,9 @@
 // (FiberNetwork::computeForces): force = minus the gradient of the energy by Richardson-
 // extrapolated central differences, energies against values written out from Eq. 1, and
 // momentum conservation. Tier: unit (< 1 s each).
-#include "FiberNetwork.hpp"
-#include "ForceLaws.hpp"
-#include "NetworkGenerator.hpp"
+#include "core/FiberNetwork.hpp"
+#include "forces/ForceLaws.hpp"
+#include "core/NetworkGenerator.hpp"
 
 #include <gtest/gtest.h>
 

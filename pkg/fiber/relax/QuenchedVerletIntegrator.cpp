@@ -1,6 +1,6 @@
-#include "QuenchedVerletIntegrator.hpp"
+#include "relax/QuenchedVerletIntegrator.hpp"
 
-#include "ThreadDomains.hpp"
+#include "parallel/ThreadDomains.hpp"
 
 #include <algorithm>
 #include <chrono>

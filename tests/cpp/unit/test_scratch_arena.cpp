@@ -1,10 +1,10 @@
 // The scratch block that list builds and split runs borrow in turn (ScratchArena), and the
 // split runs' rebuild without restoring the list first (ThreadDomains::rebuildList).
-#include "FireIntegrator.hpp"
-#include "NetworkGenerator.hpp"
-#include "QuenchedVerletIntegrator.hpp"
-#include "ScratchArena.hpp"
-#include "ThreadDomains.hpp"
+#include "relax/FireIntegrator.hpp"
+#include "core/NetworkGenerator.hpp"
+#include "relax/QuenchedVerletIntegrator.hpp"
+#include "parallel/ScratchArena.hpp"
+#include "parallel/ThreadDomains.hpp"
 #include <gtest/gtest.h>
 #include <cstdint>
 #include <omp.h>

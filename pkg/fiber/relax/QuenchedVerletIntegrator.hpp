@@ -1,7 +1,7 @@
 // yade-fiber: the reference relaxation, velocity Verlet with per-node quenching.
 #pragma once
 
-#include "Relaxation.hpp"
+#include "relax/Relaxation.hpp"
 
 namespace yadefiber {
 

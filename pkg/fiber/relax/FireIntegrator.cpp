@@ -1,6 +1,6 @@
-#include "FireIntegrator.hpp"
+#include "relax/FireIntegrator.hpp"
 
-#include "ThreadDomains.hpp"
+#include "parallel/ThreadDomains.hpp"
 
 #include <algorithm>
 #include <chrono>

@@ -1,4 +1,4 @@
-#include "ThreadDomains.hpp"
+#include "parallel/ThreadDomains.hpp"
 
 #include <algorithm>
 #include <stdexcept>

@@ -6,7 +6,7 @@
 // forces in K / D.
 #pragma once
 
-#include "Types.hpp"
+#include "core/Types.hpp"
 
 #include <cmath>
 

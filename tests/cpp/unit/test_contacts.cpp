@@ -1,6 +1,6 @@
 // Unit tests of countContacts (Contacts.hpp) on hand-built configurations whose contact
 // count is known by construction. Tier: unit.
-#include "Contacts.hpp"
+#include "core/Contacts.hpp"
 
 #include <gtest/gtest.h>
 

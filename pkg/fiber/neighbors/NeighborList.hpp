@@ -1,8 +1,8 @@
 // yade-fiber: Verlet neighbour list with skin, built from a cell list (O(N)).
 #pragma once
 
-#include "PeriodicCell.hpp"
-#include "ScratchArena.hpp"
+#include "core/PeriodicCell.hpp"
+#include "parallel/ScratchArena.hpp"
 
 namespace yadefiber {
 
@@ -32,9 +32,6 @@ class NeighborList {
   /// top2, when given and the list is Fresh, receives the sum of the two largest
   /// displacements since the build (at most skin()).
   Staleness staleness(const std::vector<Vec3>& pos, const PeriodicCell& cell, Real* top2 = nullptr) const;
-  bool needsRebuild(const std::vector<Vec3>& pos, const PeriodicCell& cell) const {
-    return staleness(pos, cell) != Staleness::Fresh;
-  }
   /// The staleness pass in parts (for threads that each hold some of the positions): the two
   /// largest squared displacements since the build and whether any exceeds the skin, of the
   /// nodes lo .. hi-1 with positions X[3 (i - base) ..]; parts combine with add() in any

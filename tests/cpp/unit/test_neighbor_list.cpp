@@ -4,8 +4,8 @@
 // computed through the list against the same brute force. Tier: unit (< 1 s each).
 // Every listed node's partners must also be in ascending index order (the force sum depends
 // on it), and the list must not depend on the number of threads.
-#include "FiberNetwork.hpp"
-#include "NetworkGenerator.hpp"
+#include "core/FiberNetwork.hpp"
+#include "core/NetworkGenerator.hpp"
 
 #include <gtest/gtest.h>
 #ifdef _OPENMP

@@ -5,7 +5,7 @@
 #include <cstdint>
 #include <vector>
 
-#include "Types.hpp"
+#include "core/Types.hpp"
 
 namespace yadefiber {
 
