@@ -95,13 +95,10 @@ class FiberNetwork {
   /// Adaptive skin (default on): a list that went stale in fewer than kFastRebuild force
   /// evaluations is rebuilt with a skin kSkinGrowth times wider (up to kMaxAdaptiveSkin D),
   /// one that lasted more than kSlowRebuild with a narrower one (down to skin()). The skin in
-  /// use is neighbors().skin(). Forces and trajectories do not depend on it. (kSlowRebuild 25:
-  /// with 50, lists that lasted 26-50 steps kept the wide skin of a transient, e.g. 1 D after
-  /// FIRE's first steps, and quenched Verlet on the benchmark networks was 3-12 % slower.
-  /// kMaxAdaptiveSkin 0.6: a 1 D skin held 18.6 list entries per node after FIRE's first 200
-  /// steps at alpha = 20, 2 rho_c against 9 at 0.6 D, and that list and the split runs' copies
-  /// 342 B per node at two threads against 276; FIRE took as long, quenched Verlet on 1e6
-  /// nodes after it 2 % longer.)
+  /// use is neighbors().skin(). Forces and trajectories do not depend on it. kSlowRebuild is
+  /// short enough that the wide skin of a transient (FIRE's first steps) is given back soon
+  /// after it; kMaxAdaptiveSkin bounds the list's entries per node, and with them the memory
+  /// of the list and of the split runs' copies (docs/PERFORMANCE.md has the measurements).
   bool adaptiveSkin() const { return adaptiveSkin_; }
   void setAdaptiveSkin(bool on);
   /// With AVX-512: the bonded forces of a force block in one pass (on, the default) or in the
