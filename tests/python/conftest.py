@@ -21,3 +21,22 @@ def yade():
 @pytest.fixture
 def source_dir():
     return SOURCE_DIR
+
+
+@pytest.fixture
+def O(yade):
+    """YADE's Omega with an empty scene (no bodies, no engines), reset again afterwards."""
+    o = builtins.O
+    o.reset()
+    yield o
+    o.reset()
+
+
+@pytest.fixture(params=[1, 2], ids=["1thread", "2threads"])
+def threads(request):
+    """Each test twice, with one and with two OpenMP threads (the previous count restored)."""
+    import yadefiber as yf
+    old = yf.numThreads()
+    yf.setNumThreads(request.param)
+    yield request.param
+    yf.setNumThreads(old)

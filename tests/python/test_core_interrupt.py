@@ -34,14 +34,6 @@ def digest(net):
     return hashlib.sha256(np.asarray(net.pos).tobytes() + np.asarray(net.vel).tobytes()).hexdigest()
 
 
-@pytest.fixture(params=[1, 2], ids=["1thread", "2threads"])
-def threads(request):
-    old = yf.numThreads()
-    yf.setNumThreads(request.param)
-    yield request.param
-    yf.setNumThreads(old)
-
-
 class Stop(Exception):
     pass
 

@@ -12,14 +12,6 @@ import yadefiber as yf
 from yadefiber import state
 
 
-@pytest.fixture(params=[1, 2], ids=["1thread", "2threads"])
-def threads(request):
-    old = yf.numThreads()
-    yf.setNumThreads(request.param)
-    yield request.param
-    yf.setNumThreads(old)
-
-
 def compressed():
     """2200 nodes (split runs on two threads), overlapping fibers: FIRE backs off and adapts
     dt and alpha within its first hundreds of steps."""

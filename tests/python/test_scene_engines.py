@@ -8,15 +8,6 @@ import yadefiber
 from yadefiber.compress import FiberIsoCompressor, densitySchedule
 
 
-@pytest.fixture
-def O(yade):
-    import builtins
-    o = builtins.O
-    o.reset()
-    yield o
-    o.reset()
-
-
 def m2a(m):
     return np.array([[m[i, j] for j in range(3)] for i in range(3)], dtype=float)
 

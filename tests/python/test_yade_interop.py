@@ -11,16 +11,6 @@ from conftest import INSIDE_YADE
 from yadefiber import yadeview
 
 
-@pytest.fixture
-def O(yade):
-    """YADE's Omega with an empty scene (no bodies, no engines), reset again afterwards."""
-    import builtins
-    o = builtins.O
-    o.reset()
-    yield o
-    o.reset()
-
-
 def straight(n, x0=0.0, y=0.0, z=0.0):
     return [[x0 + k, y, z] for k in range(n)]
 
