@@ -36,12 +36,12 @@ RHO_C_REF = 4.6  # alpha * rho_c of the reference
 
 def _run(name, alpha, seed, nf=400, K=1.0, inc=0.04, tol=1e-5, relax="fire", steps=100000, group="reference",
          rho1Factor=2.2, rho0Factor=0.5, KS=None, trace=False, freeStop=None, overlap=True, shearModulus=False,
-         uniaxial=None, lengths=None):
+         uniaxial=None, lengths=None, pores=False):
     rc = RHO_C_REF / alpha
     return dict(name=name, group=group, alpha=alpha, seed=seed, fibers=nf, KS=K if KS is None else KS, KI=K, KB=1.0,
                 rho0=round(rho0Factor * rc, 6), rho1=round(min(rho1Factor * rc, 0.7), 6), increment=inc, tol=tol,
                 relax=relax, steps=steps, trace=trace, freeStop=freeStop, overlap=overlap, shearModulus=shearModulus,
-                uniaxial=uniaxial, lengths=lengths)
+                uniaxial=uniaxial, lengths=lengths, pores=pores)
 
 
 #: The reference's own protocol (issue 26): quenched velocity Verlet, K_B dt^2/(m D^2) = 0.16, a
@@ -102,6 +102,16 @@ def moduliRuns():
     return out
 
 
+def beyondRuns():
+    """Polydispersity and the pore space (issue 31), converged FIRE as the reference campaign:
+    a 50/50 mixture (by number) of alpha = 20 and 50 fibers (N_F = 400, configuration 1), whose
+    rho_c is compared with those of a20-s1-base and a50-s1-base (the schedule scaled by the
+    number-average aspect ratio 35, up to 3 x 4.6/35, past alpha = 20's transition); and alpha =
+    20, configuration 1, with the pore space measured at every increment."""
+    return [_run("a20-50-mix-s1", 35, 1, lengths="20:1,50:1", rho1Factor=3.0, group="beyond"),
+            _run("a20-pores-s1", 20, 1, pores=True, group="beyond")]
+
+
 def campaign():
     """The list of runs (dicts), cheapest group first."""
     runs = []
@@ -126,6 +136,7 @@ def campaign():
     runs.extend(protocolRuns())
     runs.extend(sweepRuns())
     runs.extend(moduliRuns())
+    runs.extend(beyondRuns())
 
     def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
         extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv1e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early
@@ -172,6 +183,8 @@ def command(run, threads=1):
         args += ["--uniaxial", run["uniaxial"]]
     if run.get("lengths"):
         args += ["--lengths", run["lengths"]]
+    if run.get("pores"):
+        args.append("--pores")
     return base + [str(a) for a in args]
 
 

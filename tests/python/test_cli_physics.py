@@ -54,6 +54,8 @@ def test_shear_modulus_and_pores_as_columns(tmp_path):
         else:
             assert row["shear_modulus"] == ""
         assert 0 < float(row["porosity"]) < 1 and float(row["largest_pore"]) > float(row["mean_inscribed"]) > 0
+        q = [float(row[k]) for k in ("pore_p10", "pore_median", "pore_p90", "largest_pore")]
+        assert 0 < q[0] <= q[1] <= q[2] <= q[3] and float(row["mean_pore_size"]) > 0
 
 
 @pytest.mark.parametrize("args,name", [

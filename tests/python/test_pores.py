@@ -103,3 +103,18 @@ def test_bad_input_is_refused_by_name():
         pores.availableFraction(net, -1.0)
     with pytest.raises(TypeError, match="FiberNetwork"):
         pores.poreSpace("net")
+
+
+def test_the_observer_reports_the_distribution_of_the_empty_spheres():
+    net = yadefiber.FiberNetwork.random(40, 10, 0.1, seed=5)
+    got = pores.observer(samples=4000, seed=2)(net, {})
+    p = pores.poreSpace(net, samples=4000, seed=2)
+    ins = np.sort(p["inscribed"])
+    # (two triangulations of the same points: radii equal to round-off)
+    assert got["largest_pore"] == pytest.approx(ins[-1], rel=1e-12)
+    assert got["mean_inscribed"] == pytest.approx(ins.mean(), rel=1e-12)
+    for key, q in (("pore_p10", 0.1), ("pore_median", 0.5), ("pore_p90", 0.9)):
+        # the quantile by number: that fraction of the spheres is no larger (to one sphere)
+        v, n = got[key], len(ins)
+        assert np.mean(ins <= v * (1 + 1e-12)) >= q - 1 / n and np.mean(ins < v * (1 - 1e-12)) <= q + 1 / n, key
+    assert got["mean_pore_size"] == pytest.approx(p["poreSizes"].mean(), rel=1e-12)

@@ -63,7 +63,8 @@ CSV_COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_start", "
     ["contacts_overlap", "pairs_per_fiber", "self_contacts", "image_contacts"] + \
     ["stress_axial", "stress_lateral1", "stress_lateral2", "lateral_iterations",  # mechanics.FiberUniaxialCompressor
      "shear_modulus", "shear_modulus_affine",  # mechanics.ShearProbe, as an observer
-     "porosity", "largest_pore", "mean_inscribed"]  # pores, as an observer
+     "porosity", "largest_pore", "mean_inscribed",  # pores, as an observer
+     "pore_p10", "pore_median", "pore_p90", "mean_pore_size"]
 
 #: Columns of a trace (``FiberIsoCompressor(trace=True)``): the state at log-spaced steps inside
 #: every increment (see :func:`traceSteps`).

@@ -127,13 +127,19 @@ def ogston(phi, r, D=1.0):
 
 
 def observer(samples=20000, seed=0):
-    """An observer for FiberIsoCompressor.observers: porosity, largest_pore and mean_inscribed
-    (the mean largest empty sphere over the tetrahedra with a positive one) of every
-    increment's state."""
+    """An observer for FiberIsoCompressor.observers: of every increment's state, the porosity;
+    the largest empty spheres of the Delaunay tetrahedra (those with a positive one): the largest
+    (largest_pore), their mean (mean_inscribed) and their 10 %, 50 % and 90 % quantiles by number
+    (pore_p10, pore_median, pore_p90); and Torquato's mean pore size, the mean distance of a
+    random point of the pore space to the nearest bead surface (mean_pore_size). Lengths in D."""
     _samples("samples", samples)
 
     def observe(net, row):
         p = poreSpace(net, samples, seed)
+        ins = p["inscribed"]
+        q = np.quantile(ins, (0.1, 0.5, 0.9)) if len(ins) else (0.0, 0.0, 0.0)
         return {"porosity": p["porosity"], "largest_pore": p["largest"],
-                "mean_inscribed": float(p["inscribed"].mean()) if len(p["inscribed"]) else 0.0}
+                "mean_inscribed": float(ins.mean()) if len(ins) else 0.0,
+                "pore_p10": float(q[0]), "pore_median": float(q[1]), "pore_p90": float(q[2]),
+                "mean_pore_size": p["meanPoreSize"]}
     return observe
