@@ -316,7 +316,8 @@ def fitRuns(runs):
                          / ((r["spec"]["alpha"] - 1) * max(r["spec"]["KS"], 1e-300))))
            for r in runs if (r["a"]["density"] > r["rhoc"]).any()]
     return {"rmsStrainAtRhoc": max(atC) if atC else None,
-            "rmsStrainMax": float(np.nanmax(rms)) if np.isfinite(rms).any() else None,"energy": energyExponent(rho, cat("energy_per_fiber"), rc),
+            "rmsStrainMax": float(np.nanmax(rms)) if np.isfinite(rms).any() else None,
+            "energy": energyExponent(rho, cat("energy_per_fiber"), rc),
             "pForm": pressureFormExponent(rho, cat("pressure"), rc),
             "pPower": powerLawExponent(rho, cat("pressure"), rc),
             "bForm": bulkFormExponent(cat("rhoB"), cat("bulk_modulus"), rc),
@@ -969,6 +970,7 @@ def main(argv=None):
              + mainSection(ref, fit, figs) + scalingSection(byAlpha, figs) + flexLines + budgetLines
              + startLines + importSibling("protocol").section(types.SimpleNamespace(**globals()), runs, figdir, detect)
              + importSibling("moduli").section(types.SimpleNamespace(**globals()), runs, figdir)
+             + importSibling("beyond").section(types.SimpleNamespace(**globals()), runs, figdir)
              + yadeSection(args.yade, args.out) + wallSection(runs)
              + differencesSection(byAlpha, fit, flexTrend, verdict, startVerdict))
     path = os.path.join(args.out, "REPORT.md")

@@ -224,3 +224,41 @@ def test_campaign_holds_the_runs_the_validation_asks_for():
     assert [r["name"] for r in c if r["name"] in runs.QUICK] == ["a20-s1", "a20-s2"]
     cmd = runs.command(ref[0])
     assert cmd[:3] == ["yade", "-n", "-x"] and "--out" in cmd
+
+
+# ---- the polydisperse and pore-space section (validation/beyond.py) --------------------------
+@pytest.fixture(scope="module")
+def beyond(report):
+    import types
+    return report.importSibling("beyond"), types.SimpleNamespace(**vars(report))
+
+
+def _run(name, alpha, rhoc, rows=(), lengths=None):
+    return {"name": name, "spec": {"alpha": alpha, "increment": 0.04}, "summary": {"lengths": lengths} if lengths else {},
+            "rows": list(rows) or [{"phase": "load"}], "rhoc": rhoc, "zc": 8.0}
+
+
+@pytest.mark.parametrize("at,verdict", [(35.0, "Number average"), (2900 / 70, "Length-weighted average"),
+                                        (80.0, "Neither average")])
+def test_the_mixture_is_compared_with_both_averages(beyond, at, verdict):
+    mod, rep = beyond
+    rc = lambda a: 0.3 * (a / 20.0) ** (math.log(0.16 / 0.3) / math.log(2.5))  # noqa: E731
+    runs = [_run("a20-s1-base", 20, 0.3), _run("a50-s1-base", 50, 0.16),
+            _run("a20-50-mix-s1", 35, rc(at), lengths={"alpha_number": 35.0, "alpha_length_weighted": 2900 / 70})]
+    text = "\n".join(mod.mixtureLines(rep, runs))
+    assert "**Which rho_c does the mixture follow?** " + verdict in text
+
+
+@pytest.mark.parametrize("above,changes", [(-1.0, True), (-0.5, False)])
+def test_the_largest_pore_law_below_and_above_rho_c(beyond, tmp_path, above, changes):
+    mod, rep = beyond
+    rhoc = 0.3
+    rho = 0.1 * 1.04 ** np.arange(45)
+    big = np.where(rho < rhoc, rho ** -0.5, rhoc ** -0.5 * (rho / rhoc) ** above) * (1 + 0.01 * np.sin(7 * np.arange(45)))
+    rows = [{"phase": "load", "density": r, "largest_pore": b, "pore_median": 0.3 * b, "pore_p10": 0.1 * b,
+             "pore_p90": 0.6 * b, "mean_pore_size": 0.2 * b, "porosity": 1 - r} for r, b in zip(rho, big)]
+    run = _run("a20-pores-s1", 20, rhoc, rows)
+    text = "\n".join(mod.poresLines(rep, [run], str(tmp_path)))
+    assert ("it changes its law at rho_c: the exponent goes from -0.5" in text) == changes
+    assert ("it shrinks smoothly through rho_c" in text) == (not changes)
+    assert os.path.getsize(tmp_path / "fig10_pores_a20.png") > 1000
