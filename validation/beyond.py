@@ -100,7 +100,10 @@ def poresFigure(rep, run, figdir):
     ax.plot(rho, col("pore_p10"), "v-", ms=3, label="10 % quantile")
     ax.plot(rho, col("mean_pore_size"), "x--", ms=3, label="Torquato's mean pore size")
     ax2.plot(rho, col("porosity"), "o-", ms=3, label="porosity (random points)")
-    ax2.plot(rho, 1 - rho, "--", color="grey", label="1 - rho (no overlap)")
+    # the beads (spheres of diameter D) fill 2 alpha / (3 alpha - 1) of the capped cylinders rho counts
+    alpha = run["spec"]["alpha"]
+    ax2.plot(rho, 1 - rho * 2 * alpha / (3 * alpha - 1), "--", color="grey",
+             label="1 - the beads' volume fraction (no overlap)")
     for a in (ax, ax2):
         if run["rhoc"]:
             a.axvline(run["rhoc"], color="k", lw=0.8, ls=":", label="rho_c")
