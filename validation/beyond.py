@@ -2,8 +2,8 @@
 validation/report.py.
 
 Reads the 'beyond' runs of validation/runs.py:
-- a20-50-mix-s1, a 50/50 mixture by number of alpha = 20 and 50 fibers, against a20-s1-base and
-  a50-s1-base (the same protocol, each alone). The question: which aspect ratio sets the
+- a20-50-mix-s1 and -s2, 50/50 mixtures by number of alpha = 20 and 50 fibers, against the
+  monodisperse runs of the same configuration (MIXTURES; the same protocol, each alone). The question: which aspect ratio sets the
   mixture's rho_c? rho_c(alpha) of the monodisperse runs is interpolated as a power law through
   the two (alpha rho_c is not constant here), and evaluated at the number-average and at the
   length-weighted average aspect ratio of the mixture; a prediction counts as followed when it
@@ -36,40 +36,51 @@ def _alphas(run):
     return lengths.get("alpha_number", a), lengths.get("alpha_length_weighted", a)
 
 
+#: the mixtures and the monodisperse runs of the same configuration they are compared with
+MIXTURES = (("a20-50-mix-s1", "a20-s1-base", "a50-s1-base"), ("a20-50-mix-s2", "a20-s2", "a50-s2"))
+
+
 def mixtureLines(rep, runs):
-    mix, a20, a50 = (_byName(runs, n) for n in ("a20-50-mix-s1", "a20-s1-base", "a50-s1-base"))
-    out = ["### A 50/50 mixture of alpha = 20 and 50", ""]
-    if not (mix and mix["rows"] and a20 and a50):
-        return out + ["Not run yet (validation/runs.py --only a20-50-mix-s1; needs a20-s1-base and a50-s1-base).", ""]
-    if mix["rhoc"] is None or a20["rhoc"] is None or a50["rhoc"] is None:
-        return out + ["No transition found yet in %s." % ", ".join(r["name"] for r in (mix, a20, a50)
-                                                                    if r["rhoc"] is None), ""]
-    an, aw = _alphas(mix)
-    slope = math.log(a50["rhoc"] / a20["rhoc"]) / math.log(50.0 / 20.0)
-    rc = lambda a: a20["rhoc"] * (a / 20.0) ** slope  # noqa: E731
-    inc = mix["spec"]["increment"]
-    rows, followed = [], []
-    for label, r, a in (("alpha = 20 alone", a20, 20.0), ("alpha = 50 alone", a50, 50.0)):
-        rows.append((label, "%.1f" % a, "%.4f" % r["rhoc"], "%.2f" % (a * r["rhoc"]), rep.num(r["zc"], "%.2f"), ""))
-    rows.append(("mixture (measured)", "%.1f / %.1f" % (an, aw), "%.4f" % mix["rhoc"],
-                 "%.2f / %.2f" % (an * mix["rhoc"], aw * mix["rhoc"]), rep.num(mix["zc"], "%.2f"), ""))
-    for label, a in (("number average", an), ("length-weighted average", aw)):
-        p = rc(a)
-        dev = mix["rhoc"] / p - 1
-        ok = abs(math.log(mix["rhoc"] / p)) <= math.log(1 + inc) * (1 + 1e-9)
-        if ok:
-            followed.append(label)
-        rows.append(("prediction, %s" % label, "%.1f" % a, "%.4f" % p, "%.2f" % (a * p), "",
-                     "%+.1f %%%s" % (100 * dev, " (within one increment)" if ok else "")))
-    out += ["rho_c by each run's primary criterion (configuration 1, converged FIRE); the predictions interpolate "
-            "rho_c(alpha) ~ alpha^%.2f through the two monodisperse runs." % slope, ""]
-    out += rep.table(("network", "alpha (number / length-weighted)", "rho_c", "alpha rho_c", "caging number",
-                      "mixture against the prediction"), rows)
-    verdict = (" and ".join(followed) if followed else "neither average (both predictions miss by more than one "
-               "increment)")
-    out += ["", "**Which rho_c does the mixture follow?** %s. One configuration: the scatter between configurations "
-            "of the monodisperse runs (a few per cent in rho_c) is of the order of the increment, so this reads "
-            "as a tendency, not a measurement of the rule." % (verdict[0].upper() + verdict[1:]), ""]
+    out = ["### A 50/50 mixture of alpha = 20 and 50", "",
+           "rho_c by each run's primary criterion (converged FIRE). For each configuration the predictions "
+           "interpolate rho_c(alpha) as a power law through the two monodisperse runs of that configuration, "
+           "at the mixture's number-average and length-weighted aspect ratios; a prediction is followed when the "
+           "mixture's rho_c lies within one increment of it.", ""]
+    rows, verdicts = [], []
+    for mixName, n20, n50 in MIXTURES:
+        mix, a20, a50 = (_byName(runs, n) for n in (mixName, n20, n50))
+        if not (mix and mix["rows"] and a20 and a50):
+            verdicts.append("%s: not run yet" % mixName)
+            continue
+        missing = [r["name"] for r in (mix, a20, a50) if r["rhoc"] is None]
+        if missing:
+            verdicts.append("%s: no transition found yet in %s" % (mixName, ", ".join(missing)))
+            continue
+        an, aw = _alphas(mix)
+        slope = math.log(a50["rhoc"] / a20["rhoc"]) / math.log(50.0 / 20.0)
+        rc = lambda a: a20["rhoc"] * (a / 20.0) ** slope  # noqa: E731
+        inc = mix["spec"]["increment"]
+        for label, r, a in (("alpha = 20 alone (%s)" % n20, a20, 20.0), ("alpha = 50 alone (%s)" % n50, a50, 50.0)):
+            rows.append((label, "%.1f" % a, "%.4f" % r["rhoc"], "%.2f" % (a * r["rhoc"]), rep.num(r["zc"], "%.2f"), ""))
+        rows.append(("mixture (%s)" % mixName, "%.1f / %.1f" % (an, aw), "%.4f" % mix["rhoc"],
+                     "%.2f / %.2f" % (an * mix["rhoc"], aw * mix["rhoc"]), rep.num(mix["zc"], "%.2f"), ""))
+        followed = []
+        for label, a in (("number average", an), ("length-weighted average", aw)):
+            p = rc(a)
+            ok = abs(math.log(mix["rhoc"] / p)) <= math.log(1 + inc) * (1 + 1e-9)
+            if ok:
+                followed.append(label)
+            rows.append(("prediction, %s (rho_c ~ alpha^%.2f)" % (label, slope), "%.1f" % a, "%.4f" % p,
+                         "%.2f" % (a * p), "", "%+.1f %%%s" % (100 * (mix["rhoc"] / p - 1),
+                                                             " (within one increment)" if ok else "")))
+        verdicts.append("%s: %s" % (mixName, " and ".join(followed) if followed else
+                                    "neither average (both predictions miss by more than one increment)"))
+    if rows:
+        out += rep.table(("network", "alpha (number / length-weighted)", "rho_c", "alpha rho_c", "caging number",
+                          "mixture against the prediction"), rows)
+    out += ["", "**Which rho_c does the mixture follow?** %s. The scatter of rho_c between configurations of one "
+            "alpha (a few per cent) is of the order of the increment, so each configuration reads as a tendency." %
+            "; ".join(verdicts), ""]
     return out
 
 

@@ -104,12 +104,12 @@ def moduliRuns():
 
 def beyondRuns():
     """Polydispersity and the pore space (issue 31), converged FIRE as the reference campaign:
-    a 50/50 mixture (by number) of alpha = 20 and 50 fibers (N_F = 400, configuration 1), whose
-    rho_c is compared with those of a20-s1-base and a50-s1-base (the schedule scaled by the
+    a 50/50 mixture (by number) of alpha = 20 and 50 fibers (N_F = 400, configurations 1 and 2),
+    whose rho_c is compared with those of the monodisperse runs (the schedule scaled by the
     number-average aspect ratio 35, up to 3 x 4.6/35, past alpha = 20's transition); and alpha =
     20, configuration 1, with the pore space measured at every increment."""
-    return [_run("a20-50-mix-s1", 35, 1, lengths="20:1,50:1", rho1Factor=3.0, group="beyond"),
-            _run("a20-pores-s1", 20, 1, pores=True, group="beyond")]
+    return [_run("a20-50-mix-s%d" % seed, 35, seed, lengths="20:1,50:1", rho1Factor=3.0, group="beyond")
+            for seed in (1, 2)] + [_run("a20-pores-s1", 20, 1, pores=True, group="beyond")]
 
 
 def campaign():

@@ -246,7 +246,8 @@ def test_the_mixture_is_compared_with_both_averages(beyond, at, verdict):
     runs = [_run("a20-s1-base", 20, 0.3), _run("a50-s1-base", 50, 0.16),
             _run("a20-50-mix-s1", 35, rc(at), lengths={"alpha_number": 35.0, "alpha_length_weighted": 2900 / 70})]
     text = "\n".join(mod.mixtureLines(rep, runs))
-    assert "**Which rho_c does the mixture follow?** " + verdict in text
+    assert "**Which rho_c does the mixture follow?** a20-50-mix-s1: " + verdict[0].lower() + verdict[1:] in text
+    assert "a20-50-mix-s2: not run yet" in text
 
 
 @pytest.mark.parametrize("above,changes", [(-1.0, True), (-0.5, False)])
