@@ -139,4 +139,37 @@ def section(rep, runs, figdir):
             "not yet measured.") + " The exponents are fitted over the densities of the runs only (up to "
             "2.2 x 4.6/alpha), close to rho_c where the plain power law is not yet asymptotic; the reference's "
             "beta = 3 is its long-fiber limit.", ""]
+    return out + linearityLines(rep, os.path.join(os.path.dirname(figdir), "runs", "a20-G-linearity", "linearity.csv"))
+
+
+def linearityLines(rep, path):
+    """The linear regime: G of states along the alpha = 20 compression at four shears
+    (validation/shear_linearity.py), as ratios to G at the runs' gamma = 1e-3."""
+    out = ["### The linear regime of G (alpha = 20, configuration 1)", ""]
+    if not os.path.exists(path):
+        return out + ["Not run yet (validation/shear_linearity.py).", ""]
+    rows = rep.readCsv(path)
+    gammas = sorted({r["gamma"] for r in rows}, reverse=True)
+    states = sorted({(r["increment"], r["density"], r["contacts_per_fiber"]) for r in rows})
+    table, worst = [], {}
+    for inc, rho, z in states:
+        got = {r["gamma"]: r for r in rows if r["increment"] == inc}
+        ref = got.get(1e-3, {}).get("G")
+        cells = []
+        for g in gammas:
+            G = got.get(g, {}).get("G")
+            cells.append("%.3g (%s)" % (G, "%.3f" % (G / ref) if ref else "-") if G is not None else "-")
+            if ref and G is not None and g != 1e-3:
+                worst[(inc, z)] = max(worst.get((inc, z), 0.0), abs(G / ref - 1))
+        table.append(("%d" % inc, "%.4f" % rho, "%.2f" % z) + tuple(cells))
+    out += ["G [K_B/D^3] at each shear, and its ratio to G at gamma = 1e-3, of every third state with z >= 1 "
+            "(ShearProbe as in the runs: the state relaxed to 1e-7 first, FIRE to 1e-7 after the shear).", ""]
+    out += rep.table(("increment", "rho", "z") + tuple("gamma = %g" % g for g in gammas), table)
+    lin = [z for (inc, z), w in worst.items() if w <= 0.05]
+    nonlin = [z for (inc, z), w in worst.items() if w > 0.05]
+    out += ["", "Linear within 5 %% over gamma = %g-%g: %s. Not linear (G moves by more than 5 %%, or changes sign): "
+            "%s. Near the onset of contacts a shear of 1e-3 sets off rearrangements and G is a noisy small difference; "
+            "the fits above take every state with G > 0, linear or not." % (
+                min(gammas), max(gammas), ("the states with z = " + ", ".join("%.1f" % z for z in sorted(lin))) if lin
+                else "no state", ("z = " + ", ".join("%.1f" % z for z in sorted(nonlin))) if nonlin else "none"), ""]
     return out

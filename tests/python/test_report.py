@@ -263,3 +263,18 @@ def test_the_largest_pore_law_below_and_above_rho_c(beyond, tmp_path, above, cha
     assert ("it changes its law at rho_c: the exponent goes from -0.5" in text) == changes
     assert ("it shrinks smoothly through rho_c" in text) == (not changes)
     assert os.path.getsize(tmp_path / "fig10_pores_a20.png") > 1000
+
+
+def test_the_linear_regime_of_g_is_read_from_the_ratios(report, tmp_path):
+    import types
+    mod = report.importSibling("moduli")
+    path = tmp_path / "linearity.csv"
+    lines = ["increment,density,contacts_per_fiber,gamma,G,G_affine,ratio_to_1e-3,converged"]
+    for inc, z, gs in ((10, 2.0, (1e-5, 2e-6, -3e-6, 4e-5)), (20, 9.0, (0.0103, 0.01, 0.0099, 0.0101))):
+        for g, G in zip((2e-3, 1e-3, 5e-4, 2.5e-4), gs):
+            lines.append("%d,0.3,%g,%g,%g,0.05,,1" % (inc, z, g, G))
+    path.write_text("\n".join(lines) + "\n")
+    text = "\n".join(mod.linearityLines(types.SimpleNamespace(**vars(report)), str(path)))
+    assert "Linear within 5 % over gamma = 0.00025-0.002: the states with z = 9.0." in text
+    assert "Not linear (G moves by more than 5 %, or changes sign): z = 2.0." in text
+    assert "| 20 | 0.3000 | 9.00 | 0.0103 (1.030) | 0.01 (1.000) | 0.0099 (0.990) | 0.0101 (1.010) |" in text
