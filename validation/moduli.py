@@ -94,7 +94,7 @@ def fits(rep, runs, key, rhoKey="density"):
             else None, "n": len(r_)}
 
 
-def section(rep, runs, figdir):
+def section(rep, runs, figdir, runsDir):
     mod = [r for r in runs if r["spec"]["group"] == "moduli"]
     out = ["## Beyond the reference: shear modulus and oedometric compression", "",
            "The shear modulus G = d sigma_xy / d gamma by simple shear +-1e-3 of each state with z >= 1 relaxed "
@@ -103,7 +103,8 @@ def section(rep, runs, figdir):
            "sigma_zz of an oedometric compression along z (lateral cell fixed) over the same densities from the "
            "same start. Fits beyond rho_c of the isostatic run (its primary criterion), configurations pooled.", ""]
     if not any(r["rows"] for r in mod):
-        return out + ["No moduli run has data yet (validation/runs.py --only a20-G-s1,...).", ""]
+        return out + ["No moduli run has data yet (validation/runs.py --only a20-G-s1,...).", ""] + \
+            linearityLines(rep, os.path.join(runsDir, "a20-G-linearity", "linearity.csv"))
     rows = []
     verdicts = []
     for alpha in sorted({r["spec"]["alpha"] for r in mod}):
@@ -139,7 +140,7 @@ def section(rep, runs, figdir):
             "not yet measured.") + " The exponents are fitted over the densities of the runs only (up to "
             "2.2 x 4.6/alpha), close to rho_c where the plain power law is not yet asymptotic; the reference's "
             "beta = 3 is its long-fiber limit.", ""]
-    return out + linearityLines(rep, os.path.join(os.path.dirname(figdir), "runs", "a20-G-linearity", "linearity.csv"))
+    return out + linearityLines(rep, os.path.join(runsDir, "a20-G-linearity", "linearity.csv"))
 
 
 def linearityLines(rep, path):
@@ -165,11 +166,11 @@ def linearityLines(rep, path):
     out += ["G [K_B/D^3] at each shear, and its ratio to G at gamma = 1e-3, of every third state with z >= 1 "
             "(ShearProbe as in the runs: the state relaxed to 1e-7 first, FIRE to 1e-7 after the shear).", ""]
     out += rep.table(("increment", "rho", "z") + tuple("gamma = %g" % g for g in gammas), table)
-    lin = [z for (inc, z), w in worst.items() if w <= 0.05]
-    nonlin = [z for (inc, z), w in worst.items() if w > 0.05]
-    out += ["", "Linear within 5 %% over gamma = %g-%g: %s. Not linear (G moves by more than 5 %%, or changes sign): "
-            "%s. Near the onset of contacts a shear of 1e-3 sets off rearrangements and G is a noisy small difference; "
-            "the fits above take every state with G > 0, linear or not." % (
-                min(gammas), max(gammas), ("the states with z = " + ", ".join("%.1f" % z for z in sorted(lin))) if lin
-                else "no state", ("z = " + ", ".join("%.1f" % z for z in sorted(nonlin))) if nonlin else "none"), ""]
+    zs = lambda sel: ", ".join("%.1f" % z for (_, z), w in sorted(worst.items()) if sel(w)) or "none"  # noqa: E731
+    out += ["", "Of %d states, G stays within 5 %% of its value at gamma = 1e-3 over gamma = %g-%g at z = %s; within "
+            "5-10 %% at z = %s; it moves by more, or changes sign, at z = %s: the shear sets off rearrangements "
+            "even at the smallest gamma. G of a single state is thus uncertain by about 10 %% or more at this size; "
+            "the fits above pool the states along the curve (those with G > 0)." % (
+                len(worst), min(gammas), max(gammas), zs(lambda w: w <= 0.05), zs(lambda w: 0.05 < w <= 0.10),
+                zs(lambda w: w > 0.10)), ""]
     return out

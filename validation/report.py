@@ -969,7 +969,7 @@ def main(argv=None):
     lines = (header(runs, runsMod, libVersion, args) + statusSection(runs) + transitionSection(runs)
              + mainSection(ref, fit, figs) + scalingSection(byAlpha, figs) + flexLines + budgetLines
              + startLines + importSibling("protocol").section(types.SimpleNamespace(**globals()), runs, figdir, detect)
-             + importSibling("moduli").section(types.SimpleNamespace(**globals()), runs, figdir)
+             + importSibling("moduli").section(types.SimpleNamespace(**globals()), runs, figdir, args.runs)
              + importSibling("beyond").section(types.SimpleNamespace(**globals()), runs, figdir)
              + yadeSection(args.yade, args.out) + wallSection(runs)
              + differencesSection(byAlpha, fit, flexTrend, verdict, startVerdict))

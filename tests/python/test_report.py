@@ -275,6 +275,6 @@ def test_the_linear_regime_of_g_is_read_from_the_ratios(report, tmp_path):
             lines.append("%d,0.3,%g,%g,%g,0.05,,1" % (inc, z, g, G))
     path.write_text("\n".join(lines) + "\n")
     text = "\n".join(mod.linearityLines(types.SimpleNamespace(**vars(report)), str(path)))
-    assert "Linear within 5 % over gamma = 0.00025-0.002: the states with z = 9.0." in text
-    assert "Not linear (G moves by more than 5 %, or changes sign): z = 2.0." in text
+    assert ("Of 2 states, G stays within 5 % of its value at gamma = 1e-3 over gamma = 0.00025-0.002 at z = 9.0; "
+            "within 5-10 % at z = none; it moves by more, or changes sign, at z = 2.0") in text
     assert "| 20 | 0.3000 | 9.00 | 0.0103 (1.030) | 0.01 (1.000) | 0.0099 (0.990) | 0.0101 (1.010) |" in text
