@@ -261,20 +261,18 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
     return;
   }
 #endif
+  const law::Stretch stretch(p.D, p.KS);
 #pragma omp simd
   for (Index k = kb; k < ke; ++k) {
-    const Real px = s.xs[k + 1] - s.xs[k], py = s.ys[k + 1] - s.ys[k], pz = s.zs[k + 1] - s.zs[k];
-    const Real r2 = px * px + py * py + pz * pz;
-    const Real r = std::sqrt(r2), ir2 = 1 / r2;  // 1/r = r/r^2: one division, not two
-    const Real g = kS2 * (D - r) * (r * ir2);
-    s.px[k] = px;
-    s.py[k] = py;
-    s.pz[k] = pz;
-    s.ir2[k] = ir2;
-    const bool bonded = s.bonded[k] != 0, along = bonded & (r > 0);
-    s.sx[k] = along ? g * px : (bonded ? kS : 0);
-    s.sy[k] = along ? g * py : 0;
-    s.sz[k] = along ? g * pz : 0;
+    const law::V3<Real> b{s.xs[k + 1] - s.xs[k], s.ys[k + 1] - s.ys[k], s.zs[k + 1] - s.zs[k]};
+    const law::Stretch::Term<Real> t = stretch(b, law::dot(b, b), s.bonded[k] != 0);
+    s.px[k] = b.x;
+    s.py[k] = b.y;
+    s.pz[k] = b.z;
+    s.ir2[k] = t.ir2;
+    s.sx[k] = t.fj.x;
+    s.sy[k] = t.fj.y;
+    s.sz[k] = t.fj.z;
   }
 
   auto clearTriple = [&s](Index k) { s.fax[k] = s.fay[k] = s.faz[k] = s.fbx[k] = s.fby[k] = s.fbz[k] = 0; };
@@ -294,28 +292,19 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
   // in blocks that have any, computed again with the scalar atan2 (two passes with c stored
   // between them were 1.5-3 % slower per force evaluation at alpha = 20, rho_c/2 and 2 rho_c,
   // one thread pinned: 7.22 / 7.04 and 15.65 / 15.44 ns, the same forces).
-  auto bendAt = [&s, KB](Index k, bool slow) {
-    const Real ax = s.px[k], ay = s.py[k], az = s.pz[k];
-    const Real bx = s.px[k + 1], by = s.py[k + 1], bz = s.pz[k + 1];
-    const Real mx = ay * bz - az * by, my = az * bx - ax * bz, mz = ax * by - ay * bx;
-    const Real y2 = mx * mx + my * my + mz * mz;
-    const Real xd = ax * bx + ay * by + az * bz;
-    const Real ix = 1 / xd, t2 = y2 * (ix * ix);
-    const bool bent = (s.bonded[k] & s.bonded[k + 1]) != 0;
-    const bool straight = (xd > 0) & (t2 <= law::kAtanSeriesMaxT * law::kAtanSeriesMaxT);
-    const Real c = slow ? bendBeyondSeries(KB, y2, xd)
-                        : KB * (1 + t2 * law::atanSeriesTail(t2)) * ix;
-    const bool use = bent & (y2 > 0);
-    const Real ga = use ? c * s.ir2[k] : 0, gb = use ? c * s.ir2[k + 1] : 0;
-    s.fax[k] = ga * (ay * mz - az * my);
-    s.fay[k] = ga * (az * mx - ax * mz);
-    s.faz[k] = ga * (ax * my - ay * mx);
-    s.fbx[k] = gb * (by * mz - bz * my);
-    s.fby[k] = gb * (bz * mx - bx * mz);
-    s.fbz[k] = gb * (bx * my - by * mx);
-    const bool beyond = bent & !straight;
-    s.slow[k] = beyond ? 1 : 0;
-    return beyond;
+  const law::Bend bend(KB);
+  auto bendAt = [&s, &bend](Index k, bool beyondSeries) {
+    const law::V3<Real> a{s.px[k], s.py[k], s.pz[k]}, b{s.px[k + 1], s.py[k + 1], s.pz[k + 1]};
+    const law::Bend::Term<Real, bool> t =
+        bend(a, b, law::Bend::geometry(a, b), s.ir2[k], s.ir2[k + 1], (s.bonded[k] & s.bonded[k + 1]) != 0, beyondSeries);
+    s.fax[k] = t.fa.x;
+    s.fay[k] = t.fa.y;
+    s.faz[k] = t.fa.z;
+    s.fbx[k] = t.fb.x;
+    s.fby[k] = t.fb.y;
+    s.fbz[k] = t.fb.z;
+    s.slow[k] = t.beyond ? 1 : 0;
+    return t.beyond;
   };
   Index nSlow = 0;
 #pragma omp simd reduction(+ : nSlow)
@@ -355,15 +344,10 @@ struct PairScratch {
   Index touching = 0;              // the touching entries of the chunks so far
 };
 
-/// The direction (+1 or -1) in which the law pushes the partner of a coincident pair (r = 0),
-/// from the places of partner and owner (places are in node order): opposite for the pair's
-/// two entries, or both nodes would get the same push.
-inline Real coincidentPush(std::uint32_t partner, std::uint32_t owner) { return partner < owner ? -1 : 1; }
-
 /// Pass (b) of the Hertz pass: the chunk's touching entries e < ne (r2 < D2), in list order,
 /// with AVX-512 packed into c.tOwner, c.tPartner, c.fx, c.fy, c.fz (d), c.tr2 and c.tSign (-1 where the
 /// partner's place cp[e] lies below the owner's, ownerBase + c.owner[e]; places are in node
-/// order; coincidentPush); returns their number. The law's pass then reads consecutive values:
+/// order; law::coincidentPush); returns their number. The law's pass then reads consecutive values:
 /// it had gathered six values per touching entry through its place (one thread, alpha = 20 at
 /// 2 rho_c, 27.05 / 24.16 and 28.26 / 25.47 ns per node-evaluation, the same forces). Without
 /// a branch: whether a listed pair touches is a coin toss near the transition. With AVX-512,
@@ -416,7 +400,7 @@ inline Index compactTouching(PairScratch& c, Index ne, Real D2, const std::uint3
     c.fy[q] = c.dy[k];
     c.fz[q] = c.dz[k];
     c.tr2[q] = c.r2[k];
-    c.tSign[q] = coincidentPush(cp[k], ownerBase + static_cast<std::uint32_t>(c.owner[k]));
+    c.tSign[q] = law::coincidentPush(cp[k], ownerBase + static_cast<std::uint32_t>(c.owner[k]));
   }
 #else
   (void)cp;
@@ -554,7 +538,8 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
                  BlockScratch& s, PairScratch& c, OwedForces* owed, Real* G) {
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
   const std::uint8_t* own = net.neighbors().owners().data();  // owner i = lo + (own - lo) mod 256
-  const Real D = net.params().D, D2 = D * D, invD = 1 / D, coef = 1.25 * net.params().KI / D;
+  const Real D = net.params().D, D2 = D * D;
+  const law::Hertz hertz(D, net.params().KI);
   const Real* X = view.X;  // node j at X[3 (j - base)], the partner of entry k at X[3 partners[k - firstEntry]]
   const Index base = view.base;
   const std::uint8_t lo8 = static_cast<std::uint8_t>(lo);
@@ -596,7 +581,7 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
         c.dx[e] = dx;
         c.dy[e] = dy;
         c.dz[e] = dz;
-        c.r2[e] = dx * dx + dy * dy + dz * dz;
+        c.r2[e] = law::dot(law::V3<Real>{dx, dy, dz}, law::V3<Real>{dx, dy, dz});
       };
 #if defined(YADEFIBER_FF_AVX512)
       if (G) {  // (no block positions: gathered from X, like the partners')
@@ -635,25 +620,22 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
     c.touching += m;
     // (c) F_j = (5/4) K_I/D (1 - r/D)^(3/2) d/r (law::hertz); coincident nodes (r = 0) are
     //     pushed along +x or -x (coincidentPush)
-    auto law = [&c, invD, coef](Index q, Real r2, Real dx, Real dy, Real dz, Real sign) {
-      const Real r = std::sqrt(r2), delta = 1 - r * invD;  // delta >= 0: r <= D
-      const Real g = coef * delta * std::sqrt(delta);
-      const bool apart = r > 0;
-      const Real ir = apart ? 1 / r : 0;
-      c.fx[q] = apart ? g * (dx * ir) : g * sign;
-      c.fy[q] = g * (dy * ir);
-      c.fz[q] = g * (dz * ir);
+    auto pairForce = [&c, &hertz](Index q, Real r2, Real dx, Real dy, Real dz, Real sign) {
+      const law::Hertz::Term<Real> t = hertz(law::V3<Real>{dx, dy, dz}, r2, sign);
+      c.fx[q] = t.fj.x;
+      c.fy[q] = t.fj.y;
+      c.fz[q] = t.fj.z;
     };
 #if defined(YADEFIBER_FF_AVX512)
 #pragma omp simd
-    for (Index q = 0; q < m; ++q) law(q, c.tr2[q], c.fx[q], c.fy[q], c.fz[q], c.tSign[q]);
+    for (Index q = 0; q < m; ++q) pairForce(q, c.tr2[q], c.fx[q], c.fy[q], c.fz[q], c.tSign[q]);
     auto ownerOf = [&c](Index q) { return c.tOwner[q]; };  // of touching entry q
     auto partnerOf = [&c](Index q) { return c.tPartner[q]; };
 #else
 #pragma omp simd
     for (Index q = 0; q < m; ++q) {
       const Index e = c.sel[q];
-      law(q, c.r2[e], c.dx[e], c.dy[e], c.dz[e], coincidentPush(cp[e], static_cast<std::uint32_t>(lo - base + c.owner[e])));
+      pairForce(q, c.r2[e], c.dx[e], c.dy[e], c.dz[e], law::coincidentPush(cp[e], static_cast<std::uint32_t>(lo - base + c.owner[e])));
     }
     auto ownerOf = [&c](Index q) { return c.owner[c.sel[q]]; };
     auto partnerOf = [&c, cp](Index q) { return cp[c.sel[q]]; };
