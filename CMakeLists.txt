@@ -42,7 +42,10 @@ add_library(fibercore STATIC
   pkg/fiber/core/PeriodicCell.cpp
   pkg/fiber/neighbors/NeighborList.cpp
   pkg/fiber/core/FiberNetwork.cpp
-  pkg/fiber/forces/ForceField.cpp
+  pkg/fiber/forces/ForcePass.cpp
+  pkg/fiber/forces/BondedForces.cpp
+  pkg/fiber/forces/HertzForces.cpp
+  pkg/fiber/forces/Observables.cpp
   pkg/fiber/parallel/ThreadDomains.cpp
   pkg/fiber/core/NetworkGenerator.cpp
   pkg/fiber/core/Contacts.cpp

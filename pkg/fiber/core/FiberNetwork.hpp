@@ -1,8 +1,9 @@
 // yade-fiber: the scene object, a network of bead-chain fibers in a periodic cell.
 #pragma once
 
-#include "neighbors/NeighborList.hpp"
 #include "core/PeriodicCell.hpp"
+#include "forces/ForcePassState.hpp"
+#include "neighbors/NeighborList.hpp"
 
 namespace yadefiber {
 
@@ -23,38 +24,6 @@ struct Energies {
   Real stretch = 0, bend = 0, contact = 0;
   Real total() const { return stretch + bend + contact; }
 };
-
-/// The forces a force pass over a half neighbour list (each pair listed once, at its lower
-/// node) owes the upper nodes of the pairs in blocks it has not computed yet: per target block
-/// of kForceBlock nodes, (node, force) in the order the pass found them, which is the
-/// ascending order of the lower nodes. Kept between passes so that no pass allocates.
-struct OwedForces {
-  struct Entry {
-    Entry() {}  // (no zeroing: emplace_back() of an aggregate stored zeros before the fields)
-    std::uint32_t node;
-    Real f[3];
-  };
-  std::vector<std::vector<Entry>> toBlock;
-  /// The touching pairs (r < D) the last pass over a half list found, either way (-1: none yet).
-  Index touching = -1;
-  std::size_t bytes() const {
-    std::size_t b = toBlock.capacity() * sizeof(std::vector<Entry>);
-    for (const auto& v : toBlock) b += v.capacity() * sizeof(Entry);
-    return b;
-  }
-};
-
-/// How a force pass over a half neighbour list (one thread: FiberNetwork::halfListWanted)
-/// gives each pair's force to the pair's upper node j. PerBlock: to j's block at once when j
-/// lies in the pass's current block, else owed to it (OwedForces), and the block adds what it
-/// is owed to its bonded forces before its own pairs. Dense: the bonded forces of all nodes
-/// first, into the network's force array, then every block's pairs added there, to both nodes
-/// at once. Each gives every node its terms in the full list's order, hence the same bits.
-/// Dense pays a pass over a network-sized array and PerBlock a stored entry per touching
-/// pair owed (and their storage: up to 32 B per node), so Auto takes PerBlock when the last
-/// pass counted fewer than kDenseTouching touching pairs per node, else (also before any
-/// pass counted them) Dense.
-enum class HalfListSums { Auto, PerBlock, Dense };
 
 /// How nodes follow a change of the cell matrix (see FiberNetwork::deformCell).
 enum class AffineMode {
@@ -104,22 +73,6 @@ class FiberNetwork {
   /// nodes after it 2 % longer.)
   bool adaptiveSkin() const { return adaptiveSkin_; }
   void setAdaptiveSkin(bool on);
-  /// With AVX-512: the bonded forces of a force block in one pass (on, the default) or in the
-  /// portable loops (the build without AVX-512). Both give the same bits; the choice is there
-  /// for the tests that compare them and for timing.
-  bool fusedBondedPass() const { return fusedBondedPass_; }
-  void setFusedBondedPass(bool on) { fusedBondedPass_ = on; }
-  /// HalfListSums: how a pass over a half list sums the pairs' forces (Auto, the default, or
-  /// one of the two ways, for the tests that compare them and for timing).
-  HalfListSums halfListSums() const { return halfListSums_; }
-  void setHalfListSums(HalfListSums h) { halfListSums_ = h; }
-  /// Auto's threshold (touching pairs per node). One thread pinned, quenched Verlet, 2000
-  /// steps after FIRE's first 200 on the benchmark networks, the two ways alternated in one
-  /// process, time of Dense over PerBlock (best of four): at 0.053 touching pairs per node
-  /// (alpha = 50, rho_c/2) 1.037, 0.112 (alpha = 50, rho_c) 0.997, 0.121 (alpha = 20,
-  /// rho_c/2) 1.001, 0.269 (alpha = 50, 2 rho_c) 0.917, 0.335 (alpha = 20, rho_c) 0.924,
-  /// 0.873 (alpha = 20, 2 rho_c) 0.856.
-  static constexpr Real kDenseTouching = 0.15;
   static constexpr Index kFastRebuild = 10, kSlowRebuild = 25;
   static constexpr Real kSkinGrowth = 1.25, kMaxAdaptiveSkin = 0.6;
   /// Rebuild the neighbour list if it is stale (or always when force is true).
@@ -175,7 +128,8 @@ class FiberNetwork {
 
   /// Evaluate forces into `force`. When wanted, also the energies by term, the
   /// configurational virial W = sum over interactions of r (x) F (pair and triple forms, see
-  /// ForceField.cpp) and the per-fiber energies. Rebuilds the neighbour list when stale.
+  /// forces/Observables.cpp) and the per-fiber energies. Rebuilds the neighbour list when stale.
+  /// (The force pass: forces/ForcePass.cpp.)
   void computeForces(Energies* energies = nullptr, Mat3* virial = nullptr,
                      std::vector<Energies>* perFiber = nullptr);
   /// Virial stress with YADE's sign convention (compression negative): sigma = -W / V.
@@ -227,9 +181,9 @@ class FiberNetwork {
   // Structure-of-arrays node data (public for the engines; sizes never change).
   std::vector<Vec3> pos, vel, force;
 
-  /// The forces a pass over a half list owes the nodes of blocks not yet computed (ForceField.cpp).
-  OwedForces& owedForces() { return owed_; }
-  std::size_t owedForcesBytes() const { return owed_.bytes(); }
+  /// What the force pass keeps between passes over a half list (forces/ForcePassState.hpp).
+  ForcePassState& forcePassState() { return forcePass_; }
+  const ForcePassState& forcePassState() const { return forcePass_; }
   /// Scratch lent in turn to the list builds and the integrators' split runs (ScratchArena).
   ScratchArena& scratchArena() { return arena_; }
 
@@ -241,56 +195,17 @@ class FiberNetwork {
   NeighborList nlist_;
   Real skin_, listSkin_;
   bool adaptiveSkin_ = true;
-  bool fusedBondedPass_ = true;
-  HalfListSums halfListSums_ = HalfListSums::Auto;
   Index checksSinceBuild_ = 0;
   bool tracking_ = false, boundKnown_ = false;
   Index numChecks_ = 0;
   Real checkedTop2_ = 0, moved_ = 0;  // top-two displacement sum at the last check; reports since
   std::vector<Real> scratch_;
-  OwedForces owed_;
+  ForcePassState forcePass_;
   ScratchArena arena_;
   std::vector<Index> fixed_;
   std::vector<std::pair<Index, Vec3>> external_;
   void applyConstraints();
 };
-
-/// Nodes per block of the force pass (its block boundaries do not depend on the thread count).
-constexpr Index kForceBlock = 128;
-
-/// Where the force pass of a range of blocks reads positions: node j at X[3 (j - base)] for
-/// the nodes of the blocks and the two on either side, and the partner of list entry k
-/// (firstEntry <= k < endEntry) at X[3 partners[k - firstEntry]]. The network's own view is
-/// X = pos, base 0, partners = the list's; a thread of a domain split (ThreadDomains) reads a
-/// private copy instead.
-struct PositionView {
-  const Real* X;
-  Index base;
-  const std::uint32_t* partners;
-  std::uint64_t firstEntry, endEntry;
-};
-
-/// Where the force pass of computeForcesOnBlocks puts the forces of each block: into
-/// net.force (fn null), or handed to fn(ctx, lo, hi, F) with the forces of the nodes
-/// lo .. hi-1 at F[3 (i - lo) ..], in the block's scratch (still in L1), not stored. An
-/// integrator uses the latter to update the block's nodes at once, without a second pass over
-/// the node arrays. One indirect call per block of kForceBlock nodes.
-struct BlockSink {
-  void (*fn)(void* ctx, Index lo, Index hi, const Real* F) = nullptr;
-  void* ctx = nullptr;
-  /// The sink that calls f(lo, hi, F) (f must outlive it).
-  template <class Fn>
-  static BlockSink to(Fn& f) {
-    return BlockSink{[](void* c, Index lo, Index hi, const Real* F) { (*static_cast<Fn*>(c))(lo, hi, F); }, &f};
-  }
-};
-
-/// Forces (bonded and Hertz, as computeForces, without the constraints) on the nodes of the
-/// blocks b0 .. b1-1 (blocks of kForceBlock nodes), positions read through view, delivered to
-/// sink. For a thread that owns those blocks, inside a parallel region: no parallelism of its
-/// own, the neighbour list must be fresh. Bitwise the forces of computeForces.
-void computeForcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& view,
-                           const BlockSink& sink = BlockSink());
 
 /// Displacement tracking for the lifetime of an integrator's run (also when it throws).
 class DisplacementTracking {

@@ -17,13 +17,14 @@ using Index = std::int64_t;
 
 /// Loops over fewer nodes than this run on one thread: below it the fork/join of a parallel
 /// region costs more than it saves (and oversubscribed machines suffer most). Results do not
-/// depend on it (see ForceField.cpp).
+/// depend on it (see forces/ForcePass.cpp).
 constexpr Index kParallelMinNodes = 2048;
 
 /// From this many nodes on, the node arrays (72 B per node) are beyond a core's caches (1 MB of
 /// L2 here): the force pass prefetches the Hertz partners, a list build fills its bins in
 /// parallel, and quenched Verlet streams its drifts to the other position buffer. Below, each
-/// costs more than it saves (ForceField.cpp, NeighborList.cpp, QuenchedVerletIntegrator.cpp).
+/// costs more than it saves (forces/ForcePass.cpp, forces/HertzForces.cpp, NeighborList.cpp,
+/// QuenchedVerletIntegrator.cpp).
 constexpr Index kLargeNetworkNodes = Index(1) << 17;
 
 /// The calling thread's number in its OpenMP team and the team's size (0 and 1 outside a

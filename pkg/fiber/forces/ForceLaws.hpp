@@ -55,16 +55,16 @@ inline Vec3 vec3(const V3<Real>& v) { return Vec3(v.x, v.y, v.z); }
 
 /// a.b = a_x b_x + a_y b_y + a_z b_z, rounded as fma(a_z, b_z, fma(a_x, b_x, a_y b_y)).
 template <class R>
-R dot(const V3<R>& a, const V3<R>& b) {
+inline R dot(const V3<R>& a, const V3<R>& b) {
   return fmadd(a.z, b.z, fmadd(a.x, b.x, a.y * b.y));
 }
 /// a x b, each component rounded as fma(a_1, b_2, -(a_2 b_1)).
 template <class R>
-V3<R> cross(const V3<R>& a, const V3<R>& b) {
+inline V3<R> cross(const V3<R>& a, const V3<R>& b) {
   return {fmsub(a.y, b.z, a.z * b.y), fmsub(a.z, b.x, a.x * b.z), fmsub(a.x, b.y, a.y * b.x)};
 }
 template <class R>
-V3<R> scaled(R g, const V3<R>& v) {
+inline V3<R> scaled(R g, const V3<R>& v) {
   return {g * v.x, g * v.y, g * v.z};
 }
 
@@ -109,11 +109,19 @@ struct Stretch {
 /// coefficients, highest power first, for Horner's rule.
 constexpr Real kAtanSeriesMaxT = 0.125;
 constexpr Real kAtanTail[] = {-1.0 / 19, 1.0 / 17, -1.0 / 15, 1.0 / 13, -1.0 / 11, 1.0 / 9, -1.0 / 7, 1.0 / 5, -1.0 / 3};
+/// P(t2) by Horner's rule, written out (a loop of fused steps is not unrolled before the
+/// vectorizer sees it).
 template <class R>
-R atanSeriesTail(R t2) {
+inline R atanSeriesTail(R t2) {
   R p = R(kAtanTail[0]);
-  for (int k = 1; k < 9; ++k) p = fmadd(p, t2, R(kAtanTail[k]));
-  return p;
+  p = fmadd(p, t2, R(kAtanTail[1]));
+  p = fmadd(p, t2, R(kAtanTail[2]));
+  p = fmadd(p, t2, R(kAtanTail[3]));
+  p = fmadd(p, t2, R(kAtanTail[4]));
+  p = fmadd(p, t2, R(kAtanTail[5]));
+  p = fmadd(p, t2, R(kAtanTail[6]));
+  p = fmadd(p, t2, R(kAtanTail[7]));
+  return fmadd(p, t2, R(kAtanTail[8]));
 }
 
 /// Angular spring at the middle node c of a consecutive triple (c-1, c, c+1) with the bond

@@ -5,6 +5,7 @@
 #include <algorithm>
 
 #include "core/FiberNetwork.hpp"
+#include "forces/ForcePass.hpp"
 #include "parallel/TeamBarrier.hpp"
 
 namespace yadefiber {

@@ -1,5 +1,6 @@
 #include "relax/FireIntegrator.hpp"
 
+#include "forces/ForcePass.hpp"
 #include "parallel/ThreadDomains.hpp"
 
 #include <algorithm>

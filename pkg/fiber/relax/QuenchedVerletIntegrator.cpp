@@ -1,5 +1,6 @@
 #include "relax/QuenchedVerletIntegrator.hpp"
 
+#include "forces/ForcePass.hpp"
 #include "parallel/ThreadDomains.hpp"
 
 #include <algorithm>

@@ -5,6 +5,7 @@
 #include "core/NetworkGenerator.hpp"
 #include "relax/QuenchedVerletIntegrator.hpp"
 #include "parallel/ThreadDomains.hpp"
+#include "forces/ForcePassVariants.hpp"
 
 #include <gtest/gtest.h>
 
@@ -318,7 +319,7 @@ SplitRun splitRun(int threads, Integrator integrator, Index steps, int calls, un
   const int before = omp_get_max_threads();
   omp_set_num_threads(threads);
   auto net = randomNetwork(160, 20, 0.3, seed, FiberParams());
-  net->setHalfListSums(sums);
+  variants::setHalfListSums(*net, sums);
   if (fireFirst > 0) FireIntegrator().run(*net, fireFirst);
   const Index builds0 = net->neighbors().numBuilds(), checks0 = net->numNeighborChecks();
   SplitRun r;
@@ -400,7 +401,7 @@ TEST(Relaxation, SplitDomainsGiveTheForcesOfTheSharedArraysBitwise) {
   omp_set_num_threads(1);
   std::vector<std::vector<Vec3>> one;
   for (HalfListSums h : kBothHalfListSums) {
-    net->setHalfListSums(h);
+    variants::setHalfListSums(*net, h);
     for (Vec3& f : net->force) f.setConstant(std::numeric_limits<Real>::quiet_NaN());  // (none read)
     net->computeForces();
     ASSERT_TRUE(net->neighbors().half());
@@ -412,9 +413,9 @@ TEST(Relaxation, SplitDomainsGiveTheForcesOfTheSharedArraysBitwise) {
     for (Index j = i + 1; j < n; ++j)
       if (!consecutive(i, j, net->links()) && net->cell().minImage(net->pos[j] - net->pos[i]).squaredNorm() < D2)
         ++touching;
-  EXPECT_EQ(net->owedForces().touching, touching);
-  EXPECT_GT(touching, FiberNetwork::kDenseTouching * n) << "Auto would take PerBlock here";
-  net->setHalfListSums(HalfListSums::Auto);
+  EXPECT_EQ(net->forcePassState().touching, touching);
+  EXPECT_GT(touching, kDenseTouching * n) << "Auto would take PerBlock here";
+  variants::setHalfListSums(*net, HalfListSums::Auto);
   omp_set_num_threads(2);
   net->computeForces();
   omp_set_num_threads(before);
@@ -460,12 +461,12 @@ TEST(Relaxation, HalfListSumsAgreeInAShearedCell) {
   omp_set_num_threads(1);
   std::vector<std::vector<Vec3>> one;
   for (HalfListSums w : kBothHalfListSums) {
-    net->setHalfListSums(w);
+    variants::setHalfListSums(*net, w);
     net->computeForces();
     ASSERT_TRUE(net->neighbors().half());
     one.push_back(net->force);
   }
-  EXPECT_GT(net->owedForces().touching, 0) << "no pair touches: nothing compared";
+  EXPECT_GT(net->forcePassState().touching, 0) << "no pair touches: nothing compared";
   omp_set_num_threads(2);
   net->computeForces();
   omp_set_num_threads(before);

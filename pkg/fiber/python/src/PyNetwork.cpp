@@ -336,7 +336,7 @@ void setExternal(FiberNetwork& n, bp::object items) {
 
 std::size_t memoryBytes(const FiberNetwork& n) {
   return 3 * n.pos.capacity() * sizeof(Vec3) + n.links().capacity() + n.fiberOffsets().capacity() * sizeof(Index) +
-         n.neighbors().bytes() + n.owedForcesBytes();
+         n.neighbors().bytes() + n.forcePassState().bytes();
 }
 
 }  // namespace
