@@ -16,9 +16,9 @@
 // giving a mask M with & and !, and the lane functions below: fmadd, fmsub, fnmadd, select).
 //
 // Rounding is part of the law: products that are added are written as fused multiply-adds
-// (fmadd), which round once, when the target has FMA; without FMA the plain expressions. The
-// forces therefore have the same bits whichever pass evaluates them (and whatever the
-// compiler contracts: nothing is left for it to fuse).
+// (fmadd), which round once, when the target has FMA; without FMA the plain expressions. A
+// law thus gives the same bits for the same geometry in every pass and every lane type, and
+// the compiler's contraction has nothing left to change in it.
 #pragma once
 
 #include "core/Types.hpp"
