@@ -44,6 +44,7 @@ add_library(fibercore STATIC
   pkg/fiber/core/FiberNetwork.cpp
   pkg/fiber/forces/ForceField.cpp
   pkg/fiber/parallel/ThreadDomains.cpp
+  pkg/fiber/parallel/SplitRun.cpp
   pkg/fiber/core/NetworkGenerator.cpp
   pkg/fiber/core/Contacts.cpp
   pkg/fiber/relax/Relaxation.cpp

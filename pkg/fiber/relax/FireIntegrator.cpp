@@ -1,15 +1,11 @@
 #include "relax/FireIntegrator.hpp"
 
-#include "parallel/ThreadDomains.hpp"
+#include "parallel/SplitRun.hpp"
 
 #include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <limits>
-
-#ifdef _OPENMP
-#include <omp.h>
-#endif
 
 namespace yadefiber {
 
@@ -167,18 +163,179 @@ void backOffBlock(Real* X, Real* V, Real* vBack, Index m, Real back) {
   }
 }
 
-/// The first node of lo .. hi-1 whose drift hx v_i is not allowed (driftOk), or -1.
-Index firstBadDrift(const Real* V, Index lo, Index hi, Real hx, Real jump2) {
-  for (Index i = lo; i < hi; ++i)
-    if (!driftOk(hx * V[3 * i], hx * V[3 * i + 1], hx * V[3 * i + 2], jump2)) return i;
-  return -1;
-}
-
-/// Per thread of a split run: its first bad node (or -1) with that node's drift, on a cache
-/// line of its own.
-struct alignas(64) FireSlot {
-  Index bad = -1;
+/// What a FIRE step reads and changes besides the node arrays: the FIRE state, the sums of the
+/// last force evaluation, this call's steps and residual, and the node a refused drift names.
+/// Every thread of a split run keeps a copy: all make the same decisions from the same sums.
+struct FireWalk {
+  FireIntegrator::RunState st;
+  NodeSums sums;
+  Index done = 0;  // steps taken in this call
+  Real residual = 0;
+  Index bad = -1;  // a refused drift: the first node that must not take it, and its drift
   Vec3 dBad = Vec3::Zero();
+};
+
+/// How a step ended: done, or what stopped it (a refused drift, a stale neighbour list before
+/// the force evaluation of a split run, non-finite force sums).
+enum class StepEnd { Done, BadDrift, StaleList, BadForces };
+
+/// One FIRE 2.0 step (Guenole et al. 2020, Algorithm 2 with semi-implicit Euler), written once
+/// for the nodes it is given: the shared arrays (SharedNodes) or one thread's part of a split run
+/// (SplitPart), which keep the same bits.
+class FireStep {
+ public:
+  FireStep(const FireIntegrator& fire, FiberNetwork& net, Real dt0, std::vector<Real>& vBack)
+      : fire_(fire),
+        net_(net),
+        n_(net.numNodes()),
+        dtMax_(fire.dtMaxRatio * dt0),
+        dtMin_(fire.dtMinRatio * dt0),
+        invM_(1.0 / net.params().mass),
+        stepCap_(fire.dmax * net.params().D),
+        jump2_(0.25 * net.params().D * net.params().D),
+        safe_(0.28 * net.params().D),
+        guard_(net.params().D),
+        scale_(net.params().D / net.params().forceScaleK()),
+        V_(net.vel.data()->data()),
+        F_(net.force.data()->data()),
+        vBack_(vBack),
+        blocks_((n_ + kBlock - 1) / kBlock),
+        restBlocks_(blocks_.size()),
+        beyondSafe_(blocks_.size()) {}
+
+  /// The step, from the sums of the last force evaluation in w; fromForces: only its force
+  /// evaluation (a split run that ended before it left the rest done).
+  template <class Nodes>
+  StepEnd operator()(Nodes& nodes, FireWalk& w, bool fromForces) {
+    if (!fromForces) {
+      // P = F.v > 0, downhill: after nDelay such steps in a row dt <- min(fInc dt, dtMax) and
+      // alpha <- fAlpha alpha. P <= 0, uphill: dt <- fDec dt (not below dtMin, not during the
+      // initial delay), alpha <- alphaStart, and back off half a step: x <- x - hx/2 v with the
+      // drift's own time step hx (hx < dt under the dmax cap: backing off by dt/2 v would then
+      // throw nodes far away), v <- 0. The coming velocity update then starts from rest: the
+      // norms of its velocities anew.
+      const bool backedOff = decide(w);
+      const Real c = w.st.dt * invM_, back = backedOff ? 0.5 * w.st.lastDrift : 0;
+      if (backedOff) {
+        if (vBack_.empty()) vBack_.resize(3 * n_);  // (first back-off; split runs find it allocated)
+        nodes.forBlocks(kBlock, [&](Index b, Index lo, Index hi, Real* X) {
+          backOffBlock(X, V_ + 3 * lo, vBack_.data() + 3 * lo, 3 * (hi - lo), back);
+          restBlocks_[b] = nodeSums(V_, F_, c, lo, hi);
+        });
+        nodes.join();
+        NodeSums rest;
+        for (const NodeSums& u : restBlocks_) rest += u;
+        w.sums.W2 = rest.W2;
+        w.sums.maxW2 = rest.maxW2;
+      }
+      // v <- v + (dt/m) F; v <- (1 - alpha) v + alpha |v| F/|F| (global norms, |v| after the
+      // update: known from the sums); x <- x + hx v, hx = dt unless the fastest node would move
+      // more than dmax D. One pass over the nodes.
+      const DriftPlan dp = planDrift(w.sums, w.st.alpha, w.st.dt);
+      w.st.lastDrift = dp.hx;
+      const Real keep = 1 - w.st.alpha;
+      nodes.forBlocks(kBlock, [&](Index b, Index lo, Index hi, Real* X) {
+        beyondSafe_[b] = kickMixDrift(X, V_ + 3 * lo, F_ + 3 * lo, 3 * (hi - lo), c, keep, dp.mixF, dp.hx, safe_, guard_);
+      });
+      nodes.share();
+      // No node may move more than D/2 (only reachable with dmax > 0.28 or non-finite values):
+      // the first that would (block order) keeps the step from happening; the drifts are undone
+      // as they were added, so that the last good positions remain (to round-off).
+      w.bad = firstBadDrift(dp.hx);
+      if (w.bad >= 0) {
+        w.dBad = dp.hx * net_.vel[w.bad];
+        nodes.join();  // (every thread read the velocities before they are zeroed)
+        nodes.forBlocks(kBlock, [&](Index, Index lo, Index hi, Real* X) {
+          undoDrift(X, V_ + 3 * lo, backedOff ? vBack_.data() + 3 * lo : nullptr, 3 * (hi - lo), dp.hx, back, guard_);
+        });
+        return StepEnd::BadDrift;
+      }
+      // the drift bound hx vmax (a back-off: unbounded, the next update checks the list)
+      nodes.reportMove(backedOff ? std::numeric_limits<Real>::infinity() : dp.hx * dp.vmax);
+      nodes.refresh();
+      if (!nodes.checkNeighbors()) return StepEnd::StaleList;
+    }
+    // F = F(x), and the sums of the next step
+    nodes.forces();
+    ++w.done;
+    ++w.st.steps;
+    return evaluated(nodes, w) ? StepEnd::Done : StepEnd::BadForces;
+  }
+
+  /// After a force evaluation, one pass over the nodes (nodeSums) gives the residual, the power
+  /// P and the global norms the coming step needs, its velocity update taken to be that of a
+  /// downhill step (an uphill step takes its norms anew after the back-off). Blocks combined in
+  /// block order (deterministic). False: sum |F|^2 is not finite (a non-finite force, or finite
+  /// forces whose |F|^2 overflows: the velocities then become non-finite, which the drift check
+  /// reports).
+  template <class Nodes>
+  bool evaluated(Nodes& nodes, FireWalk& w) {
+    const Real c = downhillDt(w.st.dt, w.st.nPos) * invM_;
+    nodes.forBlocks(kBlock, [&](Index b, Index lo, Index hi, Real*) { blocks_[b] = nodeSums(V_, F_, c, lo, hi); });
+    nodes.join();
+    NodeSums s;
+    for (const NodeSums& u : blocks_) s += u;
+    w.sums = s;
+    w.residual = fire_.residualNorm == ResidualNorm::Max ? std::sqrt(s.maxF2) * scale_ : std::sqrt(s.F2 / n_) * scale_;
+    return s.F2 <= std::numeric_limits<Real>::max();
+  }
+
+  std::size_t bytes() const {
+    return (blocks_.capacity() + restBlocks_.capacity()) * sizeof(NodeSums) + beyondSafe_.capacity() * sizeof(Index);
+  }
+
+ private:
+  /// dt of the coming step if it is downhill: it grows after nDelay downhill steps in a row.
+  Real downhillDt(Real h, Index nPos) const { return nPos + 1 > fire_.nDelay ? std::min(h * fire_.fInc, dtMax_) : h; }
+  /// The decisions from P (above); true: uphill, back off.
+  bool decide(FireWalk& w) const {
+    FireIntegrator::RunState& s = w.st;
+    if (w.sums.P > 0) {
+      s.dt = downhillDt(s.dt, s.nPos);
+      if (++s.nPos > fire_.nDelay) s.alpha *= fire_.fAlpha;
+      return false;
+    }
+    s.nPos = 0;
+    if (!(fire_.initialDelay && s.steps < fire_.nDelay)) {
+      if (s.dt * fire_.fDec >= dtMin_) s.dt *= fire_.fDec;
+      s.alpha = fire_.alphaStart;
+    }
+    return true;
+  }
+  /// The mixing factor alpha |v| / |F|, the bound on |v_i| after mixing, and the drift's time
+  /// step, its step length capped at dmax D.
+  struct DriftPlan {
+    Real mixF, vmax, hx;
+  };
+  DriftPlan planDrift(const NodeSums& s, Real alpha, Real dt) const {
+    const Real Fn = std::sqrt(s.F2), vn = std::sqrt(s.W2);
+    DriftPlan d{(Fn > 0) ? alpha * vn / Fn : 0, std::sqrt(s.maxW2) * (1 - alpha) + alpha * vn, dt};
+    if (d.vmax * d.hx > stepCap_) d.hx = stepCap_ / d.vmax;
+    return d;
+  }
+  /// The first node whose drift hx v_i is not allowed, or -1: node by node only in the blocks
+  /// with components beyond `safe` (none unless dmax > 0.28 or something is not finite).
+  Index firstBadDrift(Real hx) const {
+    for (std::size_t b = 0; b < beyondSafe_.size(); ++b) {
+      if (beyondSafe_[b] == 0) continue;
+      const Index lo = static_cast<Index>(b) * kBlock, hi = std::min(n_, lo + kBlock);
+      for (Index i = lo; i < hi; ++i)
+        if (!driftOk(hx * V_[3 * i], hx * V_[3 * i + 1], hx * V_[3 * i + 2], jump2_)) return i;
+    }
+    return -1;
+  }
+
+  const FireIntegrator& fire_;
+  FiberNetwork& net_;
+  const Index n_;
+  const Real dtMax_, dtMin_, invM_, stepCap_, jump2_, safe_, guard_, scale_;
+  Real* const V_;
+  const Real* const F_;
+  std::vector<Real>& vBack_;             // v before this step's back-off (a refused drift restores x)
+  std::vector<NodeSums> blocks_;         // per block: the sums after the force evaluation
+  std::vector<NodeSums> restBlocks_;     // and after a back-off (its own array: a split run's threads
+                                         // may still read the former when a fast one backs off)
+  std::vector<Index> beyondSafe_;        // per block: drift components beyond `safe`
 };
 
 }  // namespace
@@ -187,15 +344,8 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps, const RunHook
   validate();
   if (maxSteps < 0) throwBadParameter("maxSteps", std::to_string(maxSteps), "must be >= 0");
   const auto t0 = std::chrono::steady_clock::now();
-  const Real dt0 = initialTimeStep(net), dtMax = dtMaxRatio * dt0, dtMin = dtMinRatio * dt0;
-  const Real invM = 1.0 / net.params().mass;
-  const Real D = net.params().D, stepCap = dmax * D, jump2 = 0.25 * D * D;  // jump limit (D/2)^2
-  const Index n = net.numNodes(), nBlocks = (n + kBlock - 1) / kBlock;
-  // flat views: node i's x, v, F are X[3i .. 3i+2], ...
-  Real* X = net.pos.data()->data();
-  Real* V = net.vel.data()->data();
-  const Real* F = net.force.data()->data();
-  const bool parallel = n >= kParallelMinNodes;
+  const Real dt0 = initialTimeStep(net);
+  const Index n = net.numNodes();
   RelaxResult res;
 
   // FIRE state: carried over from the previous call on the same network (so that repeated
@@ -216,345 +366,105 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps, const RunHook
     start.dt = dt0;
     start.alpha = alphaStart;
   }
-  // dt of the coming step if it is downhill (P > 0): it grows after nDelay such steps in a row
-  const auto downhillDt = [&](Real h, Index nPos) { return nPos + 1 > nDelay ? std::min(h * fInc, dtMax) : h; };
-
-  // After every force evaluation, one pass over the nodes (nodeSums) gives the residual, the
-  // power P and the global norms the coming step needs, its velocity update taken to be that
-  // of a downhill step (P > 0); an uphill step zeroes v in its back-off and takes the norms
-  // of its update anew. Block results are combined in block order (deterministic). The
-  // forces are checked through sum |F|^2 alone, node by node only when it is not finite.
-  std::vector<NodeSums> blocks(nBlocks);
-  auto sumNodes = [&](Real c) {
-#pragma omp parallel for schedule(static) if (parallel)
-    for (Index b = 0; b < nBlocks; ++b) blocks[b] = nodeSums(V, F, c, b * kBlock, std::min(n, (b + 1) * kBlock));
-    NodeSums s;
-    for (const NodeSums& t : blocks) s += t;
-    return s;
-  };
-  NodeSums sums;
-  const Real scale = D / net.params().forceScaleK();
-  auto residualOf = [&](const NodeSums& s) {
-    return residualNorm == ResidualNorm::Max ? std::sqrt(s.maxF2) * scale : std::sqrt(s.F2 / n) * scale;
-  };
-  auto afterForces = [&](Index step, Real dtNow, Real dtNext) {
-    sums = sumNodes(dtNext * invM);
-    if (!(sums.F2 <= std::numeric_limits<Real>::max())) {
-      // a non-finite force, or only finite forces whose |F|^2 overflows (then the
-      // velocities become non-finite, which the drift check reports)
-      for (Index i = 0; i < n; ++i)
-        if (!net.force[i].allFinite()) throwInstability(net, step, i, "has a non-finite force", dtNow);
-    }
-    res.residual = residualOf(sums);
-    res.converged = res.residual <= tolerance;
-  };
-
-  // A node must not take its drift dBad (step `step`, time step hNow): the error naming it.
-  auto reportBadDrift = [&](Index step, Index bad, const Vec3& dBad, Real hNow) {
-    if (dBad.allFinite())
-      throwInstability(net, step, bad, "would move " + formatReal(dBad.norm() / D) + " D in one time step (limit 0.5 D)", hNow);
-    // overflowing global norms poison every velocity: name the node with the largest force
-    if (!(std::isfinite(sums.F2) && std::isfinite(sums.W2))) {
-      Real fmax = -1;
-      for (Index i = 0; i < n; ++i)
-        if (net.force[i].lpNorm<Eigen::Infinity>() > fmax) fmax = net.force[(bad = i)].lpNorm<Eigen::Infinity>();
-    }
-    throwInstability(net, step, bad, "has a non-finite velocity", hNow);
-  };
 
   net.requireValidState();
-  // only this run moves the nodes: each step reports its drift bound hx * vmax (a back-off,
-  // unbounded here, makes the next update check), so that the neighbour list's staleness
-  // pass is skipped while the drifts provably left it fresh
+  // only this run moves the nodes: each step reports its drift bound, so that the neighbour
+  // list's staleness pass is skipped while the drifts provably left it fresh
   DisplacementTracking tracking(net);
-  // the list builds and the split runs borrow one block of scratch in turn, kept for the run
-  RunScratch scratch(net);
-  net.computeForces();
-  afterForces(0, dt0, downhillDt(start.dt, start.nPos));
-  state_ = start;
-  Real& h = state_.dt;
-  Real& alpha = state_.alpha;
-  Index& nPos = state_.nPos;
-  // velocities before this step's uphill back-off (allocated on the first one), so that a
-  // failing step can restore the positions it started from
+  // runs of steps in one parallel region on a split of the nodes into whole node-sum blocks,
+  // one position copy per thread
+  SplitRuns splitRuns(net, splitSteps, kBlock / kForceBlock, 1, threadShares);
+  SharedNodes shared(net);
   std::vector<Real> vBack;
-  Real back = 0;  // the back-off moved x by -back * vBack
-  std::vector<Index> beyondSafe(nBlocks);
+  FireStep step(*this, net, dt0, vBack);
+  FireWalk walk;
+  walk.st = start;
 
-  // The step's decisions from its power P (the state dt, alpha, nPos and the steps taken so
-  // far, those of the shared or a split run): downhill, accelerate and mix less after nDelay
-  // steps; uphill, shrink dt (not during the initial delay) and restart mixing. True uphill:
-  // the step then backs off (FIRE 2.0 correction).
-  auto decide = [&](Real P, Real& dtNow, Real& alphaNow, Index& nPosNow, Index stepsSoFar) {
-    if (P > 0) {
-      dtNow = downhillDt(dtNow, nPosNow);
-      if (++nPosNow > nDelay) alphaNow *= fAlpha;
-      return false;
+  // A step that ended early: a refused drift or a non-finite force is reported (naming the node,
+  // the network at its last good state); a stale list leaves the step's force evaluation pending.
+  bool pending = false;
+  auto failIfBad = [&](StepEnd end, Real h) {
+    if (end == StepEnd::BadDrift) {
+      if (walk.dBad.allFinite())
+        throwInstability(net, walk.done, walk.bad,
+                         "would move " + formatReal(walk.dBad.norm() / net.params().D) + " D in one time step (limit 0.5 D)", h);
+      // overflowing global norms poison every velocity: name the node with the largest force
+      Index bad = walk.bad;
+      if (!(std::isfinite(walk.sums.F2) && std::isfinite(walk.sums.W2))) {
+        Real fmax = -1;
+        for (Index i = 0; i < n; ++i)
+          if (net.force[i].lpNorm<Eigen::Infinity>() > fmax) fmax = net.force[(bad = i)].lpNorm<Eigen::Infinity>();
+      }
+      throwInstability(net, walk.done, bad, "has a non-finite velocity", h);
     }
-    nPosNow = 0;
-    if (!(initialDelay && stepsSoFar < nDelay)) {
-      if (dtNow * fDec >= dtMin) dtNow *= fDec;
-      alphaNow = alphaStart;
-    }
-    return true;
+    if (end == StepEnd::BadForces)
+      for (Index i = 0; i < n; ++i)
+        if (!net.force[i].allFinite()) throwInstability(net, walk.done, i, "has a non-finite force", h);
+    pending = end == StepEnd::StaleList;
   };
-  // Semi-implicit Euler, v += (dt/m) F, then the mixing v = (1 - alpha) v + alpha |v| F^
-  // with the global norms (|v| that of the updated velocities, known from the sums), then the
-  // drift, its step length capped at dmax D: the mixing factor, the bound on |v_i| after
-  // mixing and the drift's time step.
-  struct DriftPlan {
-    Real mixF, vmax, hx;
-  };
-  auto planDrift = [&](const NodeSums& s, Real alphaNow, Real dtNow) {
-    const Real Fn = std::sqrt(s.F2), vn = std::sqrt(s.W2);
-    DriftPlan d{(Fn > 0) ? alphaNow * vn / Fn : 0, std::sqrt(s.maxW2) * (1 - alphaNow) + alphaNow * vn, dtNow};
-    if (d.vmax * d.hx > stepCap) d.hx = stepCap / d.vmax;
-    return d;
-  };
-  // A drift must be finite and not longer than D/2 (only reachable with dmax > 0.5). The
-  // pass counts per block the components beyond 0.28 D (none with dmax < 0.28 unless
-  // something is not finite); only such blocks are checked node by node.
-  const Real safe = 0.28 * D, guard = D;
 
-  // On several threads, runs of steps are taken inside one parallel region on a split of the
-  // nodes with private position copies (ThreadDomains, as quenched Verlet: no position line
-  // shared between cores), two barriers per step (after the drift, after the node sums) and
-  // one more for a back-off or a list check. Every thread makes the same scalar decisions from
-  // the same sums; thread 0 keeps the run's state. A stale list, an instability or a
-  // non-finite force ends the split run; the loop below carries on from where it stopped.
-  // Not with fixed nodes or external forces (applied by computeForces). Same bits.
-  int numThreads = 1;
-#ifdef _OPENMP
-  numThreads = omp_get_max_threads();
-#endif
-  const Index granule = kBlock / kForceBlock;  // domains of whole node-sum blocks
-  const bool split = splitSteps && numThreads > 1 && parallel && nBlocks >= numThreads &&
-                     net.fixedNodes().empty() && net.externalForces().empty();
-  ThreadDomains domains;
-  std::vector<FireSlot> slots(split ? numThreads : 0);
-  // block sums of a back-off (its own array: the step's sums may still be read when the next
-  // step backs off)
-  std::vector<NodeSums> restBlocks(split ? nBlocks : 0);
-  bool pendingForces = false;  // a split run stopped after a drift, before its force evaluation
-  Index failBad = -1;          // and the node an instability named, with its drift
-  Vec3 failDrift = Vec3::Zero();
-  bool failForces = false;     // or a non-finite sum after a force evaluation
-  // a split run that ended on a stale list rebuilds it for its pending force evaluation, whose
-  // updateNeighbors that build was, and the next split run starts with that evaluation (no
-  // evaluation on the shared arrays between split runs)
+  shared.forces();
+  if (!step.evaluated(shared, walk)) failIfBad(StepEnd::BadForces, dt0);
+  state_ = start;
+  struct Commit {  // the state reached, also when a step throws
+    State& state;
+    const FireWalk& walk;
+    ~Commit() { static_cast<RunState&>(state) = walk.st; }
+  } commit{state_, walk};
+
+  // After a split run that ended on a stale list, the list was rebuilt for its pending force
+  // evaluation (that build was its updateNeighbors) and the next split run starts with that
+  // evaluation; without one, the shared arrays take it.
   bool rebuilt = false;
   // The hooks (RunPacer), between chunks of steps, at a completed step (forces evaluated, their
-  // sums taken): not while a split run's force evaluation is pending. The state is then the
-  // one a later run() starts from: stopping there keeps the minimisation's bits.
+  // sums taken): not while a force evaluation is pending. The state is then the one a later
+  // run() starts from: stopping there keeps the minimisation's bits.
   RunPacer pacer(hooks);
-  while (!res.converged && res.steps < maxSteps) {
-    const bool resume = pendingForces && rebuilt;
+  while (!(walk.residual <= tolerance) && walk.done < maxSteps) {
+    const bool resume = pending && rebuilt;
     rebuilt = false;
-    if (pendingForces && !(resume && split && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck()))) {
-      pendingForces = false;
-      net.computeForces();
-      ++res.steps;
-      ++state_.steps;
-      afterForces(res.steps, h, downhillDt(h, nPos));
+    if (pending && !(resume && splitRuns.ready())) {
+      pending = false;
+      failIfBad(step(shared, walk, true), walk.st.dt);
       continue;
     }
-    if (!pendingForces && pacer.due(res.steps)) {
-      const RunPacer::Verdict v = pacer.check(res.steps);
-      if (v.stop || (v.progress && pacer.report(res.steps, res.residual))) {
+    if (!pending && pacer.due(walk.done)) {
+      const RunPacer::Verdict v = pacer.check(walk.done);
+      if (v.stop || (v.progress && pacer.report(walk.done, walk.residual))) {
         res.interrupted = true;
         break;
       }
     }
-    if (split && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
+    if (splitRuns.ready()) {
       const Index chunkEnd = pacer.nextCheck();  // the split run ends at a completed step there
-      if (!domains.matches(net, numThreads, granule)) domains.plan(net, numThreads, granule, 1, threadShares);
       if (vBack.empty()) vBack.resize(3 * n);
-      const State s0 = state_;
-      const NodeSums sums0 = sums;
-      const Index steps0 = res.steps;
-      const ThreadDomains::Bound bound0 = ThreadDomains::bound(net);
-      bool started = false;
-#pragma omp parallel num_threads(numThreads)
-      {
-        const auto [t, nt] = teamPlace();
-        if (nt == numThreads) {
-          if (t == 0) {
-            started = true;
-            pendingForces = false;  // (resume: this run evaluates them first)
-          }
-          domains.load(t, net);
-          const Index lo = domains.firstNode(t), hi = domains.endNode(t);
-          const Index b0 = lo / kBlock, b1 = (hi + kBlock - 1) / kBlock;  // its node-sum blocks
-          const PositionView view = domains.view(t);
-          Real* Xo = domains.ownPositions(t);  // node i at Xo[3 (i - lo)]
-          auto blockLen = [&](Index b) { return 3 * (std::min(n, (b + 1) * kBlock) - b * kBlock); };
-          Real hL = s0.dt, alphaL = s0.alpha, lastDrift = s0.lastDrift;
-          Index nPosL = s0.nPos, stepsL = s0.steps, done = steps0;
-          NodeSums sumsL = sums0;
-          ThreadDomains::Bound bound = bound0;
-          double seconds = 0;  // its part of the steps, barriers excluded (ThreadDomains::timed)
-          using Clock = std::chrono::steady_clock;
-          for (bool first = true;; first = false) {
-            if (!(resume && first)) {  // (else the run starts at the pending force evaluation)
-              const Index stepNow = done;
-              const bool backedOff = decide(sumsL.P, hL, alphaL, nPosL, stepsL);
-              const Real back = backedOff ? 0.5 * lastDrift : 0;
-              if (backedOff) {
-                for (Index b = b0; b < b1; ++b) {
-                  backOffBlock(Xo + 3 * (b * kBlock - lo), V + 3 * b * kBlock, vBack.data() + 3 * b * kBlock,
-                               blockLen(b), back);
-                  restBlocks[b] = nodeSums(V, F, hL * invM, b * kBlock, std::min(n, (b + 1) * kBlock));
-                }
-                domains.barrier();
-                NodeSums rest;
-                for (const NodeSums& u : restBlocks) rest += u;
-                sumsL.W2 = rest.W2;
-                sumsL.maxW2 = rest.maxW2;
-              }
-              const auto driftStart = Clock::now();
-              const DriftPlan dp = planDrift(sumsL, alphaL, hL);
-              const Real hx = dp.hx, vmax = dp.vmax;
-              lastDrift = hx;
-              FireSlot& mine = slots[t];
-              mine.bad = -1;
-              for (Index b = b0; b < b1; ++b) {
-                const Index i0 = b * kBlock, i1 = std::min(n, (b + 1) * kBlock);
-                const Index beyond = kickMixDrift(Xo + 3 * (i0 - lo), V + 3 * i0, F + 3 * i0, 3 * (i1 - i0), hL * invM,
-                                                  1 - alphaL, dp.mixF, hx, safe, guard);
-                if (beyond > 0 && mine.bad < 0) mine.bad = firstBadDrift(V, i0, i1, hx, jump2);
-              }
-              if (mine.bad >= 0) mine.dBad = hx * net.vel[mine.bad];
-              domains.publish(t, 0);
-              seconds += std::chrono::duration<double>(Clock::now() - driftStart).count();
-              domains.barrier();
-              Index bad = -1;
-              Vec3 dBad = Vec3::Zero();
-              for (int u = 0; u < numThreads && bad < 0; ++u)
-                if (slots[u].bad >= 0) {
-                  bad = slots[u].bad;
-                  dBad = slots[u].dBad;
-                }
-              if (t == 0) {  // the state after this step's decisions
-                state_.dt = hL;
-                state_.alpha = alphaL;
-                state_.nPos = nPosL;
-                state_.lastDrift = lastDrift;
-                sums = sumsL;
-              }
-              if (bad >= 0) {
-                for (Index b = b0; b < b1; ++b)
-                  undoDrift(Xo + 3 * (b * kBlock - lo), V + 3 * b * kBlock,
-                            backedOff ? vBack.data() + 3 * b * kBlock : nullptr, blockLen(b), hx, back, guard);
-                if (t == 0) {
-                  failBad = bad;
-                  failDrift = dBad;
-                  res.steps = stepNow;
-                }
-                break;
-              }
-              ThreadDomains::report(t, net, bound, backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax);
-              domains.refresh(t, 0);
-              // the force evaluation's updateNeighbors; a stale list ends the split run before it
-              // (the list is rebuilt after the run, and the next one evaluates the forces first)
-              if (!domains.updateNeighbors(t, net, bound)) {
-                if (t == 0) {
-                  pendingForces = true;
-                  res.steps = done;
-                  state_.steps = stepsL;
-                }
-                break;
-              }
-            }
-            const auto forceStart = Clock::now();
-            computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), view);
-            ++done;
-            ++stepsL;
-            const Real cNext = downhillDt(hL, nPosL) * invM;
-            for (Index b = b0; b < b1; ++b) blocks[b] = nodeSums(V, F, cNext, b * kBlock, std::min(n, (b + 1) * kBlock));
-            seconds += std::chrono::duration<double>(Clock::now() - forceStart).count();
-            domains.barrier();
-            sumsL = NodeSums();
-            for (const NodeSums& u : blocks) sumsL += u;
-            const bool finite = sumsL.F2 <= std::numeric_limits<Real>::max();
-            const Real residual = residualOf(sumsL);
-            if (t == 0) {
-              res.steps = done;
-              state_.steps = stepsL;
-              sums = sumsL;
-              res.residual = residual;
-              res.converged = residual <= tolerance;
-              failForces = !finite;
-            }
-            if (!finite || residual <= tolerance || done == maxSteps || done >= chunkEnd) break;
-          }
-          domains.store(t, net);
-          domains.timed(t, seconds, done - steps0);
+      const FireWalk from = walk;
+      StepEnd end = StepEnd::Done;
+      const bool ran = splitRuns.run([&](SplitPart& part) {
+        FireWalk w = from;
+        StepEnd e = StepEnd::Done;
+        for (bool first = true;; first = false) {
+          e = step(part, w, resume && first);
+          if (e != StepEnd::Done || w.residual <= tolerance || w.done == maxSteps || w.done >= chunkEnd) break;
         }
-      }
-      if (started && pendingForces) {  // the list is rebuilt without restoring its entries first
-        domains.rebuildList(net);
-        rebuilt = true;
-      }
-      domains.release();  // the run ended on a stale list (or the call ends): the plan is spent
-      if (started) {
-        domains.rebalance(threadShares);
-        if (failBad >= 0) reportBadDrift(res.steps, failBad, failDrift, h);
-        if (failForces) {
-          failForces = false;
-          afterForces(res.steps, h, downhillDt(h, nPos));  // throws for a non-finite force
+        if (part.leader()) {
+          walk = w;
+          end = e;
         }
+      });
+      if (ran) {
+        failIfBad(end, walk.st.dt);
+        rebuilt = splitRuns.endedStale();
         continue;
       }
-      if (pendingForces) continue;  // (no team: the shared evaluation above takes them)
+      if (pending) continue;  // (no team: the shared arrays take the pending evaluation)
     }
-    const Index step = res.steps;
-    const bool backedOff = decide(sums.P, h, alpha, nPos, state_.steps);
-    if (backedOff) {
-      // step back half a step and stop: undo half of the last drift, which moved x by
-      // lastDrift * v (lastDrift < h when the dmax cap was active: backing off by 0.5 h v
-      // would then throw nodes far away)
-      if (vBack.empty()) vBack.resize(3 * n);
-      back = 0.5 * state_.lastDrift;
-#pragma omp parallel for schedule(static) if (parallel)
-      for (Index b = 0; b < nBlocks; ++b)
-        backOffBlock(X + 3 * b * kBlock, V + 3 * b * kBlock, vBack.data() + 3 * b * kBlock,
-                     3 * (std::min(n, (b + 1) * kBlock) - b * kBlock), back);
-      // the velocity update now starts from rest, with this step's dt: its norms anew
-      const NodeSums rest = sumNodes(h * invM);
-      sums.W2 = rest.W2;
-      sums.maxW2 = rest.maxW2;
-    }
-    // one pass over the nodes (kickMixDrift)
-    const DriftPlan dp = planDrift(sums, alpha, h);
-    const Real hx = dp.hx, vmax = dp.vmax;
-    state_.lastDrift = hx;
-#pragma omp parallel for schedule(static) if (parallel)
-    for (Index b = 0; b < nBlocks; ++b)
-      beyondSafe[b] = kickMixDrift(X + 3 * b * kBlock, V + 3 * b * kBlock, F + 3 * b * kBlock,
-                                   3 * (std::min(n, (b + 1) * kBlock) - b * kBlock), h * invM, 1 - alpha, dp.mixF, hx,
-                                   safe, guard);
-    Index bad = -1;
-    for (Index b = 0; b < nBlocks && bad < 0; ++b)
-      if (beyondSafe[b] > 0) bad = firstBadDrift(V, b * kBlock, std::min(n, (b + 1) * kBlock), hx, jump2);
-    if (bad >= 0) {
-      // node `bad` (the first) must not move: undo the drifts as they were added, so that the
-      // last good positions remain (to round-off)
-      const Vec3 dBad = hx * net.vel[bad];
-#pragma omp parallel for schedule(static) if (parallel)
-      for (Index b = 0; b < nBlocks; ++b)
-        undoDrift(X + 3 * b * kBlock, V + 3 * b * kBlock, backedOff ? vBack.data() + 3 * b * kBlock : nullptr,
-                  3 * (std::min(n, (b + 1) * kBlock) - b * kBlock), hx, back, guard);
-      reportBadDrift(step, bad, dBad, h);
-    }
-    net.addDisplacement(backedOff ? std::numeric_limits<Real>::infinity() : hx * vmax);
-    net.computeForces();
-    ++res.steps;
-    ++state_.steps;
-    afterForces(res.steps, h, downhillDt(h, nPos));
+    failIfBad(step(shared, walk, false), walk.st.dt);
   }
-  res.scratchBytes = (blocks.capacity() + restBlocks.capacity()) * sizeof(NodeSums) + vBack.capacity() * sizeof(Real) +
-                     beyondSafe.capacity() * sizeof(Index) + slots.capacity() * sizeof(FireSlot) +
-                     scratch.peakBytes(domains);
+  res.steps = walk.done;
+  res.residual = walk.residual;
+  res.converged = walk.residual <= tolerance;
+  res.scratchBytes = step.bytes() + vBack.capacity() * sizeof(Real) + splitRuns.peakBytes();
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }

@@ -1,6 +1,6 @@
 #include "relax/QuenchedVerletIntegrator.hpp"
 
-#include "parallel/ThreadDomains.hpp"
+#include "parallel/SplitRun.hpp"
 
 #include <algorithm>
 #include <chrono>
@@ -8,9 +8,6 @@
 #include <limits>
 #include <type_traits>
 
-#ifdef _OPENMP
-#include <omp.h>
-#endif
 #if defined(__AVX512F__) && defined(__AVX512DQ__)
 // the one-pass update (kickQuenchDrift); without: the two passes, the same bits
 #define YADEFIBER_QV_AVX512 1
@@ -32,10 +29,6 @@ Real QuenchedVerletIntegrator::timeStep(const FiberNetwork& net) const {
 }
 
 namespace {
-
-/// Nodes per block of the update passes: a block's positions, velocities and forces (18 KB)
-/// stay in L1 between its second half kick and the next step's first half kick and drift.
-constexpr Index kUpdateBlock = 256;
 
 /// Half kick and drift of the doubles [b, e) of the flat arrays (3 per node): v += half F,
 /// x' = x + h v, from the positions Xc into Xn (the same array, or the other buffer of a
@@ -267,9 +260,136 @@ UpdateStats kickQuenchDrift(Real* __restrict V, const Real* __restrict F, const 
 }
 #endif
 
-/// Per thread of a split run, the stats of its nodes, on a cache line of its own.
-struct alignas(64) StatsSlot {
-  UpdateStats s;
+/// What a quenched Verlet step reads and changes besides the node arrays. Every thread of a
+/// split run keeps a copy.
+struct QvWalk {
+  Index steps = 0;       // steps taken in this call
+  bool drifted = false;  // x and v already took the next step's first half kick and drift
+  UpdateStats last;      // what the last step's update found
+};
+
+/// How a step ended: done; before its force evaluation on a stale list (a split run ends
+/// there); with nodes whose coming drift is refused.
+enum class QvEnd { Done, StaleList, Bad };
+
+/// Where the update lists a block's nodes that did not drift (k within the block from lo).
+struct StuckNodes {
+  std::vector<Index>* list;
+  Index lo;
+  void operator()(Index k) const {
+#pragma omp critical(qvStuck)
+    list->push_back(lo + k);
+  }
+};
+
+/// One step of velocity Verlet with per-node quenching, written once for the nodes it is given:
+/// the shared arrays (SharedNodes) or one thread's part of a split run (SplitPart), which keep
+/// the same bits. Fused (`next`), the second half kick of a step and the first half kick and
+/// drift of the next one are made block by block while the block is in L1, on the forces the
+/// force pass hands over or on the stored ones; the arithmetic, hence every bit of the
+/// trajectory, is that of the separate passes.
+class QuenchedVerletStep {
+ public:
+  QuenchedVerletStep(FiberNetwork& net, Real h, bool quench, std::vector<Index>& stuck)
+      : net_(net),
+        n_(net.numNodes()),
+        h_(h),
+        half_(0.5 * h / net.params().mass),
+        jump2_(0.25 * net.params().D * net.params().D),
+        quench_(quench),
+        streamDrifts_(n_ >= kLargeNetworkNodes),
+        V_(net.vel.data()->data()),
+        F_(net.force.data()->data()),
+        stuck_(stuck) {}
+
+  /// next: the update also takes the next step's first half kick and drift; checkList: the
+  /// step makes its updateNeighbors (false: a list build just made it).
+  template <class Nodes>
+  QvEnd operator()(Nodes& nodes, QvWalk& w, bool next, bool checkList) {
+    // v += h/(2m) F; x += h v: the first half of the step, unless the last step's update made it
+    // (its drift not measured: the list is checked)
+    if (!w.drifted) {
+      nodes.forBlocks(SharedNodes::kUpdateBlock, [&](Index, Index lo, Index hi, Real* X) {
+        kickDrift(X, X, V_ + 3 * lo, F_ + 3 * lo, 0, 3 * (hi - lo), half_, h_);
+      });
+      nodes.reportMove(std::numeric_limits<Real>::infinity());
+    }
+    if (checkList && !nodes.checkNeighbors()) return QvEnd::StaleList;
+    // F = F(x); v += h/(2m) F; v_i = 0 where F_i . v_i < 0; when next: v += h/(2m) F and the
+    // drift x' = x + h v (into the other buffer where the forces are handed over). Per block,
+    // its stats: refused drifts, max |F|^2 (the max-norm residual), the drift bound.
+    next_ = next;
+    const UpdateStats mine = nodes.template forcesThen<UpdateStats>(*this, next);
+    if (next) nodes.flip();
+    const UpdateStats all = next ? nodes.share(mine) : nodes.join(mine);
+    ++w.steps;
+    w.drifted = next;
+    w.last = all;
+    if (next) nodes.reportMove(std::sqrt(all.maxD2));
+    if (all.bad > 0) {
+      if (next) nodes.flip();  // the positions of the step are kept
+      return QvEnd::Bad;
+    }
+    if (next) nodes.refresh();
+    return QvEnd::Done;
+  }
+
+  // The update of the nodes lo .. hi-1 (a block), their forces at F (node lo's first), their
+  // positions at Xc (node lo's first): half kick + quench, and the stats; then, when `next`,
+  // the next step's half kick + drift into Xn (Xc itself, or the other buffer), node by node
+  // in a block that has nodes that may not drift (listed in stuck; the step then keeps its
+  // positions). whole: all of it, on forces handed over by the force pass (stored only at the
+  // last step of the run, `next` false, where the network must be left with its forces);
+  // first and second: the two halves, for the in-place passes.
+  UpdateStats whole(Index lo, Index hi, const Real* F, const Real* Xc, Real* Xn) {
+    // (beyond the caches the next block's velocities are prefetched for writing, like the
+    //  force pass's positions: 1e6 nodes, one thread, 12.85 -> 12.32 ns per node-step)
+    if (streamDrifts_) {
+      const Index pe = 3 * std::min(n_, hi + (hi - lo));
+      for (Index k = 3 * hi; k < pe; k += 8) __builtin_prefetch(V_ + k, 1);
+    }
+    UpdateStats st;
+#if defined(YADEFIBER_QV_AVX512)
+    // both halves in one pass, into the other buffer
+    if (next_ && Xn != Xc && (!streamDrifts_ || reinterpret_cast<std::uintptr_t>(Xn) % 16 == 0)) {
+      st = streamDrifts_ ? kickQuenchDrift<true>(V_ + 3 * lo, F, Xc, Xn, hi - lo, half_, h_, jump2_, quench_, stuckNode(lo))
+                         : kickQuenchDrift<false>(V_ + 3 * lo, F, Xc, Xn, hi - lo, half_, h_, jump2_, quench_, stuckNode(lo));
+    } else
+#endif
+    {
+      st = first(lo, hi, F);
+      if (next_) second(lo, hi, F, Xc, Xn, st.bad);
+    }
+    Real* const stored = net_.force.data()->data() + 3 * lo;
+    if (!next_ && F != stored) std::copy(F, F + 3 * (hi - lo), stored);  // (HalfListSums::Dense: there)
+    return st;
+  }
+  UpdateStats first(Index lo, Index hi, const Real* F) {
+    return kickQuench(V_ + 3 * lo, F, hi - lo, half_, h_, jump2_, quench_, next_);
+  }
+  void second(Index lo, Index hi, const Real* F, const Real* Xc, Real* Xn, Index bad) {
+    Real* V = V_ + 3 * lo;
+    if (bad == 0) {
+      if (streamDrifts_ && Xn != Xc && reinterpret_cast<std::uintptr_t>(Xn) % 16 == 0)
+        kickDriftStreamed(Xn, Xc, V, F, 0, 3 * (hi - lo), half_, h_);
+      else
+        kickDrift(Xn, Xc, V, F, 0, 3 * (hi - lo), half_, h_);
+      return;
+    }
+    driftNodes(Xn, Xc, V, F, 0, hi - lo, half_, h_, jump2_, stuckNode(lo));
+  }
+
+ private:
+  StuckNodes stuckNode(Index lo) { return StuckNodes{&stuck_, lo}; }
+  FiberNetwork& net_;
+  const Index n_;
+  const Real h_, half_, jump2_;
+  const bool quench_;
+  const bool streamDrifts_;  // drifts into the other buffer with streaming stores beyond the caches
+  Real* const V_;
+  const Real* const F_;
+  std::vector<Index>& stuck_;  // fused: the nodes that did not drift (instability only)
+  bool next_ = false;
 };
 
 }  // namespace
@@ -281,21 +401,33 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps, con
   const Real h = timeStep(net);
   const Real half = 0.5 * h / net.params().mass;
   const Real jump2 = 0.25 * net.params().D * net.params().D;  // (D/2)^2
-  const Index n = net.numNodes(), nBlocks = (n + kUpdateBlock - 1) / kUpdateBlock;
-  // flat views: node i's v, F are V[3i .. 3i+2], F[3i .. 3i+2]; its x is at X() (the array
-  // moves in a double-buffered run, below)
+  const Index n = net.numNodes();
+  // flat views: node i's v, F are V[3i .. 3i+2], F[3i .. 3i+2]
   Real* V = net.vel.data()->data();
   const Real* F = net.force.data()->data();
-  auto X = [&net]() { return net.pos.data()->data(); };
-  const bool quenchOn = quench;
   RelaxResult res;
 
   net.requireValidState();
   // only this run moves the nodes: the fused pass reports its largest drift, so that the
   // neighbour list's staleness pass is skipped while the drifts provably left it fresh
   DisplacementTracking tracking(net);
-  // the list builds and the split runs borrow one block of scratch in turn, kept for the run
-  RunScratch scratch(net);
+  // With a fixed budget (tolerance 0) nothing but an instability stops the loop early, so the
+  // second half kick of a step and the first half kick and drift of the next one are fused
+  // (QuenchedVerletStep). An instability found in the fused pass keeps the positions of the
+  // step exactly and undoes the kicks (to round-off) before it is reported.
+  const bool fused = tolerance <= 0;
+  // Fused on several threads: runs of steps during which the neighbour list provably stays
+  // fresh are taken inside one parallel region, each thread on its own nodes with two private
+  // position copies (one read by the force pass, the other written by the drifts), one barrier
+  // per step.
+  SplitRuns splitRuns(net, splitSteps && fused, 1, 2, threadShares);
+  // Fused, without fixed nodes or external forces (applied by computeForces after the force
+  // pass), on the shared arrays the update of a block is made by the force pass itself, on the
+  // block's forces as it leaves them in L1: one pass over the node arrays per step instead of
+  // two, the drifted positions into a second buffer (the force pass still reads the positions
+  // of the step). With split runs the steps outside them (the first one, those a smaller team
+  // takes) use the passes in place and need no second network-sized buffer.
+  SharedNodes shared(net, fused && net.fixedNodes().empty() && net.externalForces().empty() && !splitRuns.on());
   net.computeForces();
   // Whether a node with velocity v and force f (3 doubles each) may take the coming drift
   // h (v + h/(2m) f): its length is at most D/2 (false for a non-finite force or velocity:
@@ -327,110 +459,13 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps, con
   auto residualAfter = [&](Real maxF2) {
     return residualNorm == ResidualNorm::Max ? std::sqrt(maxF2) * scale : forceResidual(net, residualNorm);
   };
-  // With a fixed budget (tolerance 0) nothing but an instability stops the loop early, so the
-  // second half kick of a step and the first half kick and drift of the next one are fused,
-  // block by block, while the block is in L1 (the arithmetic, hence every bit of the
-  // trajectory, is that of the separate passes). An instability found in the fused pass
-  // keeps the positions of the step exactly and undoes the kicks (to round-off) before it is
-  // reported.
-  const bool fused = tolerance <= 0;
-  // Fused, without fixed nodes or external forces (applied by computeForces after the force
-  // pass), the update of a block is made by the force pass itself, on the block's forces as
-  // it leaves them in L1: one pass over the node arrays per step instead of two, and the
-  // forces are not stored (but at the last step of the run, and before an instability is
-  // reported). The force pass still reads the positions of the step from every block, so the
-  // drifted positions go to a second position buffer, swapped with the network's after the
-  // step; the run ends with the positions in the network's own array.
-  const bool direct = fused && net.fixedNodes().empty() && net.externalForces().empty();
-  // With a fixed budget on several threads, runs of steps during which the neighbour list
-  // provably stays fresh are taken inside one parallel region, each thread on its own nodes
-  // with private position copies (ThreadDomains: no position line shared between cores), one
-  // barrier per step. Not with fixed nodes or external forces (they are applied per step by
-  // computeForces). Same arithmetic, same bits.
-  int numThreads = 1;
-#ifdef _OPENMP
-  numThreads = omp_get_max_threads();
-#endif
-  const bool split = direct && numThreads > 1 && n >= kParallelMinNodes && splitSteps &&
-                     (n + kForceBlock - 1) / kForceBlock >= numThreads;
-  // (the split runs double-buffer their private copies; the steps outside them, the first one
-  // and those a team smaller than asked for takes, use the separate passes in place and need
-  // no second network-sized buffer)
-  const bool sinkShared = direct && !split;
-  std::vector<Vec3> spare(sinkShared ? n : 0);
-  const Vec3* const ownPos = net.pos.data();
-  struct OwnArray {  // at the end of the run (also when it throws): the network's own array
-    FiberNetwork& net;
-    std::vector<Vec3>& spare;
-    const Vec3* own;
-    ~OwnArray() {
-      if (net.pos.data() == own) return;
-      std::swap(net.pos, spare);
-      std::copy(spare.begin(), spare.end(), net.pos.begin());
-    }
-  } ownArray{net, spare, ownPos};
-  // drifts into the other buffer with streaming stores in networks beyond the caches
-  const bool streamDrifts = n >= kLargeNetworkNodes;
-  bool drifted = false;  // fused: x and v already advanced by the next step's kick and drift
-  std::vector<Index> stuck;  // fused: the nodes that did not drift (instability only)
-  Real lastMaxF2 = 0;        // max |F|^2 after the last step
-
-  // The update of the nodes lo .. hi-1 (a block), their forces at Fb (node lo's first), their
-  // positions at Xc (node lo's first): half kick + quench, and the stats; then, when `next`,
-  // the next step's half kick + drift into Xn (Xc itself, or the other buffer), node by node
-  // in a block that has nodes that may not drift (listed in stuck; the step then keeps its
-  // positions).
-  // (driftBlock: the second part, for a block whose first part found `bad` nodes.)
-  // a block's nodes that did not drift (k within the block from lo), in `stuck`
-  auto stuckNode = [&stuck](Index lo) {
-    return [&stuck, lo](Index k) {
-#pragma omp critical(qvStuck)
-      stuck.push_back(lo + k);
-    };
-  };
-  auto driftBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, Index bad) {
-    Real* Vb = V + 3 * lo;
-    if (bad == 0) {
-      if (streamDrifts && Xn != Xc && reinterpret_cast<std::uintptr_t>(Xn) % 16 == 0)
-        kickDriftStreamed(Xn, Xc, Vb, Fb, 0, 3 * (hi - lo), half, h);
-      else
-        kickDrift(Xn, Xc, Vb, Fb, 0, 3 * (hi - lo), half, h);
-      return;
-    }
-    driftNodes(Xn, Xc, Vb, Fb, 0, hi - lo, half, h, jump2, stuckNode(lo));
-  };
-  auto updateBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, bool next) {
-    // (beyond the caches the next block's velocities are prefetched for writing, like the
-    //  force pass's positions: 1e6 nodes, one thread, 12.85 -> 12.32 ns per node-step)
-    if (streamDrifts) {
-      const Index pe = 3 * std::min(n, hi + (hi - lo));
-      for (Index k = 3 * hi; k < pe; k += 8) __builtin_prefetch(V + k, 1);
-    }
-#if defined(YADEFIBER_QV_AVX512)
-    // both halves in one pass, into the other buffer
-    if (next && Xn != Xc) {
-      if (!streamDrifts) return kickQuenchDrift<false>(V + 3 * lo, Fb, Xc, Xn, hi - lo, half, h, jump2, quenchOn, stuckNode(lo));
-      if (reinterpret_cast<std::uintptr_t>(Xn) % 16 == 0)
-        return kickQuenchDrift<true>(V + 3 * lo, Fb, Xc, Xn, hi - lo, half, h, jump2, quenchOn, stuckNode(lo));
-    }
-#endif
-    const UpdateStats st = kickQuench(V + 3 * lo, Fb, hi - lo, half, h, jump2, quenchOn, next);
-    if (next) driftBlock(lo, hi, Fb, Xc, Xn, st.bad);
-    return st;
-  };
-  // The update of a block whose forces Fb the force pass hands over (BlockSink) instead of
-  // storing them: they are stored only at the last step of the run (`next` false), where the
-  // network must be left with its forces.
-  auto updateHandedBlock = [&](Index lo, Index hi, const Real* Fb, const Real* Xc, Real* Xn, bool next) {
-    const UpdateStats st = updateBlock(lo, hi, Fb, Xc, Xn, next);
-    Real* const stored = net.force.data()->data() + 3 * lo;
-    if (!next && Fb != stored) std::copy(Fb, Fb + 3 * (hi - lo), stored);  // (HalfListSums::Dense: there)
-    return st;
-  };
-  // After a step whose update found nBad > 0: the kicks of the next step are undone (to
+  std::vector<Index> stuck;
+  QuenchedVerletStep step(net, h, quench, stuck);
+  QvWalk walk;
+  // After a step whose update found bad nodes: the kicks of the next step are undone (to
   // round-off), then the instability is reported. The positions of the step were kept (the
-  // drifts went to the other buffer, or were not made); a direct step did not store its forces:
-  // they are computed again (the same bits) to undo the kicks.
+  // drifts went to the other buffer, or were not made); a handed-over step did not store its
+  // forces: they are computed again (the same bits) to undo the kicks.
   auto undoAndFail = [&](bool next) {
     if (next) {
       net.computeForces();
@@ -441,13 +476,10 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps, con
         for (int c = 0; c < 3; ++c) V[3 * i + c] -= half * F[3 * i + c];
       }
     }
-    failIfBad(res.steps);
+    failIfBad(walk.steps);
   };
 
-  ThreadDomains domains;
-  std::vector<Index> blockBad;  // the in-place steps' bad nodes per update block
-  std::vector<StatsSlot> slots(split ? 2 * numThreads : 0);
-  // a split run that ended on a stale list rebuilds it for the coming step, whose
+  // a split run that ended on a stale list rebuilt it for the coming step, whose
   // updateNeighbors that build was, and the next split run takes that step (no step on the
   // shared arrays between split runs)
   bool rebuilt = false;
@@ -460,186 +492,57 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps, con
   Index limit = maxSteps;                                     // lowered by a stop
   Index completeAt = std::numeric_limits<Index>::max();       // a step that must end completed
   bool reportDue = false;
-  auto residualNow = [&]() { return tolerance > 0 || res.steps == 0 ? res.residual : residualAfter(lastMaxF2); };
-  while (!res.converged && res.steps < limit) {
-    if (pacer.due(res.steps)) {
-      const RunPacer::Verdict v = pacer.check(res.steps);
+  auto residualNow = [&]() { return tolerance > 0 || walk.steps == 0 ? res.residual : residualAfter(walk.last.maxF2); };
+  while (!res.converged && walk.steps < limit) {
+    if (pacer.due(walk.steps)) {
+      const RunPacer::Verdict v = pacer.check(walk.steps);
       if (v.stop) {
         res.interrupted = true;
-        limit = res.steps + (drifted ? 1 : 0);
-        if (!drifted) break;
+        limit = walk.steps + (walk.drifted ? 1 : 0);
+        if (!walk.drifted) break;
       } else if (v.progress) {
         reportDue = true;
       }
     }
-    if (reportDue && !drifted) {
+    if (reportDue && !walk.drifted) {
       reportDue = false;
       completeAt = std::numeric_limits<Index>::max();
-      if (pacer.report(res.steps, residualNow())) {
+      if (pacer.report(walk.steps, residualNow())) {
         res.interrupted = true;
         break;
       }
     }
-    if (reportDue && drifted) completeAt = res.steps + 1;
+    if (reportDue && walk.drifted) completeAt = walk.steps + 1;
     const Index stepEnd = std::min(limit, completeAt);  // the steps after which x, v must be completed
     const bool checked = rebuilt;  // this step's updateNeighbors was that rebuild
     rebuilt = false;
-    if (split && drifted && net.listFreshWithin(net.checkedTop2(), net.movedSinceCheck())) {
-      const Index chunkEnd = pacer.nextCheck();  // (> res.steps: the split run ends there)
-      if (!domains.matches(net, numThreads, 1, 2)) domains.plan(net, numThreads, 1, 2, threadShares);
-      const ThreadDomains::Bound bound0 = ThreadDomains::bound(net);
-      const Index steps0 = res.steps;
-      Index stepsDone = steps0;
-      bool lastNext = true, started = false, endedStale = false;
-      UpdateStats last;
-#pragma omp parallel num_threads(numThreads)
-      {
-        const auto [t, nt] = teamPlace();
-        if (nt == numThreads) {  // (else nobody steps: the loop below goes on without the split)
-          if (t == 0) started = true;
-          domains.load(t, net);
-          const Index lo = domains.firstNode(t);
-          ThreadDomains::Bound bound = bound0;
-          Index steps = steps0;
-          int parity = 0;
-          double seconds = 0;  // its part of the steps (ThreadDomains::timed)
-          for (bool check = !checked;; check = true) {
-            if (steps >= chunkEnd) break;  // (the same answer in every thread; never at the first)
-            // this step's updateNeighbors; a stale list ends the split run before the step
-            // (it is rebuilt below)
-            if (check && !domains.updateNeighbors(t, net, bound)) {
-              if (t == 0) endedStale = true;
-              break;
-            }
-            const auto start = std::chrono::steady_clock::now();
-            const bool next = steps + 1 < stepEnd;
-            // forces and update as in the shared step below, on the thread's copies: node i
-            // at Xc[3 (i - lo)] in the current one, Xn in the other
-            const Real* Xc = domains.ownPositions(t);
-            Real* Xn = domains.otherOwnPositions(t);
-            UpdateStats mine;
-            auto finish = [&](Index b, Index e, const Real* Fb) {
-              mine.add(updateHandedBlock(b, e, Fb, Xc + 3 * (b - lo), Xn + 3 * (b - lo), next));
-            };
-            computeForcesOnBlocks(net, domains.firstBlock(t), domains.endBlock(t), domains.view(t),
-                                  BlockSink::to(finish));
-            if (next) {
-              domains.flip(t);
-              domains.publish(t, parity);
-            }
-            slots[parity * numThreads + t].s = mine;
-            seconds += std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-            domains.barrier();
-            UpdateStats all;
-            for (int u = 0; u < numThreads; ++u) all.add(slots[parity * numThreads + u].s);
-            ++steps;
-            if (next) ThreadDomains::report(t, net, bound, std::sqrt(all.maxD2));
-            if (t == 0) {
-              stepsDone = steps;
-              lastNext = next;
-              last = all;
-            }
-            if (all.bad > 0 && next) domains.flip(t);  // the positions of the step are kept
-            if (all.bad > 0 || !next) break;
-            domains.refresh(t, parity);
-            parity ^= 1;
-          }
-          domains.store(t, net);
-          domains.timed(t, seconds, steps - steps0);
-        }
-      }
-      if (endedStale) {  // the list is rebuilt without restoring its entries first
-        domains.rebuildList(net);
-        rebuilt = true;
-      }
-      domains.release();  // the run ended on a stale list (or the call ends): the plan is spent
-      if (started && stepsDone > steps0) {
-        domains.rebalance(threadShares);
-        res.steps = stepsDone;
-        drifted = lastNext;
-        lastMaxF2 = last.maxF2;
-        if (last.bad > 0) undoAndFail(lastNext);
+    if (walk.drifted && splitRuns.ready()) {
+      const Index chunkEnd = pacer.nextCheck();  // (> walk.steps: the split run ends there)
+      const QvWalk from = walk;
+      const bool ran = splitRuns.run([&](SplitPart& part) {
+        QvWalk w = from;
+        for (bool check = !checked; w.steps < chunkEnd; check = true)
+          if (step(part, w, w.steps + 1 < stepEnd, check) != QvEnd::Done || !w.drifted) break;
+        if (part.leader()) walk = w;
+      });
+      rebuilt = splitRuns.endedStale();
+      if (ran && walk.steps > from.steps) {
+        if (walk.last.bad > 0) undoAndFail(walk.drifted);
         continue;
       }
       if (rebuilt) continue;  // (the list went stale before the first step)
     }
-    if (!drifted) {
-      Real* Xa = X();
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-      for (Index b = 0; b < nBlocks; ++b)
-        kickDrift(Xa, Xa, V, F, 3 * b * kUpdateBlock, 3 * std::min(n, (b + 1) * kUpdateBlock), half, h);
-      net.addDisplacement(std::numeric_limits<Real>::infinity());  // not measured: check
-    }
-    const bool next = fused && res.steps + 1 < stepEnd;
-    // per block: half kick + quench with the stats (the max-norm residual: max is exact in
-    // any order, deterministic), and with a fixed budget the next step's kick and drift
-    UpdateStats all;
-    if (sinkShared) {
-      net.updateNeighbors();
-      const Real* Xc = X();
-      Real* Xn = spare.data()->data();
-      const auto& nb = net.neighbors().neighbors();
-      const PositionView view{Xc, 0, nb.data(), 0, nb.size()};
-      const Index nForceBlocks = (n + kForceBlock - 1) / kForceBlock;
-#pragma omp parallel if (n >= kParallelMinNodes && !net.neighbors().half())
-      {
-        const auto [t, nt] = teamPlace();
-        UpdateStats mine;
-        auto finish = [&](Index lo, Index hi, const Real* Fb) {
-          mine.add(updateHandedBlock(lo, hi, Fb, Xc + 3 * lo, Xn + 3 * lo, next));
-        };
-        computeForcesOnBlocks(net, nForceBlocks * t / nt, nForceBlocks * (t + 1) / nt, view, BlockSink::to(finish));
-#if defined(__SSE2__)
-        if (streamDrifts) _mm_sfence();  // (the streamed drifts, before other threads read them)
-#endif
-#pragma omp critical(qvStats)
-        all.add(mine);
-      }
-      if (next && all.bad == 0) std::swap(net.pos, spare);
-    } else {
-      // in place, in two passes: the first half of every block's update, then, with the
-      // stats of all, its second half (the kick and drift of the next step), the drifts into
-      // the positions when no node is bad, else into a scratch block, so that an instability
-      // leaves the positions of the step exactly, as the direct steps do (same kicks)
-      net.computeForces();
-      Index nBad = 0;
-      Real maxF2 = 0, maxD2 = 0;  // max |F|^2; the bound on the squared drifts of the coming step
-      Real* Xa = X();
-      if (blockBad.empty() && next) blockBad.resize(nBlocks);
-#pragma omp parallel for schedule(static) reduction(+ : nBad) reduction(max : maxF2, maxD2) if (n >= kParallelMinNodes)
-      for (Index b = 0; b < nBlocks; ++b) {
-        const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
-        const UpdateStats st = kickQuench(V + 3 * lo, F + 3 * lo, hi - lo, half, h, jump2, quenchOn, next);
-        if (next) blockBad[b] = st.bad;
-        nBad += st.bad;
-        maxF2 = std::max(maxF2, st.maxF2);
-        maxD2 = std::max(maxD2, st.maxD2);
-      }
-      if (next) {
-#pragma omp parallel for schedule(static) if (n >= kParallelMinNodes)
-        for (Index b = 0; b < nBlocks; ++b) {
-          const Index lo = b * kUpdateBlock, hi = std::min(n, lo + kUpdateBlock);
-          Real scratch[3 * kUpdateBlock];
-          driftBlock(lo, hi, F + 3 * lo, Xa + 3 * lo, nBad == 0 ? Xa + 3 * lo : scratch, blockBad[b]);
-        }
-      }
-      all.bad = nBad;
-      all.maxF2 = maxF2;
-      all.maxD2 = maxD2;
-    }
-    drifted = next;
-    if (next) net.addDisplacement(std::sqrt(all.maxD2));
-    lastMaxF2 = all.maxF2;
-    ++res.steps;
-    if (all.bad > 0) undoAndFail(next);
+    const bool next = fused && walk.steps + 1 < stepEnd;
+    if (step(shared, walk, next, true) == QvEnd::Bad) undoAndFail(next);
     if (tolerance > 0) {
-      res.residual = residualAfter(all.maxF2);
+      res.residual = residualAfter(walk.last.maxF2);
       res.converged = res.residual <= tolerance;
     }
   }
-  if (tolerance <= 0 && res.steps > 0) res.residual = residualAfter(lastMaxF2);
+  res.steps = walk.steps;
+  if (tolerance <= 0 && res.steps > 0) res.residual = residualAfter(walk.last.maxF2);
   // the most held at once: the second buffer, and what the list builds and the split runs held
-  res.scratchBytes = spare.capacity() * sizeof(Vec3) + scratch.peakBytes(domains);
+  res.scratchBytes = shared.bytes() + splitRuns.peakBytes();
   res.wallTime = std::chrono::duration<Real>(std::chrono::steady_clock::now() - t0).count();
   return res;
 }
