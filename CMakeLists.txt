@@ -47,7 +47,7 @@ add_library(fibercore STATIC
   pkg/fiber/parallel/SplitRun.cpp
   pkg/fiber/core/NetworkGenerator.cpp
   pkg/fiber/core/Contacts.cpp
-  pkg/fiber/relax/Relaxation.cpp
+  pkg/fiber/relax/Integrator.cpp
   pkg/fiber/relax/QuenchedVerletIntegrator.cpp
   pkg/fiber/relax/FireIntegrator.cpp
 )

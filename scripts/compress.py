@@ -239,8 +239,15 @@ def validate(a):
          "nodes at this density), more than the %g D allowed (beyond it double precision resolves positions more "
          "coarsely than 1e-10 D); use a higher density" % (edge, a.fibers, a.alpha, MAX_CELL_EDGE))
     need(a.relax in ("fire", "quench"), "relax", a.relax, "must be 'fire' or 'quench'")
-    need(fin(a.tol) and a.tol >= 0, "tol", a.tol, "must be finite and >= 0")
-    need(a.relax == "quench" or a.tol > 0, "tol", a.tol, "must be > 0 with --relax fire")
+    # --tol is the integrator's tolerance: its range is the integrator's own (its parameter
+    # table), checked by constructing it
+    relaxer = yadefiber.FireIntegrator if a.relax == "fire" else yadefiber.QuenchedVerletIntegrator
+    try:
+        relaxer(tolerance=a.tol)
+    except (ValueError, TypeError) as e:
+        allowed = str(e).split(": ", 1)[-1]
+        raise UsageError("invalid --tol = %r: %s (the tolerance of %s, --relax %s)" % (a.tol, allowed, relaxer.__name__,
+                                                                                     a.relax)) from None
     need(isint(a.steps) and 2 <= a.steps <= C.MAX_STEP_BUDGET, "steps", a.steps,
          "must be an integer >= 2 and <= %d" % C.MAX_STEP_BUDGET)
     for k in ("KS", "KB", "KI"):

@@ -9,24 +9,29 @@
 
 namespace yadefiber {
 
+namespace {
+/// The real parameters' allowed values (Integrator.hpp: RealParameter).
+const RealParameter<FireIntegrator> kParameters[] = {
+    {"dtFactor", &FireIntegrator::dtFactor, kPositive},
+    {"dt", &FireIntegrator::dt, kNonNegative},
+    {"dtMaxRatio", &FireIntegrator::dtMaxRatio, kPositive},
+    {"dtMinRatio", &FireIntegrator::dtMinRatio, kPositive},
+    {"fInc", &FireIntegrator::fInc, kAtLeastOne},
+    {"fDec", &FireIntegrator::fDec, kOpenUnit},
+    {"alphaStart", &FireIntegrator::alphaStart, kUnit},
+    {"fAlpha", &FireIntegrator::fAlpha, kHalfOpenUnit},
+    {"dmax", &FireIntegrator::dmax, kPositive},
+    {"tolerance", &FireIntegrator::tolerance, kPositive},
+};
+}  // namespace
+
+void FireIntegrator::checkParameter(const std::string& name, Real v) { yadefiber::checkParameter(kParameters, name, v); }
+
 void FireIntegrator::validate() const {
-  requirePositive("dtFactor", dtFactor);
-  requireNonNegative("dt", dt);
-  requirePositive("dtMaxRatio", dtMaxRatio);
-  requirePositive("dtMinRatio", dtMinRatio);
+  checkParameters(*this, kParameters);
   if (dtMinRatio > dtMaxRatio)
     throwBadParameter("dtMinRatio", formatReal(dtMinRatio), "must not exceed dtMaxRatio = " + formatReal(dtMaxRatio));
-  if (nDelay < 0) throwBadParameter("nDelay", std::to_string(nDelay), "must be >= 0");
-  if (!(std::isfinite(fInc) && fInc >= 1)) throwBadParameter("fInc", formatReal(fInc), "must be >= 1");
-  if (!(fDec > 0 && fDec < 1)) throwBadParameter("fDec", formatReal(fDec), "must be in (0, 1)");
-  if (!(alphaStart >= 0 && alphaStart <= 1)) throwBadParameter("alphaStart", formatReal(alphaStart), "must be in [0, 1]");
-  if (!(fAlpha > 0 && fAlpha <= 1)) throwBadParameter("fAlpha", formatReal(fAlpha), "must be in (0, 1]");
-  requirePositive("dmax", dmax);
-  requirePositive("tolerance", tolerance);
-}
-
-Real FireIntegrator::initialTimeStep(const FiberNetwork& net) const {
-  return dt > 0 ? dt : defaultTimeStep(net.params(), dtFactor);
+  if (nDelay < 0) throwBadParameter("nDelay", std::to_string(nDelay), "must be an integer >= 0");
 }
 
 void FireIntegrator::restart() { state_ = State{}; }

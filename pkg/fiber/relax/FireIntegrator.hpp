@@ -4,14 +4,14 @@
 // initial delay before the time step may shrink, and a cap on the step length (dmax).
 #pragma once
 
-#include "relax/Relaxation.hpp"
+#include "relax/Integrator.hpp"
 
 namespace yadefiber {
 
-class FireIntegrator {
+class FireIntegrator : public Integrator {
  public:
-  Real dtFactor = 0.16;  ///< initial dt0 = defaultTimeStep(params, dtFactor) unless dt > 0
-  Real dt = 0;           ///< explicit initial time step; 0 = from dtFactor
+  FireIntegrator() : Integrator(1e-4) {}
+  // dtFactor: the initial dt0 = defaultTimeStep(params, dtFactor) unless dt > 0 (Integrator)
   // Defaults tuned on compressed alpha = 20 networks (4000 nodes, rho = 0.30 and 0.41, tol
   // 1e-5): alphaStart 0.1, nDelay 5, dtMaxRatio 1.0 converge in 5000-7300 steps where the
   // FIRE 2.0 paper's 0.25 / 20 / 1.1 did not converge in 60000; dtMaxRatio 1.2 never converged
@@ -22,18 +22,13 @@ class FireIntegrator {
   Real fInc = 1.1, fDec = 0.5, alphaStart = 0.1, fAlpha = 0.99;
   bool initialDelay = true;  ///< no dt reduction during the first nDelay steps
   Real dmax = 0.1;       ///< largest displacement of a node in one step, in units of D
-  Real tolerance = 1e-4; ///< stop when the residual <= tolerance
-  ResidualNorm residualNorm = ResidualNorm::Max;
-  /// On several threads, take runs of steps in one parallel region on a split of the nodes
-  /// (ThreadDomains); false: the shared arrays. The minimisation is the same bits either way.
-  bool splitSteps = true;
-  /// Split runs: each thread's share of the estimated work, from the measured speeds of the
-  /// threads (ThreadDomains::rebalance); empty = equal shares. Kept from one run() to the next.
-  /// Which thread takes which nodes does not change the minimisation.
-  std::vector<double> threadShares;
+  // tolerance (Integrator): default 1e-4, must be > 0
 
+  /// Throws (naming the parameter, the value and what is allowed) unless the real parameter
+  /// `name` allows v: the table in FireIntegrator.cpp, which validate() checks too.
+  static void checkParameter(const std::string& name, Real v);
   void validate() const;
-  Real initialTimeStep(const FiberNetwork& net) const;
+  Real initialTimeStep(const FiberNetwork& net) const { return timeStep(net); }
   /// Minimise for at most maxSteps steps, starting from the network's velocities. The FIRE
   /// state (dt, alpha, the P > 0 counter, steps since the start) carries over from the
   /// previous call when it was on the same network, so repeated short calls continue one

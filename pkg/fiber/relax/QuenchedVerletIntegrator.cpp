@@ -18,15 +18,20 @@
 
 namespace yadefiber {
 
-void QuenchedVerletIntegrator::validate() const {
-  requirePositive("dtFactor", dtFactor);
-  requireNonNegative("dt", dt);
-  requireNonNegative("tolerance", tolerance);
+namespace {
+/// The real parameters' allowed values (Integrator.hpp: RealParameter).
+const RealParameter<QuenchedVerletIntegrator> kParameters[] = {
+    {"dtFactor", &QuenchedVerletIntegrator::dtFactor, kPositive},
+    {"dt", &QuenchedVerletIntegrator::dt, kNonNegative},
+    {"tolerance", &QuenchedVerletIntegrator::tolerance, kNonNegative},
+};
+}  // namespace
+
+void QuenchedVerletIntegrator::checkParameter(const std::string& name, Real v) {
+  yadefiber::checkParameter(kParameters, name, v);
 }
 
-Real QuenchedVerletIntegrator::timeStep(const FiberNetwork& net) const {
-  return dt > 0 ? dt : defaultTimeStep(net.params(), dtFactor);
-}
+void QuenchedVerletIntegrator::validate() const { checkParameters(*this, kParameters); }
 
 namespace {
 

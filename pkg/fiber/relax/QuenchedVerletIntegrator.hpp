@@ -1,7 +1,7 @@
 // yade-fiber: the reference relaxation, velocity Verlet with per-node quenching.
 #pragma once
 
-#include "relax/Relaxation.hpp"
+#include "relax/Integrator.hpp"
 
 namespace yadefiber {
 
@@ -11,24 +11,16 @@ namespace yadefiber {
 /// velocity Verlet (energy-conserving dynamics).
 ///
 /// One step:  v += dt/(2m) F;  x += dt v;  F = F(x);  v += dt/(2m) F;  v_i = 0 if F_i.v_i < 0.
-class QuenchedVerletIntegrator {
+class QuenchedVerletIntegrator : public Integrator {
  public:
-  Real dtFactor = 0.16;  ///< c in dt = sqrt(c m D^2 / K_eff) (see defaultTimeStep)
-  Real dt = 0;           ///< explicit time step; 0 = from dtFactor
-  bool quench = true;
-  Real tolerance = 0;    ///< stop when the residual <= tolerance; 0 = run the whole budget
-  ResidualNorm residualNorm = ResidualNorm::Max;
-  /// With a fixed budget on several threads, take the steps between neighbour-list checks in
-  /// one parallel region on a split of the nodes (ThreadDomains); false: the shared arrays.
-  /// The trajectory is the same bits either way.
-  bool splitSteps = true;
-  /// Split runs: each thread's share of the estimated work, from the measured speeds of the
-  /// threads (ThreadDomains::rebalance); empty = equal shares. Kept from one run() to the next.
-  /// Which thread takes which nodes does not change the trajectory.
-  mutable std::vector<double> threadShares;
+  /// tolerance (Integrator): 0 = run the whole budget (the reference's fixed step count)
+  QuenchedVerletIntegrator() : Integrator(0) {}
+  bool quench = true;  ///< zero v_i whenever F_i . v_i < 0; false: plain velocity Verlet
 
+  /// Throws (naming the parameter, the value and what is allowed) unless the real parameter
+  /// `name` allows v: the table in QuenchedVerletIntegrator.cpp, which validate() checks too.
+  static void checkParameter(const std::string& name, Real v);
   void validate() const;
-  Real timeStep(const FiberNetwork& net) const;
   /// Advance at most maxSteps steps; throws InstabilityError (state kept at the last good
   /// step) on non-finite forces or a node that would move more than D/2 in one step. hooks
   /// (optional): stop and progress between chunks of steps (RunHooks; the same trajectory).

@@ -4,7 +4,6 @@
 #include "Converters.hpp"
 
 #include <algorithm>
-#include <cmath>
 #include <type_traits>
 
 namespace yadefiber {
@@ -34,40 +33,28 @@ Index countFrom(const std::string& name, bp::object o) {
   return v;
 }
 
-void requireFInc(const std::string& name, Real v) {
-  if (!(std::isfinite(v) && v >= 1)) throwBadParameter(name, formatReal(v), "must be finite and >= 1");
-}
-void requireOpenUnit(const std::string& name, Real v) {
-  if (!(v > 0 && v < 1)) throwBadParameter(name, formatReal(v), "must be in (0, 1)");
-}
-void requireUnit(const std::string& name, Real v) {
-  if (!(v >= 0 && v <= 1)) throwBadParameter(name, formatReal(v), "must be in [0, 1]");
-}
-void requireHalfOpenUnit(const std::string& name, Real v) {
-  if (!(v > 0 && v <= 1)) throwBadParameter(name, formatReal(v), "must be in (0, 1]");
-}
-
 // A checked attribute: the setter validates before storing, so a bad value never reaches run().
-#define CHECKED(CLASS, NAME, CHECK)                                           \
+// The allowed range is the integrator's (its parameter table, checkParameter).
+#define CHECKED(CLASS, NAME)                                                  \
   double get_##CLASS##_##NAME(const CLASS& o) { return o.NAME; }             \
   void set_##CLASS##_##NAME(CLASS& o, bp::object obj) {                       \
     const double v = realFrom(#NAME, obj);                                    \
-    CHECK(#NAME, v);                                                          \
+    CLASS::checkParameter(#NAME, v);                                          \
     o.NAME = v;                                                               \
   }
-CHECKED(QuenchedVerletIntegrator, dtFactor, requirePositive)
-CHECKED(QuenchedVerletIntegrator, dt, requireNonNegative)
-CHECKED(QuenchedVerletIntegrator, tolerance, requireNonNegative)
-CHECKED(FireIntegrator, dtFactor, requirePositive)
-CHECKED(FireIntegrator, dt, requireNonNegative)
-CHECKED(FireIntegrator, dtMaxRatio, requirePositive)
-CHECKED(FireIntegrator, dtMinRatio, requirePositive)
-CHECKED(FireIntegrator, dmax, requirePositive)
-CHECKED(FireIntegrator, tolerance, requirePositive)
-CHECKED(FireIntegrator, fInc, requireFInc)
-CHECKED(FireIntegrator, fDec, requireOpenUnit)
-CHECKED(FireIntegrator, alphaStart, requireUnit)
-CHECKED(FireIntegrator, fAlpha, requireHalfOpenUnit)
+CHECKED(QuenchedVerletIntegrator, dtFactor)
+CHECKED(QuenchedVerletIntegrator, dt)
+CHECKED(QuenchedVerletIntegrator, tolerance)
+CHECKED(FireIntegrator, dtFactor)
+CHECKED(FireIntegrator, dt)
+CHECKED(FireIntegrator, dtMaxRatio)
+CHECKED(FireIntegrator, dtMinRatio)
+CHECKED(FireIntegrator, dmax)
+CHECKED(FireIntegrator, tolerance)
+CHECKED(FireIntegrator, fInc)
+CHECKED(FireIntegrator, fDec)
+CHECKED(FireIntegrator, alphaStart)
+CHECKED(FireIntegrator, fAlpha)
 #undef CHECKED
 /// What both integrators' run() doc strings say about interrupts and progress (a macro, so that
 /// each doc string is one literal).

@@ -1,12 +1,16 @@
-// yade-fiber: what the relaxation engines share: result record, residual, time step rule,
-// instability checks.
+// yade-fiber: what the relaxation engines share: the base of FireIntegrator and
+// QuenchedVerletIntegrator (time step, stopping residual, split runs, the table of their
+// parameters' ranges), the result record, the hooks of a long run, the residual, the time
+// step rule and the instability report.
 #pragma once
 
 #include "core/FiberNetwork.hpp"
 
 #include <chrono>
+#include <cmath>
 #include <functional>
 #include <limits>
+#include <string>
 
 namespace yadefiber {
 
@@ -79,5 +83,69 @@ Real defaultTimeStep(const FiberParams& p, Real dtFactor);
 /// Throw InstabilityError naming the step, node, fiber and likely cause.
 [[noreturn]] void throwInstability(const FiberNetwork& net, Index step, Index node, const std::string& what,
                                    Real dt);
+
+/// The values a real parameter allows, and the message that says so.
+struct Range {
+  bool (*allows)(Real);
+  const char* allowed;
+};
+inline constexpr Range kPositive{[](Real v) { return std::isfinite(v) && v > 0; }, "must be finite and > 0"};
+inline constexpr Range kNonNegative{[](Real v) { return std::isfinite(v) && v >= 0; }, "must be finite and >= 0"};
+inline constexpr Range kAtLeastOne{[](Real v) { return std::isfinite(v) && v >= 1; }, "must be finite and >= 1"};
+inline constexpr Range kOpenUnit{[](Real v) { return v > 0 && v < 1; }, "must be in (0, 1)"};
+inline constexpr Range kUnit{[](Real v) { return v >= 0 && v <= 1; }, "must be in [0, 1]"};
+inline constexpr Range kHalfOpenUnit{[](Real v) { return v > 0 && v <= 1; }, "must be in (0, 1]"};
+
+/// One row of an integrator's parameter table: the name (as in Python), the member, its range.
+/// The table is the one place a range is written: validate() checks every row, the Python
+/// setters check the value they are given (checkParameter), and scripts/compress.py passes its
+/// options through them.
+template <class T>
+struct RealParameter {
+  const char* name;
+  Real T::*member;
+  Range range;
+};
+
+/// Throws (throwBadParameter: the name, the value, what is allowed) unless the row `name` of
+/// the table allows v.
+template <class T, std::size_t N>
+void checkParameter(const RealParameter<T> (&table)[N], const std::string& name, Real v) {
+  for (const RealParameter<T>& p : table)
+    if (name == p.name) {
+      if (!p.range.allows(v)) throwBadParameter(name, formatReal(v), p.range.allowed);
+      return;
+    }
+  throw std::logic_error("checkParameter: no parameter '" + name + "' in the table");
+}
+/// Every row of the table, on the values of o.
+template <class T, std::size_t N>
+void checkParameters(const T& o, const RealParameter<T> (&table)[N]) {
+  for (const RealParameter<T>& p : table) checkParameter(table, p.name, o.*p.member);
+}
+
+/// What FireIntegrator and QuenchedVerletIntegrator share: the time step, the residual that
+/// stops a run, and how a run's steps use several threads.
+class Integrator {
+ public:
+  Real dtFactor = 0.16;  ///< c in dt = sqrt(c m D^2 / K_eff) (defaultTimeStep); FIRE: its initial dt0
+  Real dt = 0;           ///< explicit time step (FIRE: the initial one); 0 = from dtFactor
+  Real tolerance;        ///< stop when the residual <= tolerance (defaults: the integrators')
+  ResidualNorm residualNorm = ResidualNorm::Max;
+  /// On several threads, take runs of steps in one parallel region on a split of the nodes with
+  /// private position copies (SplitRuns); false: the shared arrays. The same bits either way.
+  bool splitSteps = true;
+  /// Split runs: each thread's share of the estimated work, from the measured speeds of the
+  /// threads (ThreadDomains::rebalance); empty = equal shares. Kept from one run() to the next
+  /// (a cache of the machine's speeds, hence mutable). Which thread takes which nodes does not
+  /// change the results.
+  mutable std::vector<double> threadShares;
+
+  /// The time step for this network: dt if > 0, else defaultTimeStep(net.params(), dtFactor).
+  Real timeStep(const FiberNetwork& net) const { return dt > 0 ? dt : defaultTimeStep(net.params(), dtFactor); }
+
+ protected:
+  explicit Integrator(Real defaultTolerance) : tolerance(defaultTolerance) {}
+};
 
 }  // namespace yadefiber

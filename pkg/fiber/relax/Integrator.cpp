@@ -1,4 +1,4 @@
-#include "relax/Relaxation.hpp"
+#include "relax/Integrator.hpp"
 
 #include <algorithm>
 #include <cmath>
