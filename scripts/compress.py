@@ -41,7 +41,7 @@ import yadefiber
 from yadefiber import compress as C
 
 # The default scene: the reference's alpha = 20, N_F = 400 network through the whole
-# entanglement transition (rho alpha 2.4 -> 8) in 3 % density steps, about a minute on two cores.
+# entanglement transition (rho alpha 2.4 -> 8) in 3 % density steps.
 # The relaxation defaults are the library's (yadefiber.compress.TOLERANCE, MAX_STEPS,
 # STABILITY_TOLERANCE, RETAIN_FRACTION), defined and justified there.
 DEFAULTS = dict(alpha=20, fibers=400, seed=1, rho0=0.12, rho1=0.4, increment=0.03, relax="fire", tol=C.TOLERANCE,

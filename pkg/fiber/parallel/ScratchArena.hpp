@@ -16,12 +16,10 @@ namespace yadefiber {
 ///
 /// Why: glibc gives blocks of its mmap threshold (128 KB and more) back to the system when they
 /// are freed, so a run that freed its copies before every list build and allocated them again
-/// after it paid for the first touch of every page of them at every build. One plan of a split
-/// run at alpha = 20, 2 rho_c (two threads, 8000 nodes) took 0.29-0.62 ms that way, 0.22-0.24
-/// ms with the copies kept; most of the difference was their zero fill, which faulted in the
-/// pages. The block is as large as the larger of the two uses; the most memory held at once
-/// grows only by the build's other scratch, now held beside it (its bins' starts and nodes, a
-/// thread's part of the list: 16 B per node at alpha = 20, 2 rho_c, two threads).
+/// after it paid for the first touch of every page of them at every build (the zero fill of the
+/// copies faulted in their pages). The block is as large as the larger of the two uses; the
+/// most memory held at once grows only by the build's other scratch, held beside it (its bins'
+/// starts and nodes, a thread's part of the list).
 class ScratchArena {
  public:
   ScratchArena() = default;

@@ -21,9 +21,8 @@ namespace yadefiber {
 /// visible to every thread after it leaves (streaming stores need their own _mm_sfence first,
 /// as before any barrier).
 ///
-/// Why not `#pragma omp barrier`: libgomp's took 1.49-1.67 us per barrier of two threads on
-/// this machine's two cores, this one 0.37-0.42 us (alternated in one process), where a step
-/// of two threads takes 30-40 us (alpha = 20, 8000 nodes) and FIRE's has up to three barriers.
+/// Why not `#pragma omp barrier`: libgomp's costs several times this one's, and a split run's
+/// step of a small network is short enough for that to show (FIRE's has up to three barriers).
 ///
 /// A waiting thread spins (with the pause hint) for up to kSpinTime, then sleeps until the
 /// last thread wakes it; with more team threads than the machine has cores, it sleeps at once.
@@ -31,16 +30,12 @@ namespace yadefiber {
 /// spins until the barrier opens. The spin outlasts a time slice, as libgomp's does (300,000
 /// turns of its wait loop by default, 100 with more threads than cores): on a loaded machine
 /// the thread waited for may lose its core to another process for a slice, and a waiter that
-/// slept early then woke late at every such step. Measured with a busy loop on the second
-/// core, FIRE, two threads, alpha = 20, rho_c/2, five runs each, ns per node-step: libgomp
-/// 16-43; spinning 50 us then yielding 16-39; spinning 50 us then sleeping 52-87, 2 ms then
-/// sleeping 33-63, 5 ms then sleeping 15-35.
+/// slept early then woke late at every such step.
 class TeamBarrier {
  public:
   using Clock = std::chrono::steady_clock;
-  /// How long a waiting thread spins before it sleeps by default (in time, not in turns: a
-  /// pause takes 20 ns on this machine's cores, and its length differs several-fold between
-  /// processor models).
+  /// How long a waiting thread spins before it sleeps by default (in time, not in turns: the
+  /// length of a pause differs several-fold between processor models).
   static constexpr std::chrono::microseconds kSpinTime{5000};
 
   /// For a team of `threads` threads on a machine with `cores` hardware threads (and the

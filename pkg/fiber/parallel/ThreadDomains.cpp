@@ -23,9 +23,8 @@ void ThreadDomains::plan(FiberNetwork& net, int numThreads, Index granule, int b
   const std::uint64_t* off = net.neighbors().offsets().data();
   std::uint32_t* nb = net.listEntriesToRenumber();
   // Ranges of whole blocks of about equal cost: a node costs about as much as three list
-  // entries (bonded terms and update against the Hertz pass, from the one-thread times at
-  // alpha = 20, rho_c/2 and 2 rho_c). (Weights 1 and 3 and the node count alone gave the same
-  // two-thread times within the noise of this machine.)
+  // entries (bonded terms and update against the Hertz pass). The measured speeds correct the
+  // estimate (rebalance).
   auto cost = [&](Index b) {  // of blocks 0 .. b-1, in units of a third of a node
     const Index hi = std::min(n, b * kForceBlock);
     return static_cast<double>(3 * hi) + static_cast<double>(off[hi]);

@@ -12,10 +12,10 @@ class FireIntegrator : public Integrator {
  public:
   FireIntegrator() : Integrator(1e-4) {}
   // dtFactor: the initial dt0 = defaultTimeStep(params, dtFactor) unless dt > 0 (Integrator)
-  // Defaults tuned on compressed alpha = 20 networks (4000 nodes, rho = 0.30 and 0.41, tol
-  // 1e-5): alphaStart 0.1, nDelay 5, dtMaxRatio 1.0 converge in 5000-7300 steps where the
-  // FIRE 2.0 paper's 0.25 / 20 / 1.1 did not converge in 60000; dtMaxRatio 1.2 never converged
-  // (dt0 is already 80 % of the Verlet limit of the bending stencil, less for compressed bonds).
+  // Defaults tuned on compressed alpha = 20 networks: alphaStart 0.1, nDelay 5 and dtMaxRatio
+  // 1.0 converge where the FIRE 2.0 paper's 0.25, 20 and 1.1 did not, and a larger dtMaxRatio
+  // does not either (dt0 is already 80 % of the Verlet limit of the bending stencil, less for
+  // compressed bonds).
   Real dtMaxRatio = 1.0;  ///< dt_max = dtMaxRatio dt0
   Real dtMinRatio = 0.02; ///< dt_min = dtMinRatio dt0
   Index nDelay = 5;      ///< steps with P > 0 before dt may grow (N_delay)

@@ -125,8 +125,8 @@ UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Re
     bad += comingDrift2(qx, qy, qz, fx, fy, fz, half, h) <= jump2 ? 0 : 1;
     m2 = std::max(m2, sum3(fx, fx, fy, fy, fz, fz));
   }
-  // the largest component of the drifts, over the flat arrays (in the loop above, GCC made
-  // hardware gathers of the node's components for it: 2.8x the time of the pass)
+  // the largest component of the drifts, over the flat arrays (in the loop above, GCC makes
+  // hardware gathers of the node's components for it, slower than a second pass)
   Real cmax = 0;
   if (next) {
 #pragma omp simd reduction(max : cmax)
@@ -166,7 +166,7 @@ Index driftNodes(Real* Xn, const Real* Xc, Real* V, const Real* F, Index b, Inde
 /// array), in one pass over a block of m nodes, eight nodes (three vectors of the flat arrays)
 /// at a time: the same bits as the two passes (the tests compare them), where those made
 /// twice the loads and stores and regrouped every node's x, y, z into lanes and back (18
-/// permutes per eight nodes), about a third of a step at low density. Here the three terms
+/// permutes per eight nodes). Here the three terms
 /// of a node's sums are brought to its x lane by shifts across the vectors (valignq), and the
 /// quench mask of its x lane is spread to its y and z lanes as bits.
 ///
@@ -348,7 +348,7 @@ class QuenchedVerletStep {
   // first and second: the two halves, for the in-place passes.
   UpdateStats whole(Index lo, Index hi, const Real* F, const Real* Xc, Real* Xn) {
     // (beyond the caches the next block's velocities are prefetched for writing, like the
-    //  force pass's positions: 1e6 nodes, one thread, 12.85 -> 12.32 ns per node-step)
+    //  force pass's positions)
     if (streamDrifts_) {
       const Index pe = 3 * std::min(n_, hi + (hi - lo));
       for (Index k = 3 * hi; k < pe; k += 8) __builtin_prefetch(V_ + k, 1);
