@@ -47,9 +47,10 @@ add_library(fibercore STATIC
   pkg/fiber/forces/HertzForces.cpp
   pkg/fiber/forces/Observables.cpp
   pkg/fiber/parallel/ThreadDomains.cpp
+  pkg/fiber/parallel/SplitRun.cpp
   pkg/fiber/core/NetworkGenerator.cpp
   pkg/fiber/core/Contacts.cpp
-  pkg/fiber/relax/Relaxation.cpp
+  pkg/fiber/relax/Integrator.cpp
   pkg/fiber/relax/QuenchedVerletIntegrator.cpp
   pkg/fiber/relax/FireIntegrator.cpp
 )

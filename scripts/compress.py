@@ -41,7 +41,7 @@ import yadefiber
 from yadefiber import compress as C
 
 # The default scene: the reference's alpha = 20, N_F = 400 network through the whole
-# entanglement transition (rho alpha 2.4 -> 8) in 3 % density steps, about a minute on two cores.
+# entanglement transition (rho alpha 2.4 -> 8) in 3 % density steps.
 # The relaxation defaults are the library's (yadefiber.compress.TOLERANCE, MAX_STEPS,
 # STABILITY_TOLERANCE, RETAIN_FRACTION), defined and justified there.
 DEFAULTS = dict(alpha=20, fibers=400, seed=1, rho0=0.12, rho1=0.4, increment=0.03, relax="fire", tol=C.TOLERANCE,
@@ -239,8 +239,15 @@ def validate(a):
          "nodes at this density), more than the %g D allowed (beyond it double precision resolves positions more "
          "coarsely than 1e-10 D); use a higher density" % (edge, a.fibers, a.alpha, MAX_CELL_EDGE))
     need(a.relax in ("fire", "quench"), "relax", a.relax, "must be 'fire' or 'quench'")
-    need(fin(a.tol) and a.tol >= 0, "tol", a.tol, "must be finite and >= 0")
-    need(a.relax == "quench" or a.tol > 0, "tol", a.tol, "must be > 0 with --relax fire")
+    # --tol is the integrator's tolerance: its range is the integrator's own (its parameter
+    # table), checked by constructing it
+    relaxer = yadefiber.FireIntegrator if a.relax == "fire" else yadefiber.QuenchedVerletIntegrator
+    try:
+        relaxer(tolerance=a.tol)
+    except (ValueError, TypeError) as e:
+        allowed = str(e).split(": ", 1)[-1]
+        raise UsageError("invalid --tol = %r: %s (the tolerance of %s, --relax %s)" % (a.tol, allowed, relaxer.__name__,
+                                                                                     a.relax)) from None
     need(isint(a.steps) and 2 <= a.steps <= C.MAX_STEP_BUDGET, "steps", a.steps,
          "must be an integer >= 2 and <= %d" % C.MAX_STEP_BUDGET)
     for k in ("KS", "KB", "KI"):
