@@ -46,6 +46,8 @@ add_library(fibercore STATIC
   pkg/fiber/parallel/ThreadDomains.cpp
   pkg/fiber/core/NetworkGenerator.cpp
   pkg/fiber/core/Contacts.cpp
+  pkg/fiber/core/CrossLinks.cpp
+  pkg/fiber/forces/CrossLinkForces.cpp
   pkg/fiber/relax/Relaxation.cpp
   pkg/fiber/relax/QuenchedVerletIntegrator.cpp
   pkg/fiber/relax/FireIntegrator.cpp

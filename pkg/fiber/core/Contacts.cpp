@@ -1,6 +1,7 @@
 #include "core/Contacts.hpp"
 
 #include <algorithm>
+#include <limits>  // (cross-link: closest pair)
 #include <numeric>
 #include <unordered_map>
 
@@ -72,9 +73,21 @@ ContactStats countContacts(FiberNetwork& net, Real dEff) {
   s.perFiberCounts.assign(net.numFibers(), 0);
   std::vector<Index> size(pairs.size(), 0);
   for (std::size_t p = 0; p < pairs.size(); ++p) ++size[uf.find(static_cast<Index>(p))];
+  // cross-link: each contact's closest pair (the first in (i, j) order among equal distances)
+  std::vector<std::size_t> closest(pairs.size());
+  std::vector<Real> closestR2(pairs.size(), std::numeric_limits<Real>::infinity());
+  for (std::size_t p = 0; p < pairs.size(); ++p) {
+    const std::size_t root = static_cast<std::size_t>(uf.find(static_cast<Index>(p)));
+    const Real r2 = cell.minImage(net.pos[pairs[p].second] - net.pos[pairs[p].first]).squaredNorm();
+    if (r2 < closestR2[root]) {
+      closestR2[root] = r2;
+      closest[root] = p;
+    }
+  }
   for (std::size_t p = 0; p < pairs.size(); ++p) {
     if (uf.find(static_cast<Index>(p)) != static_cast<Index>(p)) continue;
-    s.contacts.push_back(Contact{pairs[p].first, pairs[p].second, fI[p], fJ[p], size[p]});
+    s.contacts.push_back(Contact{pairs[p].first, pairs[p].second, fI[p], fJ[p], size[p],
+                                 pairs[closest[p]].first, pairs[closest[p]].second});  // (cross-link: closest pair)
     ++s.perFiberCounts[fI[p]];
     ++s.perFiberCounts[fJ[p]];
   }

@@ -8,9 +8,11 @@
 namespace yadefiber {
 
 /// One contact: the lowest-index close node pair (i < j) that represents it, its fibers,
-/// and how many close node pairs it groups.
+/// and how many close node pairs it groups; closestI < closestJ: its closest node pair (the
+/// lowest-index one among equally close pairs), the pair a cross-link bonds (CrossLinks.hpp).
 struct Contact {
   Index i, j, fiberI, fiberJ, numPairs;
+  Index closestI = -1, closestJ = -1;  // (cross-link: the pair crossLinkContacts bonds)
 };
 
 struct ContactStats {

@@ -214,6 +214,7 @@ std::vector<Index> FiberNetwork::sortFibers() {
   offsets_.swap(newOff);
   for (Index& i : fixed_) i = newOf[i];
   for (auto& e : external_) e.first = newOf[e.first];
+  crossLinks.renumber(newOf);  // cross-link: bonds follow their nodes
   nlist_ = NeighborList();
   return order;
 }

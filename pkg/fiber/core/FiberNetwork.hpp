@@ -1,6 +1,7 @@
 // yade-fiber: the scene object, a network of bead-chain fibers in a periodic cell.
 #pragma once
 
+#include "core/CrossLinks.hpp"  // (cross-link store)
 #include "neighbors/NeighborList.hpp"
 #include "core/PeriodicCell.hpp"
 
@@ -18,10 +19,11 @@ struct FiberParams {
   Real forceScaleK() const;
 };
 
-/// Energies split by term of Eq. 1.
+/// Energies split by term of Eq. 1, and the cross-links' (CrossLinkForces.hpp).
 struct Energies {
   Real stretch = 0, bend = 0, contact = 0;
-  Real total() const { return stretch + bend + contact; }
+  Real crosslink = 0;  // cross-link energy (0 without cross-links)
+  Real total() const { return stretch + bend + contact + crosslink; }
 };
 
 /// The forces a force pass over a half neighbour list (each pair listed once, at its lower
@@ -223,6 +225,10 @@ class FiberNetwork {
 
   // Structure-of-arrays node data (public for the engines; sizes never change).
   std::vector<Vec3> pos, vel, force;
+  /// cross-link: the permanent bonds (CrossLinks.hpp; empty by default), in the forces,
+  /// energies and virial of computeForces and computeForcesOnBlocks. They validate their node
+  /// numbers against numNodes() themselves (CrossLinks::assign, add).
+  CrossLinks crossLinks;
 
   /// The forces a pass over a half list owes the nodes of blocks not yet computed (ForceField.cpp).
   OwedForces& owedForces() { return owed_; }

@@ -23,6 +23,7 @@
 // so that P = tr(W)/(3V) = -dE/dV for an affine deformation of all nodes.
 #include "core/FiberNetwork.hpp"
 #include "forces/ForceLaws.hpp"
+#include "forces/CrossLinkForces.hpp"  // (cross-link forces, energies, virial)
 
 #include <algorithm>
 #include <stdexcept>
@@ -711,6 +712,7 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
   const bool large = n >= kLargeNetworkNodes;
   const std::uint64_t* nbOff = net.neighbors().offsets().data();
   const std::uint8_t* own = net.neighbors().owners().data();
+  const bool crossLinked = !net.crossLinks.empty();  // cross-link: their forces after the Hertz pairs'
   // a half list: one pass over all blocks in order (a thread's share of a full list else)
   OwedForces* owed = nullptr;
   if (net.neighbors().half()) {
@@ -737,6 +739,7 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
       for (Index b = b0; b < b1; ++b) {
         const Index lo = b * kBlock, hi = std::min(n, lo + kBlock);
         hertzForces(net, minImage, view, lo, hi, s, c, nullptr, G);
+        if (crossLinked) addCrossLinkForces(net, view, lo, hi, G + 3 * lo, G + 3 * lo + 1, G + 3 * lo + 2, 3);  // cross-link
         if (sink.fn) sink.fn(sink.ctx, lo, hi, G + 3 * lo);
       }
       o.touching = c.touching;
@@ -759,6 +762,7 @@ void forcesOnBlocks(FiberNetwork& net, Index b0, Index b1, const PositionView& v
     bondedForces(net, view, lo, hi, s);
     if (owed) settleOwed(*owed, b, lo, s);
     hertzForces(net, minImage, view, lo, hi, s, c, owed, nullptr);
+    if (crossLinked) addCrossLinkForces(net, view, lo, hi, s.gx, s.gy, s.gz, 1);  // cross-link
     storeBlockForces(s, hi - lo, sink.fn ? s.f : net.force.data()->data() + 3 * lo);
     if (sink.fn) sink.fn(sink.ctx, lo, hi, s.f);
   }
@@ -866,6 +870,7 @@ void FiberNetwork::computeForces(Energies* energies, Mat3* virial, std::vector<E
     for (int k = 0; k < 9; ++k) W.data()[k] += s[3 + k];
     if (perFiber) (*perFiber)[f] = Energies{s[0], s[1], s[2]};
   }
+  if (!crossLinks.empty()) addCrossLinkEnergyAndVirial(*this, e.crosslink, W, perFiber);  // cross-link
   if (energies) *energies = e;
   if (virial) *virial = W;
 }

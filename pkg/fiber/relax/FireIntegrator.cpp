@@ -329,7 +329,8 @@ RelaxResult FireIntegrator::run(FiberNetwork& net, Index maxSteps, const RunHook
 #endif
   const Index granule = kBlock / kForceBlock;  // domains of whole node-sum blocks
   const bool split = splitSteps && numThreads > 1 && parallel && nBlocks >= numThreads &&
-                     net.fixedNodes().empty() && net.externalForces().empty();
+                     net.fixedNodes().empty() && net.externalForces().empty() &&
+                     net.crossLinks.empty();  // cross-link: partners anywhere, the shared arrays only
   ThreadDomains domains;
   std::vector<FireSlot> slots(split ? numThreads : 0);
   // block sums of a back-off (its own array: the step's sums may still be read when the next

@@ -352,7 +352,8 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps, con
   numThreads = omp_get_max_threads();
 #endif
   const bool split = direct && numThreads > 1 && n >= kParallelMinNodes && splitSteps &&
-                     (n + kForceBlock - 1) / kForceBlock >= numThreads;
+                     (n + kForceBlock - 1) / kForceBlock >= numThreads &&
+                     net.crossLinks.empty();  // cross-link: partners anywhere, the shared arrays only
   // (the split runs double-buffer their private copies; the steps outside them, the first one
   // and those a team smaller than asked for takes, use the separate passes in place and need
   // no second network-sized buffer)

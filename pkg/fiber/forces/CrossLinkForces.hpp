@@ -1,0 +1,52 @@
+// yade-fiber: forces, energies and virial of the cross-links (core/CrossLinks.hpp).
+//
+// A cross-link between nodes i < j is a linear spring with rest length r0:
+//   E = K_X/2 ((r - r0)/D)^2,   r = |d|,  d = minImage(x_j - x_i),
+// the stretch law's form K_S/2 (1 - r/D)^2 (lengths in D, energies in units of K_X). The
+// force on j is F_j = -dE/dr d^ = -K_X (r - r0)/D^2 d^ (pulling the nodes together when
+// stretched), and F_i = -F_j. Bonds use the minimum image: their length must stay below half
+// the cell's smallest width (it starts below D, which the cell exceeds twice over).
+//
+// The force pass (addCrossLinkForces) runs per block of nodes, after the block's bonded and
+// Hertz forces: each node adds its own bonds' forces, in the order of its row of
+// CrossLinks (ascending other node). Both nodes of a bond compute d = minImage(x_j - x_i) with
+// the same operands and take +F_j or -F_j, so the two forces are exact negatives, and a node's
+// force has the same bits for any thread count, block order and neighbour-list kind.
+// Energies and the virial (addCrossLinkEnergyAndVirial) are summed over the bonds in their
+// order, on one thread: W += d (x) F_j once per bond (translation-invariant form, as the
+// pairs of ForceField.cpp), so that P = tr(W)/(3V) = -dE/dV holds with bonds.
+#pragma once
+
+#include "core/FiberNetwork.hpp"
+
+#include <cmath>
+
+namespace yadefiber {
+namespace law {
+
+/// Cross-link between nodes i, j with d = minImage(x_j - x_i) and rest length r0:
+///   E = K_X/2 ((r - r0)/D)^2.
+/// Writes the force on j to fj (the force on i is -fj); returns E. Coincident nodes (r = 0)
+/// are pushed apart along +x (a fixed direction: finite and momentum-conserving).
+inline Real crossLink(const Vec3& d, Real r0, Real D, Real KX, Vec3& fj) {
+  const Real r = d.norm();
+  const Real delta = (r - r0) / D;
+  const Vec3 dir = r > 0 ? Vec3(d / r) : Vec3::UnitX();
+  fj = (-KX * delta / D) * dir;
+  return 0.5 * KX * delta * delta;
+}
+
+}  // namespace law
+
+/// Add the cross-link forces of the nodes lo .. hi-1 to their forces: node lo + k's at
+/// gx[k s], gy[k s], gz[k s] (s = stride). Positions are read through view, which must show
+/// every node (view.base = 0: the network's arrays or a full copy; not a thread's private
+/// copy of a split run, std::logic_error). Nothing to do when the network has no cross-link.
+void addCrossLinkForces(const FiberNetwork& net, const PositionView& view, Index lo, Index hi, Real* gx, Real* gy,
+                        Real* gz, Index stride);
+
+/// The cross-links' energy added to energy and their virial to W; with perFiber, half of each
+/// bond's energy added to the crosslink energy of each of its two fibers' entries.
+void addCrossLinkEnergyAndVirial(const FiberNetwork& net, Real& energy, Mat3& W, std::vector<Energies>* perFiber);
+
+}  // namespace yadefiber
