@@ -63,6 +63,7 @@ if(NOT FIBER_SANITIZE)
     pkg/fiber/python/src/Module.cpp
     pkg/fiber/python/src/Converters.cpp
     pkg/fiber/python/src/PyNetwork.cpp
+    pkg/fiber/python/src/PyCrossLinks.cpp
     pkg/fiber/python/src/PyIntegrators.cpp
   )
   target_link_libraries(_yadefiber PRIVATE fibercore Boost::python${FIBER_PY_SUFFIX} Boost::numpy${FIBER_PY_SUFFIX})

@@ -114,7 +114,7 @@ def test_doc_walk_detects_a_missing_doc():
     assert docText(type("X", (), {"__doc__": sig})) == ""
 
 
-_PHYSICS_SYMBOLS = {"D", "KS", "KB", "KI"}  # the paper's symbols, kept as written there
+_PHYSICS_SYMBOLS = {"D", "KS", "KB", "KI", "KX"}  # the paper's symbols (and the cross-links' KX), kept as written
 
 
 def test_names_are_lower_camel_case():
@@ -260,12 +260,12 @@ def test_energy_terms_sum_and_match_fiber_energies():
     net = crossing(0.8)
     net.pos[3, 1] += 0.1
     e = net.energy()
-    assert set(e) == {"stretch", "bend", "contact", "total"}
-    assert min(e["stretch"], e["bend"], e["contact"]) > 0
+    assert set(e) == {"stretch", "bend", "contact", "crosslink", "total"}
+    assert min(e["stretch"], e["bend"], e["contact"]) > 0 and e["crosslink"] == 0  # (no cross-link)
     assert e["total"] == pytest.approx(e["stretch"] + e["bend"] + e["contact"], rel=1e-14)
     per = net.fiberEnergies()
-    assert per.shape == (2, 3)
-    np.testing.assert_allclose(per.sum(axis=0), [e["stretch"], e["bend"], e["contact"]], rtol=1e-12)
+    assert per.shape == (2, 4)
+    np.testing.assert_allclose(per.sum(axis=0), [e["stretch"], e["bend"], e["contact"], 0], rtol=1e-12)
     # the crossing pair only: centre nodes 2 and 7 at distance 0.8, Hertz KI/2 (1 - r/D)^(5/2)
     flat = crossing(0.8)
     assert flat.energy()["contact"] == pytest.approx(0.5 * 0.2**2.5, rel=1e-12)

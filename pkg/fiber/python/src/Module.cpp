@@ -8,6 +8,7 @@ namespace yadefiber {
 namespace py {
 void exportNetwork();
 void exportIntegrators();
+void exportCrossLinks();  // cross-link methods and properties of FiberNetwork
 }  // namespace py
 }  // namespace yadefiber
 
@@ -50,5 +51,6 @@ BOOST_PYTHON_MODULE(_yadefiber) {
   def("numThreads", +[]() { return omp_get_max_threads(); }, "numThreads() -> OpenMP threads the engines use.");
 
   yadefiber::py::exportNetwork();
+  yadefiber::py::exportCrossLinks();  // cross-link (after exportNetwork: adds to its class)
   yadefiber::py::exportIntegrators();
 }

@@ -196,6 +196,7 @@ bp::dict energy(FiberNetwork& n) {
   d["stretch"] = e.stretch;
   d["bend"] = e.bend;
   d["contact"] = e.contact;
+  d["crosslink"] = e.crosslink;  // cross-link energy
   d["total"] = e.total();
   return d;
 }
@@ -205,12 +206,13 @@ np::ndarray fiberEnergies(FiberNetwork& n) {
   Energies e;
   valid(n).computeForces(&e, nullptr, &per);
   requireFiniteResult(n, "the energy", e.total());
-  np::ndarray a = np::empty(bp::make_tuple(per.size(), 3), np::dtype::get_builtin<double>());
+  np::ndarray a = np::empty(bp::make_tuple(per.size(), 4), np::dtype::get_builtin<double>());  // (cross-link: 4th column)
   double* p = reinterpret_cast<double*>(a.get_data());
   for (std::size_t f = 0; f < per.size(); ++f) {
-    p[3 * f] = per[f].stretch;
-    p[3 * f + 1] = per[f].bend;
-    p[3 * f + 2] = per[f].contact;
+    p[4 * f] = per[f].stretch;
+    p[4 * f + 1] = per[f].bend;
+    p[4 * f + 2] = per[f].contact;
+    p[4 * f + 3] = per[f].crosslink;
   }
   return a;
 }
@@ -304,6 +306,7 @@ NetPtr copyNetwork(const FiberNetwork& n) {
   c->setAdaptiveSkin(n.adaptiveSkin());
   c->setFixedNodes(n.fixedNodes());
   c->setExternalForces(n.externalForces());
+  c->crossLinks = n.crossLinks;  // cross-link bonds and K_X
   return c;
 }
 
@@ -360,6 +363,7 @@ void exportNetwork() {
       "Potential energy (Rodney, Fivel & Dendievel, PRL 95, 108004 (2005), Eq. 1):\n"
       "  E = sum_(i,i+1) KS/2 (1 - r/D)^2 + sum_(i-1,i,i+1) KB/2 (theta - pi)^2\n"
       "    + sum_(i,j) non-consecutive KI/2 H(D - r) (1 - r/D)^(5/2)\n"
+      "    + sum_(cross-links) KX/2 ((r - r0)/D)^2   (none unless made: see crossLink)\n"
       "D: bead diameter = rest spacing (length); KS, KB, KI: stiffnesses (energy); forces in K/D.\n"
       "Only consecutive pairs (i, i+1) of one fiber are excluded from the Hertz term.\n\n"
       "Fiber f owns nodes fiberOffsets[f] .. fiberOffsets[f+1]-1; positions are unwrapped\n"
@@ -418,9 +422,11 @@ void exportNetwork() {
       .add_property("externalForces", &getExternal, &setExternal,
                     "[(node, Vector3 force)]: constant loads added to the model forces (not to energy()\n"
                     "or the virial). Default [].")
-      .def("energy", &energy, "energy() -> dict(stretch, bend, contact, total) at the current positions.")
-      .def("fiberEnergies", &fiberEnergies, "fiberEnergies() -> (N_F, 3) numpy: stretch, bend, contact energy of each fiber\n"
-           "(a pair's contact energy is assigned to the fiber of its lower node index).")
+      .def("energy", &energy, "energy() -> dict(stretch, bend, contact, crosslink, total) at the current positions\n"
+           "(crosslink: the cross-links' KX/2 ((r - r0)/D)^2, 0 without them).")
+      .def("fiberEnergies", &fiberEnergies, "fiberEnergies() -> (N_F, 4) numpy: stretch, bend, contact, crosslink energy of each\n"
+           "fiber (a pair's contact energy is assigned to the fiber of its lower node index, half of a\n"
+           "cross-link's to each of its two fibers).")
       .def("forces", &forces, "forces() -> (N, 3) numpy copy of -dE/dx at the current positions.")
       .def("stress", &stress,
            "stress() -> Matrix3 virial stress sigma = -(1/V) sum r (x) F (configurational part only),\n"
@@ -462,7 +468,8 @@ void exportNetwork() {
            "fiberCentre, scaleCell, deformCell, sortFibers, copy, the integrators' run) makes this\n"
            "check once per call, and refuses a result that overflows (ValueError), so that a state\n"
            "edited through the pos and vel views never gives NaN or inf silently.")
-      .def("copy", &copyNetwork, "copy() -> an independent FiberNetwork with the same nodes, velocities, cell and parameters.")
+      .def("copy", &copyNetwork, "copy() -> an independent FiberNetwork with the same nodes, velocities, cell, parameters\n"
+           "and cross-links.")
       .def("memoryBytes", &memoryBytes, "memoryBytes() -> bytes held by node arrays, topology and neighbour list.");
 }
 

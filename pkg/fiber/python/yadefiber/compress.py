@@ -717,7 +717,8 @@ class FiberIsoCompressor:
 # ---- checkpoints ---------------------------------------------------------------------------
 CHECKPOINT_FORMAT = "yadefiber-checkpoint-1"
 #: The arrays of a checkpoint (yadefiber.state.networkState); the first four are in every one.
-NETWORK_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "fixedNodes", "externalNodes", "externalForces")
+NETWORK_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "fixedNodes", "externalNodes", "externalForces",
+                  "crossLinks", "crossLinkRestLengths")  # (cross-link bonds: absent from older checkpoints)
 REQUIRED_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "state")
 
 

@@ -13,6 +13,16 @@ The bead-chain model (Rodney, Fivel & Dendievel, PRL 95, 108004 (2005), Eq. 1) m
              for r < D, every pair     (tabulated, fast; error in docs/LAMMPS.md)
              except consecutive nodes  special_bonds lj 0.0 1.0 1.0: only 1-2 pairs excluded,
                                        1-3 (and 1-4...) pairs of a fiber interact as in our model
+    cross-link KX/2 ((r - r0)/D)^2     fix restrain, one `bond i j K K r0 r0` per cross-link,
+    (FiberNetwork.crossLink)           K = KX/(2 D^2), r0 its rest length (LAMMPS: E = K (r - r0)^2),
+                                       in <name>.crosslinks (included by the script); energy in pe
+                                       (fix_modify energy yes) and printed as FIBER_CROSSLINK_ENERGY
+
+Cross-links are restraints, not LAMMPS bonds: a bond would make its two nodes 1-2 neighbours,
+whose Hertz term special_bonds lj 0 then drops, while our model keeps the Hertz repulsion between
+cross-linked nodes (their rest length is below D: at creation the bond carries no force and the
+contact's repulsion stays as it was); and a harmonic bond type has one r0, where every cross-link
+has its own. The restraint is the same harmonic spring on the minimum-image distance.
 
 Usage::
 
@@ -49,12 +59,14 @@ import re
 
 import numpy as np
 
-__all__ = ["export", "writeDataFile", "hertzTable", "angleTable", "readDump", "readEnergies",
-           "HERTZ_MODULE", "LAMMPS_SIN_CLAMP"]
+__all__ = ["export", "writeDataFile", "writeCrossLinks", "hertzTable", "angleTable", "readDump", "readEnergies",
+           "HERTZ_MODULE", "LAMMPS_SIN_CLAMP", "CROSSLINK_FIX"]
 
 # LAMMPS's angle styles (harmonic, table) clamp sin(theta) from below at this value in the force.
 LAMMPS_SIN_CLAMP = 1e-3
 HERTZ_MODULE = "yadefiber_hertz"
+#: The ID of the fix restrain that holds the cross-links in an exported script.
+CROSSLINK_FIX = "crosslinks"
 _FMT = "%.17g"
 
 # The pair_style python module written next to the input script. It derives from nothing so that
@@ -163,6 +175,24 @@ def writeDataFile(net, path):
     return {"atoms": n, "bonds": len(bonds), "angles": len(angles)}
 
 
+def writeCrossLinks(net, path):
+    """Write the cross-links of ``net`` as one LAMMPS ``fix restrain`` command (ID CROSSLINK_FIX),
+    one ``bond i j K K r0 r0`` per cross-link (atom ids from 1; Kstart = Kstop = K = KX/(2 D^2),
+    r0start = r0stop = r0 its rest length, written twice as LAMMPS 2021 requires; the restraint's
+    energy is E = K (r - r0)^2 = KX/2 ((r - r0)/D)^2), a continued line per bond. Returns the number of cross-links."""
+    pairs = np.asarray(net.crossLinks, dtype=np.int64).reshape(-1, 2)
+    rest = np.asarray(net.crossLinkRestLengths, dtype=float)
+    K = float(net.KX) / (2.0 * float(net.D) ** 2)
+    with open(path, "w") as out:
+        out.write("# cross-links KX/2 ((r - r0)/D)^2 = K (r - r0)^2, K = KX/(2 D^2): KX=%r D=%r; "
+                  "from yadefiber.lammps\n" % (float(net.KX), float(net.D)))
+        out.write("fix %s all restrain" % CROSSLINK_FIX)
+        for (i, j), r0 in zip(pairs, rest):
+            out.write((" &\n  bond %d %d " + " ".join([_FMT] * 4)) % (i + 1, j + 1, K, K, r0, r0))
+        out.write("\nfix_modify %s energy yes\n" % CROSSLINK_FIX)
+    return len(pairs)
+
+
 def hertzTable(path, D, KI, points, inner):
     """Write the pair_style table file (keyword HERTZ) for E = KI/2 (1 - r/D)^(5/2), points
     uniform in r^2 from inner to D (LAMMPS's internal grid, so its spline re-sampling is the
@@ -249,6 +279,9 @@ def export(net, directory, pairStyle="table", angleStyle="table", tablePoints=20
     The script prints one line ``FIBER_ENERGY pe ebond eangle evdwl`` (full precision) at the end
     and, if dumpForces, dumps ``id fx fy fz`` to ``<name>.forces`` (%.17g) at the last step; read
     them with readEnergies(logText) and readDump(path). Velocities are exported too.
+    Cross-links (net.numCrossLinks > 0) go to ``<name>.crosslinks`` as a fix restrain
+    (writeCrossLinks), included after the pair style; their energy is part of pe and printed as
+    ``FIBER_CROSSLINK_ENERGY e`` (readEnergies: 'ecrosslink').
     """
     if len(net.fixedNodes) or len(net.externalForces):
         raise ValueError("lammps.export: clamped nodes (fixedNodes) and external loads (externalForces) "
@@ -296,6 +329,12 @@ def export(net, directory, pairStyle="table", angleStyle="table", tablePoints=20
         L.append("pair_style table linear %d\npair_coeff 1 1 %s_hertz.table HERTZ %s"
                  % (tablePoints, name, _FMT % D))
     L.append("special_bonds lj 0.0 1.0 1.0")
+    if net.numCrossLinks:
+        paths["crossLinks"] = os.path.join(directory, name + ".crosslinks")
+        counts["crossLinks"] = writeCrossLinks(net, paths["crossLinks"])
+        L.append("# cross-links KX/2 ((r-r0)/D)^2 = K (r-r0)^2, K = KX/(2 D^2): restraints, not bonds (their")
+        L.append("# nodes keep their Hertz term, which special_bonds would drop between bonded atoms)")
+        L.append("include %s.crosslinks" % name)
     L.append("neighbor %s bin\nneigh_modify delay 0 every 1 check yes" % (_FMT % float(net.skin)))
     L.append("comm_modify cutoff %s" % (_FMT % commCutoff))
     L.append("thermo_style custom step pe ebond eangle evdwl\nthermo_modify format float %.17g norm no")
@@ -310,6 +349,8 @@ def export(net, directory, pairStyle="table", angleStyle="table", tablePoints=20
         L.append("fix integrate all nve\ntimestep %s" % (_FMT % dt))
     L.append("run %d" % steps)
     L.append('print "FIBER_ENERGY $(pe:%.17g) $(ebond:%.17g) $(eangle:%.17g) $(evdwl:%.17g)"')
+    if net.numCrossLinks:
+        L.append('print "FIBER_CROSSLINK_ENERGY $(f_%s:%%.17g)"' % CROSSLINK_FIX)
     with open(paths["input"], "w") as out:
         out.write("\n".join(L) + "\n")
     paths.update(counts)
@@ -339,11 +380,16 @@ def readDump(path):
 
 def readEnergies(logText):
     """The FIBER_ENERGY line of an exported script's output -> dict pe, ebond, eangle, evdwl
-    (units of K), i.e. total, stretch, bend, contact."""
+    (units of K), i.e. total, stretch, bend, contact; with cross-links also ecrosslink (the
+    FIBER_CROSSLINK_ENERGY line)."""
     m = re.findall(r"^FIBER_ENERGY (\S+) (\S+) (\S+) (\S+)\s*$", logText, re.M)
     if not m:
         raise ValueError("readEnergies: no FIBER_ENERGY line in the LAMMPS output")
-    return dict(zip(("pe", "ebond", "eangle", "evdwl"), (float(x) for x in m[-1])))
+    out = dict(zip(("pe", "ebond", "eangle", "evdwl"), (float(x) for x in m[-1])))
+    x = re.findall(r"^FIBER_CROSSLINK_ENERGY (\S+)\s*$", logText, re.M)
+    if x:
+        out["ecrosslink"] = float(x[-1])
+    return out
 
 
 def readLoopTime(logText):

@@ -5,7 +5,8 @@ functions, so that what defines a network is written down once:
 
 - a network: node positions and velocities, fiber offsets, the cell matrix, the model's
   parameters (D, KS, KB, KI, mass), the neighbour list's settings (skin, adaptiveSkin),
-  fixedNodes and externalForces;
+  fixedNodes and externalForces, and the cross-links (node pairs, rest lengths, and their
+  stiffness KX among the settings);
 - an integrator: its class and every writable attribute (its settings; an integrator that
   exposes its running state as a writable attribute has that saved too).
 
@@ -24,7 +25,7 @@ import numpy as np
 from ._yadefiber import FiberNetwork, FireIntegrator, QuenchedVerletIntegrator
 
 #: Scalar settings of a network, restored through their attribute setters (which validate them).
-NETWORK_SETTINGS = ("skin", "adaptiveSkin")
+NETWORK_SETTINGS = ("skin", "adaptiveSkin", "KX")  # (KX: the cross-links' stiffness)
 #: The model's parameters, passed to the constructor.
 NETWORK_PARAMS = ("D", "KS", "KB", "KI", "mass")
 #: Integrator classes that can be saved, by name.
@@ -41,8 +42,9 @@ def _matrix(m):
 
 def networkState(net):
     """Everything that defines ``net`` (a FiberNetwork): a dict of numpy arrays (pos, vel,
-    fiberOffsets, hSize, fixedNodes, externalNodes, externalForces) and plain values (params,
-    settings). Independent of ``net`` (copies)."""
+    fiberOffsets, hSize, fixedNodes, externalNodes, externalForces, crossLinks (M, 2),
+    crossLinkRestLengths (M,)) and plain values (params, settings). Independent of ``net``
+    (copies)."""
     if not isinstance(net, FiberNetwork):
         raise TypeError("net must be a yadefiber.FiberNetwork, not %s" % type(net).__name__)
     ext = list(net.externalForces)
@@ -54,6 +56,8 @@ def networkState(net):
         "fixedNodes": np.asarray(list(net.fixedNodes), dtype=np.int64),
         "externalNodes": np.asarray([int(i) for i, _ in ext], dtype=np.int64),
         "externalForces": np.asarray([[float(f[k]) for k in range(3)] for _, f in ext], dtype=float).reshape(-1, 3),
+        "crossLinks": np.asarray(net.crossLinks, dtype=np.int64).reshape(-1, 2),
+        "crossLinkRestLengths": np.asarray(net.crossLinkRestLengths, dtype=float),
         "params": {k: float(getattr(net, k)) for k in NETWORK_PARAMS},
         "settings": {k: getattr(net, k) for k in NETWORK_SETTINGS},
     }
@@ -61,7 +65,8 @@ def networkState(net):
 
 def networkFromState(d):
     """The FiberNetwork that ``networkState`` described. Raises StateError naming a missing
-    entry; the network's own checks (ValueError) refuse values out of range."""
+    entry; the network's own checks (ValueError) refuse values out of range. A state without
+    cross-links (crossLinks absent: written before they existed) gives a network without."""
     missing = [k for k in ("pos", "vel", "fiberOffsets", "hSize", "params") if k not in d]
     if missing:
         raise StateError("network state lacks %s" % ", ".join(missing))
@@ -79,6 +84,12 @@ def networkFromState(d):
     nodes, forces = d.get("externalNodes"), d.get("externalForces")
     if nodes is not None and len(nodes):
         net.externalForces = [(int(i), [float(v) for v in f]) for i, f in zip(nodes, np.asarray(forces))]
+    links = d.get("crossLinks")
+    if links is not None and len(links):
+        if d.get("crossLinkRestLengths") is None:
+            raise StateError("network state has crossLinks but lacks crossLinkRestLengths")
+        net.setCrossLinks(np.asarray(links, dtype=np.int64).reshape(-1, 2).tolist(),
+                          [float(r) for r in np.asarray(d["crossLinkRestLengths"], dtype=float)])
     net.vel = np.asarray(d["vel"], dtype=float)  # after fixedNodes, which zero their nodes' velocities
     return net
 

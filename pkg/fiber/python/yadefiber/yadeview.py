@@ -46,7 +46,7 @@ import colorsys
 import sys
 import weakref
 
-__all__ = ["mirror", "bodyIds", "attach", "detach", "driver", "advance", "addPlotData", "getStress"]
+__all__ = ["mirror", "bodyIds", "crossLinkIds", "attach", "detach", "driver", "advance", "addPlotData", "getStress"]
 
 MATERIAL_LABEL = "yadefiber"
 """Label of the :yref:`FrictMat` shared by all mirrored bodies (the marker that tells them from others)."""
@@ -181,6 +181,22 @@ def bodyIds(net):
     return list(_storedIds(net) or [])
 
 
+def crossLinkIds(net):
+    """The cross-links of ``net`` (:meth:`FiberNetwork.crossLink`) as pairs of mirrored body ids
+    ``[(id1, id2), ...]``, in bond order (``net.crossLinks`` in node numbers), [] if ``net`` was never
+    mirrored or has no cross-link.
+
+    The mirror does not make YADE interactions of them: the mirrored bodies are unbounded and
+    their physics is the network's, and an interaction would need the scene's IGeom/IPhys functors
+    to exist and would be computed by YADE's InteractionLoop. Use the pairs to draw, colour or export
+    the bonded beads, e.g. ``for a, b in yadeview.crossLinkIds(net): O.bodies[a].shape.color = (1, 0, 0)``."""
+    _yade("crossLinkIds")
+    ids = _storedIds(net)
+    if not ids or len(ids) != net.numNodes:
+        return []
+    return [(ids[int(i)], ids[int(j)]) for i, j in net.crossLinks]
+
+
 def _adopt(net, ids):
     """Remember ``ids`` as the bodies of ``net`` (a network rebuilt from a saved scene whose bodies survived)."""
     for k in [k for k, (ref, _) in _mirrors.items() if ref() is None]:
@@ -286,8 +302,8 @@ def getStress(net=None):
 def addPlotData(net, result=None, **extra):
     """Record the state of ``net`` with ``yade.plot.addData``; returns the dict of recorded values.
 
-    Keys: ``iter`` (O.iter), ``time`` (O.time, the fiber engines' clock), ``energy`` (total), ``stretch``, ``bend``, ``contact`` (energies, in units of the
-    stiffnesses K), ``pressure`` (positive in compression, energy/length^3), ``sxx``, ``syy``, ``szz`` (the diagonal of
+    Keys: ``iter`` (O.iter), ``time`` (O.time, the fiber engines' clock), ``energy`` (total), ``stretch``, ``bend``, ``contact``,
+    ``crosslink`` (energies, in units of the stiffnesses K; crosslink 0 without cross-links), ``pressure`` (positive in compression, energy/length^3), ``sxx``, ``syy``, ``szz`` (the diagonal of
     :func:`getStress`, YADE's sign: compression negative), ``density`` (relative density
     rho), ``z`` (contacts per fiber, 2 C/N_F, :meth:`FiberNetwork.contacts` with its default effective
     diameter 0.996 D), ``maxStrain`` (largest stretch strain); with ``result`` (a RelaxResult) also
@@ -299,6 +315,7 @@ def addPlotData(net, result=None, **extra):
     e = net.energy()
     s = net.stress()
     data = dict(iter=O.iter, time=O.time, energy=e["total"], stretch=e["stretch"], bend=e["bend"], contact=e["contact"],
+                crosslink=e["crosslink"],
                 pressure=net.pressure(), sxx=s[0, 0], syy=s[1, 1], szz=s[2, 2], density=net.density,
                 z=net.contacts()["perFiber"], maxStrain=net.maxStretchStrain())
     if result is not None:
