@@ -17,7 +17,7 @@ In a yade-batch run the parameters come from the job's line of the table
 (yade.utils.readParamsFromTable): the columns are the options' names as in summary.json
 (alpha, fibers, seed, rho0, rho1, increment, unload, stresses, relax, tol, steps, KS, KB, KI,
 effectiveDiameter, stabilityTol, retain, overlap, trace, freeStop, checkpointEvery, out, plot,
-quiet), values are Python expressions (strings quoted: relax='quench'); options given on the
+quiet, crosslinkAt, crosslinkFraction, KX), values are Python expressions (strings quoted: relax='quench'); options given on the
 command line win. Without an 'out' column a job writes into out/batch/DESCRIPTION.
 
 --resume DIR continues the run in DIR with the parameters of DIR/summary.json. Options given
@@ -146,6 +146,13 @@ def buildParser(suppress=False):
     add("--pores", action="store_true", default=False,
         help="measure the pore space of every increment (yadefiber.pores: porosity, largest empty sphere, mean "
              "inscribed sphere; needs the cubic cell of isostatic compression) [off unless given]")
+    add("--crosslink-at", dest="crosslinkAt", type=float, default=None,
+        help="cross-link the contacts of the relaxed state of the first loading increment at or beyond this relative "
+             "density, in (0, 1) (FiberNetwork.crossLink: permanent springs KX/2 ((r - r0)/D)^2, r0 the distance "
+             "then; drawn with --seed); the run goes on with the bonds [never unless given]")
+    add("--crosslink-fraction", dest="crosslinkFraction", type=float, default=1.0,
+        help="with --crosslink-at: the share of the contacts bonded, in (0, 1]")
+    add("--KX", type=float, default=1.0, help="with --crosslink-at: cross-link stiffness (>= 0, energy)")
     add("--threads", type=int, default=None, help="OpenMP threads (default: yade -jN or all cores)")
     add("--out", default=d["out"], help="output directory")
     add("--resume", metavar="DIR", default=None,
@@ -170,7 +177,8 @@ TABLE_TYPES = dict(alpha=int, fibers=int, seed=int, rho0=float, rho1=float, incr
                    stresses=str, relax=str, tol=float, steps=int, KS=float, KB=float, KI=float,
                    effectiveDiameter=float, stabilityTol=float, retain=float, overlap=bool, trace=bool,
                    freeStop=float, checkpointEvery=float, threads=int, out=str, plot=bool, quiet=bool,
-                   lengths=str, uniaxial=str, lateralStress=float, shearModulus=bool, shearGamma=float, pores=bool)
+                   lengths=str, uniaxial=str, lateralStress=float, shearModulus=bool, shearGamma=float, pores=bool,
+                   crosslinkAt=float, crosslinkFraction=float, KX=float)
 
 
 def tableValue(name, v):
@@ -178,7 +186,8 @@ def tableValue(name, v):
     t = TABLE_TYPES[name]
     if name == "stresses" and isinstance(v, (tuple, list, numbers.Real)) and not isinstance(v, bool):
         v = ",".join(repr(float(x)) for x in (v if isinstance(v, (tuple, list)) else [v]))
-    ok = (v is None and name in ("stresses", "freeStop", "threads", "lengths", "uniaxial", "lateralStress")) or (
+    ok = (v is None and name in ("stresses", "freeStop", "threads", "lengths", "uniaxial", "lateralStress",
+                                 "crosslinkAt")) or (
         isinstance(v, bool) if t is bool else isinstance(v, str) if t is str else
         isinstance(v, numbers.Integral) and not isinstance(v, bool) if t is int else
         isinstance(v, numbers.Real) and not isinstance(v, bool))
@@ -277,6 +286,11 @@ def validate(a):
          "not with a triaxial test (--lateral-stress), which relaxes several times per increment")
     need(fin(a.shearGamma) and 0 < a.shearGamma < 0.5, "shear-gamma", a.shearGamma, "must be in (0, 0.5)")
     need(not (a.pores and a.uniaxial), "pores", a.pores, "needs a cubic cell: not with --uniaxial")
+    need(a.crosslinkAt is None or (fin(a.crosslinkAt) and 0 < a.crosslinkAt < 1), "crosslink-at", a.crosslinkAt,
+         "must be a relative density in (0, 1)")
+    need(fin(a.crosslinkFraction) and 0 < a.crosslinkFraction <= 1, "crosslink-fraction", a.crosslinkFraction,
+         "must be in (0, 1] (the share of the contacts bonded)")
+    need(fin(a.KX) and a.KX >= 0, "KX", a.KX, "must be finite and >= 0")
     stresses = []
     if a.stresses:
         try:
@@ -295,7 +309,7 @@ def validate(a):
 def settingsOf(a):
     keys = ("alpha", "fibers", "seed", "rho0", "rho1", "increment", "unload", "stresses", "relax", "tol", "steps",
             "KS", "KB", "KI", "effectiveDiameter", "stabilityTol", "retain", "overlap", "trace", "freeStop", "lengths",
-            "uniaxial", "lateralStress", "shearModulus", "shearGamma", "pores")
+            "uniaxial", "lateralStress", "shearModulus", "shearGamma", "pores", "crosslinkAt", "crosslinkFraction", "KX")
     s = {k: getattr(a, k) for k in keys}
     if getattr(a, "rho1Path", None) and len(a.rho1Path) > 1:
         s["rho1Path"] = list(a.rho1Path)  # an extended run: the successive rho1 (see schedule)
@@ -304,7 +318,8 @@ def settingsOf(a):
 
 #: The parameters of summary.json with their value for runs written before the parameter existed.
 PARAMETER_DEFAULTS = dict(trace=False, freeStop=None, rho1Path=None, lengths=None, uniaxial=None, lateralStress=None,
-                          shearModulus=False, shearGamma=1e-3, pores=False)
+                          shearModulus=False, shearGamma=1e-3, pores=False, crosslinkAt=None, crosslinkFraction=1.0,
+                          KX=1.0)
 
 
 def parseLengths(text):
@@ -447,6 +462,13 @@ def writeSummary(path, a, comp, finished, stopped=None):
             parseLengths(a.lengths)).describe(), "alpha_number": avg["number"],
             "alpha_length_weighted": avg["length_weighted"]}
         summary["alpha"] = avg["number"]  # alpha rho_c with the number-average aspect ratio
+    if a.crosslinkAt is not None:
+        # the increment whose relaxed state was bonded (its row records how many bonds were made)
+        made = next((r for r in comp.rows if "crosslinks_made" in r), None)
+        summary["crosslinks"] = {"at_density": a.crosslinkAt, "fraction": a.crosslinkFraction, "KX": a.KX,
+                                 "seed": a.seed, "bonds": made["crosslinks_made"] if made else 0,
+                                 "increment": made["increment"] if made else None,
+                                 "density": made["density"] if made else None}
     if stopped:
         summary["stopped"] = stopped
     try:
@@ -587,13 +609,37 @@ def main(argv):
 
     comp.onIncrement = onIncrement
 
+    def crossLinkHere():
+        """--crosslink-at: bond the contacts of the relaxed state of the first loading increment at
+        or beyond that density, once (its row records the number made, 'crosslinks_made', also when
+        there were no contacts to bond), and checkpoint at once. Called after every increment and
+        before the first one of a resumed run: a run killed between the increment's checkpoint
+        and this one bonds the same state on resume."""
+        if a.crosslinkAt is None or not comp.rows or any("crosslinks_made" in r for r in comp.rows):
+            return
+        last = comp.rows[-1]
+        if last.get("phase", "load") != "load" or last["density"] < a.crosslinkAt:
+            return
+        made = net.crossLink(fraction=a.crosslinkFraction, KX=a.KX, seed=a.seed % 2 ** 63,
+                             effectiveDiameter=a.effectiveDiameter * net.D)
+        last["crosslinks_made"] = made
+        C.saveCheckpoint(ckpt, net, comp)
+        if not a.quiet:
+            print("cross-linked %d of the contacts at rho = %.5f (increment %d, fraction %g, KX = %g)"
+                  % (made, last["density"], last["increment"], a.crosslinkFraction, a.KX), flush=True)
+
     def increments():
         """Every increment still to do: the strain schedule, then stress control (which picks up
-        its own state from the checkpoint)."""
+        its own state from the checkpoint); cross-links made where asked (crossLinkHere)."""
+        crossLinkHere()
         for rho, phase in plan[len(comp.rows):]:
-            yield comp.step(rho, phase)
+            row = comp.step(rho, phase)
+            crossLinkHere()
+            yield row
         if a.stressList:
-            yield from comp.compressToStress(a.stressList, increment=a.increment, rhoMin=a.rho0)
+            for row in comp.compressToStress(a.stressList, increment=a.increment, rhoMin=a.rho0):
+                crossLinkHere()
+                yield row
 
     def finish():
         summary = writeSummary(summaryPath, a, comp, True)

@@ -6,6 +6,9 @@ The model (Rodney, Fivel & Dendievel, PRL 95, 108004 (2005), Eq. 1)::
       + sum_(i-1,i,i+1) KB/2 (theta - pi)^2
       + sum_(i,j) non-consecutive KI/2 H(D - r) (1 - r/D)^(5/2)
 
+and, once made (``FiberNetwork.crossLink``), permanent cross-links between touching fibers,
+``sum_(cross-links) KX/2 ((r - r0)/D)^2`` with r0 the distance at creation.
+
 Import it in a yade script (``import yadefiber``) or in plain ``/usr/bin/python3``.
 Inside yade, vectors and matrices are YADE's own ``Vector3``/``Matrix3``; outside,
 numpy arrays. Main classes: :class:`FiberNetwork`, :class:`QuenchedVerletIntegrator`,

@@ -63,7 +63,8 @@ CSV_COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_start", "
     ["contacts_overlap", "pairs_per_fiber", "self_contacts", "image_contacts"] + \
     ["stress_axial", "stress_lateral1", "stress_lateral2", "lateral_iterations",  # mechanics.FiberUniaxialCompressor
      "shear_modulus", "shear_modulus_affine",  # mechanics.ShearProbe, as an observer
-     "porosity", "largest_pore", "mean_inscribed"]  # pores, as an observer
+     "porosity", "largest_pore", "mean_inscribed",  # pores, as an observer
+     "e_crosslink", "crosslinks"]  # cross-link energy per fiber and number of cross-links
 
 #: Columns of a trace (``FiberIsoCompressor(trace=True)``): the state at log-spaced steps inside
 #: every increment (see :func:`traceSteps`).
@@ -241,7 +242,8 @@ def makeRelaxer(relax, tolerance, **kw):
 
 def observe(net, effectiveDiameter=None):
     """Observables of the current state: dict with density, contacts_per_fiber, energies per
-    fiber (energy_per_fiber, e_stretch, e_bend, e_contact), pressure, max_stretch_strain."""
+    fiber (energy_per_fiber, e_stretch, e_bend, e_contact, e_crosslink), pressure,
+    max_stretch_strain, crosslinks (FiberNetwork.numCrossLinks)."""
     nf = net.numFibers
     e = net.energy()
     c = net.contacts(effectiveDiameter)
@@ -252,6 +254,8 @@ def observe(net, effectiveDiameter=None):
         "e_stretch": e["stretch"] / nf,
         "e_bend": e["bend"] / nf,
         "e_contact": e["contact"] / nf,
+        "e_crosslink": e["crosslink"] / nf,  # cross-link
+        "crosslinks": net.numCrossLinks,
         "pressure": net.pressure(),
         "max_stretch_strain": net.maxStretchStrain(),
     }
