@@ -28,11 +28,13 @@ namespace law {
 ///   E = K_X/2 ((r - r0)/D)^2.
 /// Writes the force on j to fj (the force on i is -fj); returns E. Coincident nodes (r = 0)
 /// are pushed apart along +x (a fixed direction: finite and momentum-conserving).
+/// F_j = g d with g = -K_X (r - r0)/(D^2 r): one division per bond (the force pass computes
+/// every bond twice, once for each node).
 inline Real crossLink(const Vec3& d, Real r0, Real D, Real KX, Vec3& fj) {
   const Real r = d.norm();
   const Real delta = (r - r0) / D;
-  const Vec3 dir = r > 0 ? Vec3(d / r) : Vec3::UnitX();
-  fj = (-KX * delta / D) * dir;
+  if (r > 0) fj = (-KX * (r - r0) / (D * D * r)) * d;
+  else fj = Vec3(KX * r0 / (D * D), 0, 0);
   return 0.5 * KX * delta * delta;
 }
 
