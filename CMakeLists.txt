@@ -25,8 +25,8 @@ find_package(Boost 1.74 REQUIRED COMPONENTS python${FIBER_PY_SUFFIX} numpy${FIBE
 # vectorize (it might have to set errno). -fno-trapping-math: nor does it enable floating-point
 # traps or read the exception flags; without it GCC does not vectorize a select between
 # floating-point values computed in every lane (it will not speculate an operation that might
-# trap) unless the target has masked operations: the bonded pass of an AVX2 build ran scalar,
-# 15.1 against 3.4 ns per node of the native (AVX-512) build. Neither flag changes a value.
+# trap) unless the target has masked operations: the bonded pass of an AVX2 build ran scalar
+# (docs/PERFORMANCE.md, "-fno-trapping-math"). Neither flag changes a value.
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -fno-math-errno -fno-trapping-math)
 if(FIBER_NATIVE AND NOT FIBER_SANITIZE)
   add_compile_options(-march=native)
@@ -50,6 +50,8 @@ add_library(fibercore STATIC
   pkg/fiber/parallel/SplitRun.cpp
   pkg/fiber/core/NetworkGenerator.cpp
   pkg/fiber/core/Contacts.cpp
+  pkg/fiber/core/CrossLinks.cpp
+  pkg/fiber/forces/CrossLinkForces.cpp
   pkg/fiber/relax/Integrator.cpp
   pkg/fiber/relax/QuenchedVerletIntegrator.cpp
   pkg/fiber/relax/FireIntegrator.cpp
@@ -65,6 +67,7 @@ if(NOT FIBER_SANITIZE)
     pkg/fiber/python/src/Module.cpp
     pkg/fiber/python/src/Converters.cpp
     pkg/fiber/python/src/PyNetwork.cpp
+    pkg/fiber/python/src/PyCrossLinks.cpp
     pkg/fiber/python/src/PyIntegrators.cpp
   )
   target_link_libraries(_yadefiber PRIVATE fibercore Boost::python${FIBER_PY_SUFFIX} Boost::numpy${FIBER_PY_SUFFIX})

@@ -312,6 +312,16 @@ def test_checkpoint_of_another_model(tmp_path):
               ["--alpha", "another model"])
 
 
+def test_a_cross_linked_checkpoint_is_refused(tmp_path):
+    ck = str(tmp_path / "ck.npz")
+    net = yadefiber.FiberNetwork.random(nFibers=20, alpha=10, density=0.4, seed=1)
+    yadefiber.FireIntegrator(tolerance=1e-4).run(net, 20000)
+    assert net.crossLink() > 0
+    C.saveCheckpoint(ck, net)
+    _oneError(mpirun(2, ["--from-checkpoint", ck, "--out", str(tmp_path / "o")], timeout=60),
+              ["--from-checkpoint", "cross-links"])
+
+
 def test_more_ranks_than_the_network_splits_over(tmp_path):
     # 4 fibers of 10 nodes: a cell 4.2 D wide at rho = 0.4, two sub-domains of 2.1 D < 2.5 D
     _oneError(mpirun(2, ["--fibers", "4", "--alpha", "10", "--rho0", "0.1", "--rho1", "0.4", "--out",

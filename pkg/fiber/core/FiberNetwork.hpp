@@ -1,6 +1,7 @@
 // yade-fiber: the scene object, a network of bead-chain fibers in a periodic cell.
 #pragma once
 
+#include "core/CrossLinks.hpp"
 #include "core/PeriodicCell.hpp"
 #include "forces/ForcePassState.hpp"
 #include "neighbors/NeighborList.hpp"
@@ -19,10 +20,11 @@ struct FiberParams {
   Real forceScaleK() const;
 };
 
-/// Energies split by term of Eq. 1.
+/// Energies split by term of Eq. 1, and the cross-links' (CrossLinkForces.hpp).
 struct Energies {
   Real stretch = 0, bend = 0, contact = 0;
-  Real total() const { return stretch + bend + contact; }
+  Real crosslink = 0;  // cross-link energy (0 without cross-links)
+  Real total() const { return stretch + bend + contact + crosslink; }
 };
 
 /// How nodes follow a change of the cell matrix (see FiberNetwork::deformCell).
@@ -177,6 +179,10 @@ class FiberNetwork {
 
   // Structure-of-arrays node data (public for the engines; sizes never change).
   std::vector<Vec3> pos, vel, force;
+  /// cross-link: the permanent bonds (CrossLinks.hpp; empty by default), in the forces,
+  /// energies and virial of computeForces and computeForcesOnBlocks. They validate their node
+  /// numbers against numNodes() themselves (CrossLinks::assign, add).
+  CrossLinks crossLinks;
 
   /// What the force pass keeps between passes over a half list (forces/ForcePassState.hpp).
   ForcePassState& forcePassState() { return forcePass_; }

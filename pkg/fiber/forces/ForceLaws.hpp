@@ -4,6 +4,8 @@
 //   E = sum_bonds   K_S/2 (1 - r/D)^2                 (Stretch)
 //     + sum_triples K_B/2 (theta - pi)^2              (Bend)
 //     + sum_pairs   K_I/2 H(D - r) (1 - r/D)^(5/2)    (Hertz)
+//     + sum_links   K_X/2 ((r - r0)/D)^2               (crossLink: the permanent bonds made
+//                                                       by FiberNetwork.crossLink, not in Eq. 1)
 //
 // Each law is a struct built from the model parameters whose call operator takes the
 // geometry of one term and returns its energy and forces: no container, no topology. Every
@@ -267,6 +269,22 @@ inline Real hertz(const Vec3& d, Real r2, Real D, Real KI, Vec3& fj) {
   const Hertz::Term<Real> t = Hertz(D, KI)(v3(d), r2, Real(1));
   fj = vec3(t.fj);
   return t.energy;
+}
+
+// ---- cross-links ---------------------------------------------------------------------
+
+/// Cross-link between nodes i, j with d = minImage(x_j - x_i) and rest length r0:
+///   E = K_X/2 ((r - r0)/D)^2.
+/// Writes the force on j to fj (the force on i is -fj); returns E. Coincident nodes (r = 0)
+/// are pushed apart along +x (a fixed direction: finite and momentum-conserving).
+/// F_j = g d with g = -K_X (r - r0)/(D^2 r): one division per bond (the force pass computes
+/// every bond twice, once for each node).
+inline Real crossLink(const Vec3& d, Real r0, Real D, Real KX, Vec3& fj) {
+  const Real r = d.norm();
+  const Real delta = (r - r0) / D;
+  if (r > 0) fj = (-KX * (r - r0) / (D * D * r)) * d;
+  else fj = Vec3(KX * r0 / (D * D), 0, 0);
+  return 0.5 * KX * delta * delta;
 }
 
 }  // namespace law

@@ -15,8 +15,10 @@ SplitRuns::SplitRuns(FiberNetwork& net, bool wanted, Index granule, int buffers,
   numThreads_ = omp_get_max_threads();
 #endif
   const Index n = net.numNodes(), groups = ((n + kForceBlock - 1) / kForceBlock + granule - 1) / granule;
+  // (a cross-linked network runs on the shared arrays: a bond's partner may lie anywhere, outside
+  // a thread's private copy)
   on_ = wanted && numThreads_ > 1 && n >= kParallelMinNodes && groups >= numThreads_ && net.fixedNodes().empty() &&
-        net.externalForces().empty();
+        net.externalForces().empty() && net.crossLinks.empty();
   if (on_) slots_.resize(2 * numThreads_);
 }
 

@@ -64,7 +64,8 @@ CSV_COLUMNS = ["increment", "density", "contacts_per_fiber", "contacts_start", "
     ["stress_axial", "stress_lateral1", "stress_lateral2", "lateral_iterations",  # mechanics.FiberUniaxialCompressor
      "shear_modulus", "shear_modulus_affine",  # mechanics.ShearProbe, as an observer
      "porosity", "largest_pore", "mean_inscribed",  # pores, as an observer
-     "pore_p10", "pore_median", "pore_p90", "mean_pore_size"]
+     "pore_p10", "pore_median", "pore_p90", "mean_pore_size",
+     "e_crosslink", "crosslinks"]  # cross-link energy per fiber and number of cross-links
 
 #: Columns of a trace (``FiberIsoCompressor(trace=True)``): the state at log-spaced steps inside
 #: every increment (see :func:`traceSteps`).
@@ -242,7 +243,8 @@ def makeRelaxer(relax, tolerance, **kw):
 
 def observe(net, effectiveDiameter=None):
     """Observables of the current state: dict with density, contacts_per_fiber, energies per
-    fiber (energy_per_fiber, e_stretch, e_bend, e_contact), pressure, max_stretch_strain."""
+    fiber (energy_per_fiber, e_stretch, e_bend, e_contact, e_crosslink), pressure,
+    max_stretch_strain, crosslinks (FiberNetwork.numCrossLinks)."""
     nf = net.numFibers
     e = net.energy()
     c = net.contacts(effectiveDiameter)
@@ -253,6 +255,8 @@ def observe(net, effectiveDiameter=None):
         "e_stretch": e["stretch"] / nf,
         "e_bend": e["bend"] / nf,
         "e_contact": e["contact"] / nf,
+        "e_crosslink": e["crosslink"] / nf,  # cross-link
+        "crosslinks": net.numCrossLinks,
         "pressure": net.pressure(),
         "max_stretch_strain": net.maxStretchStrain(),
     }
@@ -718,7 +722,8 @@ class FiberIsoCompressor:
 # ---- checkpoints ---------------------------------------------------------------------------
 CHECKPOINT_FORMAT = "yadefiber-checkpoint-1"
 #: The arrays of a checkpoint (yadefiber.state.networkState); the first four are in every one.
-NETWORK_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "fixedNodes", "externalNodes", "externalForces")
+NETWORK_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "fixedNodes", "externalNodes", "externalForces",
+                  "crossLinks", "crossLinkRestLengths")  # (cross-link bonds: absent from older checkpoints)
 REQUIRED_ARRAYS = ("pos", "vel", "fiberOffsets", "hSize", "state")
 
 

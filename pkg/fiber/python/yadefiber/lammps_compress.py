@@ -173,6 +173,10 @@ def networkFromCheckpoint(a):
     if len(net.fixedNodes) or len(net.externalForces):
         raise UsageError("invalid --from-checkpoint = %r: its network has clamped nodes or external loads, which "
                          "the LAMMPS model does not have" % a.fromCheckpoint)
+    if net.numCrossLinks:
+        raise UsageError("invalid --from-checkpoint = %r: its network has %d cross-links, which this driver does not "
+                         "model (yadefiber.lammps.export writes them for a single relaxation)"
+                         % (a.fromCheckpoint, net.numCrossLinks))
     sizes = np.diff(np.asarray(net.fiberOffsets))
     have = {"fibers": int(net.numFibers), "KS": net.KS, "KB": net.KB, "KI": net.KI, "rho0": net.density}
     if len(set(sizes.tolist())) == 1:
@@ -205,7 +209,8 @@ def settingsOf(a):
     out = {k: getattr(a, k) for k in ("alpha", "fibers", "seed", "rho0", "rho1", "increment", "tol", "steps", "KS",
                                       "KB", "KI", "effectiveDiameter", "stabilityTol", "retain", "overlap")}
     out.update(unload=False, stresses=None, relax="fire", trace=False, freeStop=None, lengths=None, uniaxial=None,
-               lateralStress=None, shearModulus=False, shearGamma=1e-3, pores=False,
+               lateralStress=None, shearModulus=False, shearGamma=1e-3, pores=False, crosslinkAt=None,
+               crosslinkFraction=1.0, KX=1.0,
                fromCheckpoint=a.fromCheckpoint, tablePoints=a.tablePoints, angleTablePoints=a.angleTablePoints)
     return out
 
