@@ -161,9 +161,12 @@ def main(argv):
     res["load_end"] = os.getloadavg()
     with open(a.out + ".json", "w") as f:
         json.dump(res, f, indent=1)
+    # the 1-minute load before the first timing: other work on the host (1 or more: a loaded host,
+    # whose two-process and two-thread rows measure its contention, not scaling)
+    state = "idle at the start" if res["load_start"][0] < 1.0 else "LOADED, figures are indicative"
     lines = ["LAMMPS compression driver vs ours (bench/lammps_compress.py), tol %g, %d increments of 3 %% from our "
-             "relaxed start; load average %.2f at the start, %.2f at the end (the host shared with a long campaign: "
-             "LOADED, figures are indicative)" % (a.tol, a.increments, res["load_start"][0], res["load_end"][0]),
+             "relaxed start; load average %.2f at the start, %.2f at the end (%s)"
+             % (a.tol, a.increments, res["load_start"][0], res["load_end"][0], state),
              "", "| alpha | N | code | s / increment | FIRE steps | node-steps / s |", "|---|---|---|---|---|---|"]
     for c in res["cases"]:
         for k, name in (("ours_1t", "ours 1 thread"), ("ours_2t", "ours 2 threads"), ("lammps_np1", "LAMMPS np 1"),
