@@ -205,16 +205,6 @@ def test_lammps_energy_and_forces_match(tmp_path):
     assert np.abs(F - bare.forces()).max() / np.abs(Fo).max() > 1e-3
 
 
-@pytest.fixture
-def O(yade):
-    """YADE's Omega with an empty scene, reset again afterwards."""
-    import builtins
-    o = builtins.O
-    o.reset()
-    yield o
-    o.reset()
-
-
 def test_yade_mirror_exposes_the_bonds(O):
     from yadefiber import yadeview
     net = bonded()
