@@ -56,6 +56,19 @@ def test_cross_link_all_contacts_and_attributes():
     assert net.crossLink() == 0  # all bonded already
 
 
+def test_memory_counts_the_bonds():
+    net = bonded()
+    plain = net.copy()
+    plain.clearCrossLinks()
+    plain.forces()
+    before = plain.memoryBytes()
+    made = plain.crossLink(fraction=1.0)
+    plain.forces()
+    assert made > 0
+    # each bond's record (two node numbers and r0), at least, and its rows seen from both nodes
+    assert plain.memoryBytes() - before >= made * (2 * 8 + 8)
+
+
 def test_energy_forces_and_per_fiber_terms():
     net = bonded(KX=2.0)
     e = net.energy()

@@ -50,6 +50,11 @@ class CrossLinks {
   const std::vector<std::uint64_t>& nodeBegin() const { return nodeBegin_; }
   const std::vector<Index>& partners() const { return partner_; }
   const std::vector<Real>& restLengths() const { return rest_; }
+  /// Bytes held by the bonds and their per-node rows (for memory accounting).
+  std::size_t bytes() const {
+    return bonds_.capacity() * sizeof(CrossLink) + nodeBegin_.capacity() * sizeof(std::uint64_t) +
+           partner_.capacity() * sizeof(Index) + rest_.capacity() * sizeof(Real);
+  }
 
  private:
   std::vector<CrossLink> bonds_;

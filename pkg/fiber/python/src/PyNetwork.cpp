@@ -339,7 +339,7 @@ void setExternal(FiberNetwork& n, bp::object items) {
 
 std::size_t memoryBytes(const FiberNetwork& n) {
   return 3 * n.pos.capacity() * sizeof(Vec3) + n.links().capacity() + n.fiberOffsets().capacity() * sizeof(Index) +
-         n.neighbors().bytes() + n.forcePassState().bytes();
+         n.neighbors().bytes() + n.forcePassState().bytes() + n.crossLinks.bytes();
 }
 
 }  // namespace
@@ -470,7 +470,7 @@ void exportNetwork() {
            "edited through the pos and vel views never gives NaN or inf silently.")
       .def("copy", &copyNetwork, "copy() -> an independent FiberNetwork with the same nodes, velocities, cell, parameters\n"
            "and cross-links.")
-      .def("memoryBytes", &memoryBytes, "memoryBytes() -> bytes held by node arrays, topology and neighbour list.");
+      .def("memoryBytes", &memoryBytes, "memoryBytes() -> bytes held by node arrays, topology, neighbour list and cross-links.");
 }
 
 }  // namespace py
