@@ -44,7 +44,6 @@ add_library(fibercore STATIC
   pkg/fiber/core/FiberNetwork.cpp
   pkg/fiber/forces/ForcePass.cpp
   pkg/fiber/forces/BondedForces.cpp
-  pkg/fiber/forces/HertzForces.cpp
   pkg/fiber/forces/Observables.cpp
   pkg/fiber/parallel/ThreadDomains.cpp
   pkg/fiber/parallel/SplitRun.cpp

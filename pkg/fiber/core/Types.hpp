@@ -23,7 +23,7 @@ constexpr Index kParallelMinNodes = 2048;
 /// From this many nodes on, the node arrays (72 B per node) are beyond a core's caches (1 MB of
 /// L2 here): the force pass prefetches the Hertz partners, a list build fills its bins in
 /// parallel, and quenched Verlet streams its drifts to the other position buffer. Below, each
-/// costs more than it saves (forces/ForcePass.cpp, forces/HertzForces.cpp, NeighborList.cpp,
+/// costs more than it saves (forces/ForcePass.cpp, forces/HertzForces.hpp, NeighborList.cpp,
 /// QuenchedVerletIntegrator.cpp).
 constexpr Index kLargeNetworkNodes = Index(1) << 17;
 

@@ -63,15 +63,6 @@ struct PairScratch {
 /// (BondedForces.cpp).
 void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, Index hi, BlockScratch& s);
 
-/// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of their
-/// listed pairs, into s.g; with a half list also given to the pairs' upper nodes, owed to
-/// later blocks (owed not null) or added in G (HalfListSums::Dense) (HertzForces.cpp).
-template <bool Ortho>
-void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const PositionView& view, Index lo, Index hi,
-                 BlockScratch& s, PairScratch& c, OwedForces* owed, Real* G);
-extern template void hertzForces<true>(FiberNetwork&, const MinImage<true>&, const PositionView&, Index, Index,
-                                       BlockScratch&, PairScratch&, OwedForces*, Real*);
-extern template void hertzForces<false>(FiberNetwork&, const MinImage<false>&, const PositionView&, Index, Index,
-                                        BlockScratch&, PairScratch&, OwedForces*, Real*);
+/// The Hertz pass of a block, hertzForces, is in HertzForces.hpp (included by ForcePass.cpp).
 
 }  // namespace yadefiber

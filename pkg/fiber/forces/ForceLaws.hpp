@@ -9,7 +9,7 @@
 //
 // Each law is a struct built from the model parameters whose call operator takes the
 // geometry of one term and returns its energy and forces: no container, no topology. Every
-// pass calls it: the block force pass (BondedForces.cpp, HertzForces.cpp), whose loops the
+// pass calls it: the block force pass (BondedForces.cpp, HertzForces.hpp), whose loops the
 // compiler vectorizes, and the energy/virial pass (Observables.cpp). Energies are in the unit
 // of the stiffnesses K_S, K_B, K_I; forces in K / D.
 //

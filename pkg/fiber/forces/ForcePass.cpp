@@ -2,7 +2,7 @@
 //
 // Forces (every step) are computed over fixed blocks of kBlock consecutive nodes: for each
 // block its bonded forces (BondedForces.cpp), then the Hertz pairs of the full neighbour list
-// (HertzForces.cpp; node i adds only to its own force). A block writes only its own nodes,
+// (HertzForces.hpp; node i adds only to its own force). A block writes only its own nodes,
 // and the block boundaries do not depend on the thread count: the forces are bitwise
 // identical for any thread count and schedule. A pass on one thread may take a half list
 // instead (each pair once, its force given to both nodes in the full list's order; see
@@ -13,6 +13,7 @@
 // independent of the thread count.
 #include "forces/BlockPasses.hpp"
 #include "forces/CrossLinkForces.hpp"
+#include "forces/HertzForces.hpp"
 #include "forces/Observables.hpp"
 
 #include <algorithm>

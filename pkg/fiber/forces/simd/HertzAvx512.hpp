@@ -1,6 +1,6 @@
-// yade-fiber: the AVX-512 forms of the Hertz pass's data movement (HertzForces.cpp), eight list
+// yade-fiber: the AVX-512 forms of the Hertz pass's data movement (HertzForces.hpp), eight list
 // entries at a time. Each does the whole groups of eight of a chunk's entries and returns where
-// it stopped; the portable loop of HertzForces.cpp, which states what the function computes,
+// it stopped; the portable loop of HertzForces.hpp, which states what the function computes,
 // does the rest (all entries without AVX-512). The same values either way.
 #pragma once
 

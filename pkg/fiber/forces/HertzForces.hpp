@@ -1,5 +1,13 @@
 // yade-fiber: the Hertz forces of one block of the force pass, over the block's entries of the
 // neighbour list (law::Hertz for the touching pairs).
+//
+// Included by forces/ForcePass.cpp alone, its functions internal to that translation unit: the
+// block driver then inlines hertzForces, and each of its three calls (a full list, a half list
+// with forces owed, a half list summed in place) is compiled with its own owed and G known,
+// without their tests in the loops. Compiled apart and called, the pass was 9-12 % slower at
+// alpha = 20, 2 rho_c (docs/PERFORMANCE.md, "The whole restructure").
+#pragma once
+
 #include "forces/BlockPasses.hpp"
 #include "forces/ForceLaws.hpp"
 
@@ -105,7 +113,6 @@ inline void owe(OwedForces& o, Index j, Real fx, Real fy, Real fz) {
   e.f[2] = fz;
 }
 
-}  // namespace
 
 /// Forces on the nodes lo .. hi-1: their bonded force s.g minus the Hertz forces of every
 /// listed (non-consecutive) pair of the full list, in list order, into s.g. The full list
@@ -261,9 +268,5 @@ void hertzForces(FiberNetwork& net, const MinImage<Ortho>& minImage, const Posit
   }
 }
 
-template void hertzForces<true>(FiberNetwork&, const MinImage<true>&, const PositionView&, Index, Index, BlockScratch&,
-                                PairScratch&, OwedForces*, Real*);
-template void hertzForces<false>(FiberNetwork&, const MinImage<false>&, const PositionView&, Index, Index,
-                                 BlockScratch&, PairScratch&, OwedForces*, Real*);
-
+}  // namespace
 }  // namespace yadefiber
