@@ -84,20 +84,6 @@ def mixtureLines(rep, runs):
     return out
 
 
-def _slope(x, y):
-    """Least-squares slope of log y against log x and its standard error (nan below 3 points)."""
-    m = np.isfinite(x) & np.isfinite(y) & (x > 0) & (y > 0)
-    if m.sum() < 3:
-        return float("nan"), float("nan")
-    lx, ly = np.log(x[m]), np.log(y[m])
-    A = np.vstack([lx, np.ones_like(lx)]).T
-    coef, res, _, _ = np.linalg.lstsq(A, ly, rcond=None)
-    dof = m.sum() - 2
-    s2 = float(res[0]) / dof if len(res) and dof > 0 else 0.0
-    err = math.sqrt(s2 / float(((lx - lx.mean()) ** 2).sum()))
-    return float(coef[0]), err
-
-
 def poresFigure(rep, run, figdir):
     load = [r for r in run["rows"] if r["phase"] == "load" and r.get("largest_pore") is not None]
     rho = np.array([r["density"] for r in load], float)
@@ -148,7 +134,8 @@ def poresLines(rep, runs, figdir):
         parts = {"below": rho < rc, "above": rho > rc} if rc else {"all": np.isfinite(rho)}
         cells = []
         for part, m in parts.items():
-            s, e = _slope(rho[m], y[m])
+            f = rep.powerFit(rho[m], y[m])  # (a slope and its error need 3 points)
+            s, e = (f["exponent"], f["err"]) if f and f["n"] >= 3 else (float("nan"), float("nan"))
             slopes[(key, part)] = (s, e)
             cells.append("%.2f +- %.2f (%d points)" % (s, e, int(m.sum())) if math.isfinite(s) else "-")
         rows.append((label,) + tuple(cells))

@@ -4,8 +4,8 @@
 // Included by forces/ForcePass.cpp alone, its functions internal to that translation unit: the
 // block driver then inlines hertzForces, and each of its three calls (a full list, a half list
 // with forces owed, a half list summed in place) is compiled with its own owed and G known,
-// without their tests in the loops. Compiled apart and called, the pass was 9-12 % slower at
-// alpha = 20, 2 rho_c (docs/PERFORMANCE.md, "The whole restructure").
+// without their tests in the loops (docs/PERFORMANCE.md, "The whole restructure", has what
+// compiling it apart cost).
 #pragma once
 
 #include "forces/BlockPasses.hpp"
