@@ -15,7 +15,7 @@ Run:  yade scripts/compress.py [options]          (GUI: the fibers move in the 3
 
 In a yade-batch run the parameters come from the job's line of the table
 (yade.utils.readParamsFromTable): the columns are the options' names as in summary.json
-(alpha, fibers, seed, rho0, rho1, increment, unload, stresses, relax, tol, steps, KS, KB, KI,
+(alpha, fibers, seed, rho0, rho1, increment, unload, stresses, relax, quenchRule, tol, steps, KS, KB, KI,
 effectiveDiameter, stabilityTol, retain, overlap, trace, freeStop, checkpointEvery, out, plot,
 quiet, crosslinkAt, crosslinkFraction, KX), values are Python expressions (strings quoted: relax='quench'); options given on the
 command line win. Without an 'out' column a job writes into out/batch/DESCRIPTION.
@@ -44,7 +44,7 @@ from yadefiber import compress as C
 # entanglement transition (rho alpha 2.4 -> 8) in 3 % density steps.
 # The relaxation defaults are the library's (yadefiber.compress.TOLERANCE, MAX_STEPS,
 # STABILITY_TOLERANCE, RETAIN_FRACTION), defined and justified there.
-DEFAULTS = dict(alpha=20, fibers=400, seed=1, rho0=0.12, rho1=0.4, increment=0.03, relax="fire", tol=C.TOLERANCE,
+DEFAULTS = dict(alpha=20, fibers=400, seed=1, rho0=0.12, rho1=0.4, increment=0.03, relax="fire", quenchRule="node", tol=C.TOLERANCE,
                 steps=C.MAX_STEPS, KS=1.0, KB=1.0, KI=1.0, effectiveDiameter=0.996,
                 stabilityTol=C.STABILITY_TOLERANCE, retain=C.RETAIN_FRACTION, out="out/compress")
 
@@ -98,6 +98,9 @@ def buildParser(suppress=False):
              % C.STRESS_RHO_MAX)
     add("--relax", choices=["fire", "quench"], default=d["relax"],
         help="static relaxation: FIRE 2.0, or the reference quenched velocity Verlet")
+    add("--quench-rule", dest="quenchRule", default=d["quenchRule"],
+        help="with --relax quench: 'node' zeroes a node's velocity where F.v < 0 (the reference's rule), "
+             "'component' each velocity component where F_c v_c < 0")
     add("--tol", type=float, default=d["tol"],
         help="residual max|F| D/K_B ending an increment's relaxation (> 0; 0 with --relax quench runs the whole "
              "--steps budget like the reference)")
@@ -174,7 +177,7 @@ def parseArgs(argv):
 # ---- yade-batch ---------------------------------------------------------------------------
 #: Table columns (the options' dest names) and the type of value each takes.
 TABLE_TYPES = dict(alpha=int, fibers=int, seed=int, rho0=float, rho1=float, increment=float, unload=bool,
-                   stresses=str, relax=str, tol=float, steps=int, KS=float, KB=float, KI=float,
+                   stresses=str, relax=str, quenchRule=str, tol=float, steps=int, KS=float, KB=float, KI=float,
                    effectiveDiameter=float, stabilityTol=float, retain=float, overlap=bool, trace=bool,
                    freeStop=float, checkpointEvery=float, threads=int, out=str, plot=bool, quiet=bool,
                    lengths=str, uniaxial=str, lateralStress=float, shearModulus=bool, shearGamma=float, pores=bool,
@@ -248,6 +251,8 @@ def validate(a):
          "nodes at this density), more than the %g D allowed (beyond it double precision resolves positions more "
          "coarsely than 1e-10 D); use a higher density" % (edge, a.fibers, a.alpha, MAX_CELL_EDGE))
     need(a.relax in ("fire", "quench"), "relax", a.relax, "must be 'fire' or 'quench'")
+    need(a.quenchRule in ("node", "component"), "quench-rule", a.quenchRule, "must be 'node' or 'component'")
+    need(a.quenchRule == "node" or a.relax == "quench", "quench-rule", a.quenchRule, "needs --relax quench")
     # --tol is the integrator's tolerance: its range is the integrator's own (its parameter
     # table), checked by constructing it
     relaxer = yadefiber.FireIntegrator if a.relax == "fire" else yadefiber.QuenchedVerletIntegrator
@@ -314,7 +319,8 @@ def validate(a):
 
 
 def settingsOf(a):
-    keys = ("alpha", "fibers", "seed", "rho0", "rho1", "increment", "unload", "stresses", "relax", "tol", "steps",
+    keys = ("alpha", "fibers", "seed", "rho0", "rho1", "increment", "unload", "stresses", "relax", "quenchRule", "tol",
+            "steps",
             "KS", "KB", "KI", "effectiveDiameter", "stabilityTol", "retain", "overlap", "trace", "freeStop", "lengths",
             "uniaxial", "lateralStress", "shearModulus", "shearGamma", "pores", "crosslinkAt", "crosslinkFraction", "KX")
     s = {k: getattr(a, k) for k in keys}
@@ -324,8 +330,8 @@ def settingsOf(a):
 
 
 #: The parameters of summary.json with their value for runs written before the parameter existed.
-PARAMETER_DEFAULTS = dict(trace=False, freeStop=None, rho1Path=None, lengths=None, uniaxial=None, lateralStress=None,
-                          shearModulus=False, shearGamma=1e-3, pores=False, crosslinkAt=None, crosslinkFraction=1.0,
+PARAMETER_DEFAULTS = dict(quenchRule="node", trace=False, freeStop=None, rho1Path=None, lengths=None, uniaxial=None,
+                          lateralStress=None, shearModulus=False, shearGamma=1e-3, pores=False, crosslinkAt=None, crosslinkFraction=1.0,
                           KX=1.0)
 
 
@@ -567,7 +573,8 @@ def main(argv):
     if a.uniaxial:
         from yadefiber.mechanics import FiberUniaxialCompressor
         kind, extra = FiberUniaxialCompressor, dict(axis=a.uniaxial, lateralStress=a.lateralStress)
-    comp = kind(net, relax=a.relax, tolerance=a.tol, maxSteps=a.steps, effectiveDiameter=a.effectiveDiameter * net.D,
+    relaxer = yadefiber.QuenchedVerletIntegrator(tolerance=a.tol, quenchRule=a.quenchRule) if a.relax == "quench" else None
+    comp = kind(net, relax=a.relax, relaxer=relaxer, tolerance=a.tol, maxSteps=a.steps, effectiveDiameter=a.effectiveDiameter * net.D,
                 checkpoint=ckpt, stabilityTolerance=a.stabilityTol, retainFraction=a.retain, trace=a.trace,
                 freeStop=a.freeStop, checkpointEvery=a.checkpointEvery, **extra)
     if a.shearModulus:

@@ -36,12 +36,12 @@ RHO_C_REF = 4.6  # alpha * rho_c of the reference
 
 def _run(name, alpha, seed, nf=400, K=1.0, inc=0.04, tol=1e-5, relax="fire", steps=100000, group="reference",
          rho1Factor=2.2, rho0Factor=0.5, KS=None, trace=False, freeStop=None, overlap=True, shearModulus=False,
-         uniaxial=None, lengths=None, pores=False):
+         uniaxial=None, lengths=None, pores=False, quenchRule="node"):
     rc = RHO_C_REF / alpha
     return dict(name=name, group=group, alpha=alpha, seed=seed, fibers=nf, KS=K if KS is None else KS, KI=K, KB=1.0,
                 rho0=round(rho0Factor * rc, 6), rho1=round(min(rho1Factor * rc, 0.7), 6), increment=inc, tol=tol,
                 relax=relax, steps=steps, trace=trace, freeStop=freeStop, overlap=overlap, shearModulus=shearModulus,
-                uniaxial=uniaxial, lengths=lengths, pores=pores)
+                uniaxial=uniaxial, lengths=lengths, pores=pores, quenchRule=quenchRule)
 
 
 #: The reference's own protocol (issue 26): quenched velocity Verlet, K_B dt^2/(m D^2) = 0.16, a
@@ -66,8 +66,9 @@ def sweepRuns():
     20 and 50, configuration 1) unless named -qv: the initial placement (non-overlapping random
     sequential addition instead of independent placement), the start density (0.25 and 0.75 x
     4.6/alpha; alpha = 20 has them in the 'start' group), the stretch stiffness (K_S/K_B = 10 and
-    100 with K_I/K_B = 1), and the increment size under the reference protocol at alpha = 20
-    (1 % and 10 %; 4 % is a20-qv-s1). a<alpha>-s1-base is the baseline they are compared with."""
+    100 with K_I/K_B = 1), and, under the reference protocol at alpha = 20, the increment size
+    (1 % and 10 %; 4 % is a20-qv-s1) and the quench rule (per velocity component).
+    a<alpha>-s1-base is the baseline they are compared with."""
     out = []
     for alpha in (20, 50):
         # the baseline, rerun with the code of the sweeps (a20-s1 and a50-s1 predate the fibers'
@@ -80,6 +81,8 @@ def sweepRuns():
         out.append(_run("a50-s1-start%g" % f, 50, 1, rho0Factor=f, group="sweep"))
     for inc in (0.01, 0.10):
         out.append(_run("a20-qv-s1-inc%g" % (100 * inc), 20, 1, inc=inc, **dict(PROTOCOL, group="sweep")))
+    # the quench rule: each velocity component zeroed on its own where F_c v_c < 0
+    out.append(_run("a20-qv-s1-qcomp", 20, 1, quenchRule="component", **dict(PROTOCOL, group="sweep")))
     # the flexible fibers again, now that every increment records the contact number under other
     # definitions (K = 100: no pair closer than 0.996 D, yet the energy rises)
     out.append(_run("a20-K100-s1-defs", 20, 1, K=100.0, group="sweep"))
@@ -185,6 +188,8 @@ def command(run, threads=1):
         args += ["--lengths", run["lengths"]]
     if run.get("pores"):
         args.append("--pores")
+    if run.get("quenchRule", "node") != "node":
+        args += ["--quench-rule", run["quenchRule"]]
     return base + [str(a) for a in args]
 
 

@@ -151,7 +151,8 @@ def test_import_does_not_import_yade_and_yadeview_needs_a_session():
 
 # ---- keyword constructors ------------------------------------------------------------------------
 @pytest.mark.parametrize("cls, kw", [
-    (yadefiber.QuenchedVerletIntegrator, dict(dtFactor=0.1, tolerance=1e-7, quench=False, residualNorm="rms")),
+    (yadefiber.QuenchedVerletIntegrator, dict(dtFactor=0.1, tolerance=1e-7, quench=False, residualNorm="rms",
+                                              quenchRule="component")),
     (yadefiber.FireIntegrator, dict(dtFactor=0.05, dmax=0.05, tolerance=1e-3, nDelay=5, residualNorm="rms")),
 ])
 def test_keyword_constructors_set_attributes(cls, kw):

@@ -156,6 +156,7 @@ def rows():
         ("qv dtFactor inf", lambda n: qv(dtFactor=INF), V, ["dtFactor", "inf"]),
         ("qv tolerance<0", lambda n: qv(tolerance=-1e-6), V, ["tolerance", "-1e-06", ">= 0"]),
         ("qv residualNorm", lambda n: qv(residualNorm="l2"), V, ["residualNorm", "'l2'", "'max'"]),
+        ("qv quenchRule", lambda n: qv(quenchRule="edge"), V, ["quenchRule", "'edge'", "'node' or 'component'"]),
         ("qv unknown keyword", lambda n: qv(timestep=0.1), T, ["timestep", "dt"]),
         ("qv maxSteps<0", lambda n: qv().run(n, -1), V, ["maxSteps", "-1", ">= 0"]),
         ("qv maxSteps float", lambda n: qv().run(n, 10.5), V, ["maxSteps", "10.5", "integer"]),

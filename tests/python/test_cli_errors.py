@@ -30,6 +30,8 @@ BAD = [
     (["--KS", "1e308"], ["numerical instability", "non-finite residual", "KS = 1e+308"]),
     (["--stresses", "1e-300"], ["stress control", "1e-300"]),
     (["--stresses", "1e9"], ["stress control", "1e+09", "cannot be bracketed", "0.99"]),
+    (["--relax", "quench", "--quench-rule", "edge"], ["--quench-rule", "'edge'", "'node' or 'component'"]),
+    (["--quench-rule", "component"], ["--quench-rule", "'component'", "needs --relax quench"]),
 ]
 
 

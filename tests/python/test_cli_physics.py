@@ -73,3 +73,22 @@ def test_bad_physics_options_are_one_line_errors(args, name, tmp_path):
     assert r.returncode == 2
     assert r.stderr.startswith("compress.py: error: invalid %s" % name) and r.stderr.count("\n") == 1, r.stderr
     assert not os.path.exists(str(tmp_path / "bad"))
+
+
+def test_the_quench_rule_from_the_command_line(tmp_path):
+    # quenched Verlet with each rule: the rule is recorded, kept by the checkpoint's
+    # integrator, and the two rules relax to different states
+    q = ["--alpha", "10", "--relax", "quench", "--tol", "0", "--steps", "3000"]
+    runs = {}
+    for rule in ("node", "component"):
+        out = str(tmp_path / rule)
+        r = runScript(BASE + q + ["--quench-rule", rule, "--out", out])
+        assert r.returncode == 0, r.stderr
+        s = json.load(open(os.path.join(out, "summary.json")))
+        assert s["parameters"]["quenchRule"] == rule
+        runs[rule] = readCsv(os.path.join(out, "compress.csv"))
+    e = {rule: [float(row["energy_per_fiber"]) for row in rows] for rule, rows in runs.items()}
+    assert len(e["node"]) == len(e["component"]) >= 2
+    assert e["node"][-1] != pytest.approx(e["component"][-1], rel=1e-6)
+    r = runScript(["--resume", str(tmp_path / "component"), "--quench-rule", "node", "--rho1", "0.5"])
+    assert r.returncode == 2 and "quench-rule" in r.stderr.replace("quenchRule", "quench-rule"), r.stderr

@@ -77,3 +77,50 @@ def test_momentum_conserved():
     p0 = net.vel.sum(axis=0).copy()
     yf.QuenchedVerletIntegrator(quench=False, dt=0.02).run(net, 2000)
     assert np.allclose(net.vel.sum(axis=0), p0, rtol=0, atol=1e-10)
+
+
+def steps_by_hand(net, dt, rule, steps):
+    """Velocity Verlet steps from net's (x, v) in numpy, the forces from net.forces() at each
+    position, each step ending with the quench by `rule`: 'node' zeroes v_i where F_i . v_i < 0,
+    'component' zeroes v_ic where F_ic v_ic < 0."""
+    half = 0.5 * dt / net.mass
+    probe = net.copy()
+    v = net.vel.copy()
+    for _ in range(steps):
+        v = v + half * probe.forces()
+        probe.pos[:] = probe.pos + dt * v
+        f = probe.forces()
+        v = v + half * f
+        if rule == "node":
+            v[(f * v).sum(axis=1) < 0] = 0
+        else:
+            v[f * v < 0] = 0
+    return probe.pos.copy(), v
+
+
+@pytest.mark.parametrize("rule", ["node", "component"])
+@pytest.mark.parametrize("steps", [1, 3])
+def test_quenched_steps_are_the_rule_by_hand(rule, steps):
+    # a hot network with contacts: many nodes whose F . v and F_c v_c disagree in sign, so the
+    # two rules give different velocities, each as the rule says (3 steps: the steps between
+    # the first and the last take the fused update of a fixed budget)
+    net = compressed_hot_network()
+    dt = 0.05
+    x1, v1 = steps_by_hand(net, dt, rule, steps)
+    other = steps_by_hand(net, dt, "component" if rule == "node" else "node", steps)[1]
+    assert np.abs(v1 - other).max() > 1e-3
+    integ = yf.QuenchedVerletIntegrator(dt=dt, quenchRule=rule)
+    assert integ.quenchRule == rule
+    integ.run(net, steps)
+    assert np.allclose(net.pos, x1, rtol=0, atol=1e-12)
+    assert np.allclose(net.vel, v1, rtol=0, atol=1e-12)
+
+
+def test_component_quench_dissipates_and_differs():
+    # over many steps the component rule also relaxes the hot network, on another path
+    a, b = compressed_hot_network(), compressed_hot_network()
+    e0 = total_energy(a)
+    yf.QuenchedVerletIntegrator(dt=0.02).run(a, 3000)
+    yf.QuenchedVerletIntegrator(dt=0.02, quenchRule="component").run(b, 3000)
+    assert total_energy(b) < 0.5 * e0
+    assert np.abs(a.pos - b.pos).max() > 1e-6

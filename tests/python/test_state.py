@@ -74,3 +74,9 @@ def test_bad_states_are_refused_by_name():
         S.networkFromState(d)
     with pytest.raises(S.StateError, match="no known integrator"):
         S.integratorFromState({"type": "Leapfrog"})
+
+
+def test_the_quench_rule_survives_a_pickle():
+    q = yadefiber.QuenchedVerletIntegrator(quenchRule="component")
+    assert pickle.loads(pickle.dumps(q)).quenchRule == "component"
+    assert pickle.loads(pickle.dumps(yadefiber.QuenchedVerletIntegrator())).quenchRule == "node"

@@ -105,10 +105,14 @@ inline Real comingDrift2(Real vx, Real vy, Real vz, Real fx, Real fy, Real fz, R
   return sum3(dx, dx, dy, dy, dz, dz);
 }
 
-/// Second half kick + quench of the m nodes of a block (V, F at its first node's), with its
-/// stats; h the time step, half = h/(2 mass), jump2 the largest squared drift allowed; the
-/// drift bound (maxD2) only when `next` (a drift of the coming step follows), else 0.
-/// Branch-free, so that it vectorizes and no unpredictable quench branch stalls it.
+using QuenchRule = QuenchedVerletIntegrator::QuenchRule;
+
+/// Second half kick + quench (by Rule, where quench) of the m nodes of a block (V, F at its
+/// first node's), with its stats; h the time step, half = h/(2 mass), jump2 the largest squared
+/// drift allowed; the drift bound (maxD2) only when `next` (a drift of the coming step
+/// follows), else 0. Branch-free, so that it vectorizes and no unpredictable quench branch
+/// stalls it.
+template <QuenchRule Rule>
 UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Real half, Real h, Real jump2,
                        bool quench, bool next) {
   Index bad = 0;
@@ -117,8 +121,17 @@ UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Re
   for (Index i = 0; i < m; ++i) {
     const Real fx = F[3 * i], fy = F[3 * i + 1], fz = F[3 * i + 2];
     const Real vx = std::fma(half, fx, V[3 * i]), vy = std::fma(half, fy, V[3 * i + 1]), vz = std::fma(half, fz, V[3 * i + 2]);
-    const bool stop = quench & (sum3(fx, vx, fy, vy, fz, vz) < 0);
-    const Real qx = stop ? 0 : vx, qy = stop ? 0 : vy, qz = stop ? 0 : vz;
+    Real qx, qy, qz;
+    if constexpr (Rule == QuenchRule::Node) {  // the node's F . v
+      const bool stop = quench & (sum3(fx, vx, fy, vy, fz, vz) < 0);
+      qx = stop ? 0 : vx;
+      qy = stop ? 0 : vy;
+      qz = stop ? 0 : vz;
+    } else {  // each component's F_c v_c
+      qx = (quench & (fx * vx < 0)) ? 0 : vx;
+      qy = (quench & (fy * vy < 0)) ? 0 : vy;
+      qz = (quench & (fz * vz < 0)) ? 0 : vz;
+    }
     V[3 * i] = qx;
     V[3 * i + 1] = qy;
     V[3 * i + 2] = qz;
@@ -137,6 +150,13 @@ UpdateStats kickQuench(Real* __restrict V, const Real* __restrict F, Index m, Re
   st.maxF2 = m2;
   st.maxD2 = driftBound2(cmax);
   return st;
+}
+
+/// kickQuench by the integrator's rule.
+inline UpdateStats kickQuench(Real* V, const Real* F, Index m, Real half, Real h, Real jump2, bool quench,
+                              QuenchRule rule, bool next) {
+  return rule == QuenchRule::Node ? kickQuench<QuenchRule::Node>(V, F, m, half, h, jump2, quench, next)
+                                  : kickQuench<QuenchRule::Component>(V, F, m, half, h, jump2, quench, next);
 }
 
 /// The next half kick and drift of the nodes [b, e) of a block (V, F, Xc, Xn at its first
@@ -257,7 +277,7 @@ UpdateStats kickQuenchDrift(Real* __restrict V, const Real* __restrict F, const 
   st.maxD2 = driftBound2(c);
   st.bad = bad;
   if (i < m) {  // the last nodes (fewer than eight): the two passes
-    const UpdateStats rest = kickQuench(V + 3 * i, F + 3 * i, m - i, half, h, jump2, quench, true);
+    const UpdateStats rest = kickQuench<QuenchRule::Node>(V + 3 * i, F + 3 * i, m - i, half, h, jump2, quench, true);
     st.maxD2 = std::max(st.maxD2, rest.maxD2);
     st.bad += driftNodes(Xn, Xc, V, F, i, m, half, h, jump2, stuck);
   }
@@ -287,7 +307,7 @@ struct StuckNodes {
   }
 };
 
-/// One step of velocity Verlet with per-node quenching, written once for the nodes it is given:
+/// One step of velocity Verlet with quenching (per node or per component), written once for the nodes it is given:
 /// the shared arrays (SharedNodes) or one thread's part of a split run (SplitPart), which keep
 /// the same bits. Fused (`next`), the second half kick of a step and the first half kick and
 /// drift of the next one are made block by block while the block is in L1, on the forces the
@@ -295,13 +315,14 @@ struct StuckNodes {
 /// trajectory, is that of the separate passes.
 class QuenchedVerletStep {
  public:
-  QuenchedVerletStep(FiberNetwork& net, Real h, bool quench, std::vector<Index>& stuck)
+  QuenchedVerletStep(FiberNetwork& net, Real h, bool quench, QuenchRule rule, std::vector<Index>& stuck)
       : net_(net),
         n_(net.numNodes()),
         h_(h),
         half_(0.5 * h / net.params().mass),
         jump2_(0.25 * net.params().D * net.params().D),
         quench_(quench),
+        rule_(rule),
         streamDrifts_(n_ >= kLargeNetworkNodes),
         V_(net.vel.data()->data()),
         F_(net.force.data()->data()),
@@ -355,8 +376,8 @@ class QuenchedVerletStep {
     }
     UpdateStats st;
 #if defined(YADEFIBER_QV_AVX512)
-    // both halves in one pass, into the other buffer
-    if (next_ && Xn != Xc && (!streamDrifts_ || reinterpret_cast<std::uintptr_t>(Xn) % 16 == 0)) {
+    // both halves in one pass, into the other buffer (the per-node rule)
+    if (next_ && Xn != Xc && rule_ == QuenchRule::Node && (!streamDrifts_ || reinterpret_cast<std::uintptr_t>(Xn) % 16 == 0)) {
       st = streamDrifts_ ? kickQuenchDrift<true>(V_ + 3 * lo, F, Xc, Xn, hi - lo, half_, h_, jump2_, quench_, stuckNode(lo))
                          : kickQuenchDrift<false>(V_ + 3 * lo, F, Xc, Xn, hi - lo, half_, h_, jump2_, quench_, stuckNode(lo));
     } else
@@ -370,7 +391,7 @@ class QuenchedVerletStep {
     return st;
   }
   UpdateStats first(Index lo, Index hi, const Real* F) {
-    return kickQuench(V_ + 3 * lo, F, hi - lo, half_, h_, jump2_, quench_, next_);
+    return kickQuench(V_ + 3 * lo, F, hi - lo, half_, h_, jump2_, quench_, rule_, next_);
   }
   void second(Index lo, Index hi, const Real* F, const Real* Xc, Real* Xn, Index bad) {
     Real* V = V_ + 3 * lo;
@@ -390,6 +411,7 @@ class QuenchedVerletStep {
   const Index n_;
   const Real h_, half_, jump2_;
   const bool quench_;
+  const QuenchRule rule_;
   const bool streamDrifts_;  // drifts into the other buffer with streaming stores beyond the caches
   Real* const V_;
   const Real* const F_;
@@ -465,7 +487,7 @@ RelaxResult QuenchedVerletIntegrator::run(FiberNetwork& net, Index maxSteps, con
     return residualNorm == ResidualNorm::Max ? std::sqrt(maxF2) * scale : forceResidual(net, residualNorm);
   };
   std::vector<Index> stuck;
-  QuenchedVerletStep step(net, h, quench, stuck);
+  QuenchedVerletStep step(net, h, quench, quenchRule, stuck);
   QvWalk walk;
   // After a step whose update found bad nodes: the kicks of the next step are undone (to
   // round-off), then the instability is reported. The positions of the step were kept (the

@@ -12,6 +12,14 @@ namespace py {
 namespace {
 
 std::string normName(ResidualNorm n) { return n == ResidualNorm::Max ? "max" : "rms"; }
+std::string quenchRuleName(QuenchedVerletIntegrator::QuenchRule r) {
+  return r == QuenchedVerletIntegrator::QuenchRule::Node ? "node" : "component";
+}
+QuenchedVerletIntegrator::QuenchRule quenchRuleFrom(const std::string& s) {
+  if (s == "node") return QuenchedVerletIntegrator::QuenchRule::Node;
+  if (s == "component") return QuenchedVerletIntegrator::QuenchRule::Component;
+  throwBadParameter("quenchRule", "'" + s + "'", "must be 'node' or 'component'");
+}
 ResidualNorm normFrom(const std::string& s) {
   if (s == "max") return ResidualNorm::Max;
   if (s == "rms") return ResidualNorm::Rms;
@@ -224,6 +232,10 @@ void exportIntegrators() {
                     "Explicit time step (time, >= 0); 0 (default) = derived from dtFactor.")
       .def_readwrite("quench", &QuenchedVerletIntegrator::quench,
                      "Zero a node's velocity when F.v < 0 (default True); False = plain velocity Verlet.")
+      .add_property("quenchRule", +[](const QuenchedVerletIntegrator& o) { return quenchRuleName(o.quenchRule); },
+                    +[](QuenchedVerletIntegrator& o, const std::string& s) { o.quenchRule = quenchRuleFrom(s); },
+                    "What the quench zeroes: 'node' (default, the reference's rule): v_i = 0 where F_i . v_i < 0;\n"
+                    "'component': each component v_ic = 0 where F_ic v_ic < 0, x, y and z on their own.")
       .def_readwrite("splitSteps", &QuenchedVerletIntegrator::splitSteps,
                      "With a fixed budget (tolerance 0) on several threads, run the steps between neighbour-list\n"
                      "checks in one parallel region, each thread on its own nodes with private position copies\n"
