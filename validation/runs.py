@@ -67,8 +67,8 @@ def sweepRuns():
     sequential addition instead of independent placement), the start density (0.25 and 0.75 x
     4.6/alpha; alpha = 20 has them in the 'start' group), the stretch stiffness (K_S/K_B = 10 and
     100 with K_I/K_B = 1), and, under the reference protocol at alpha = 20, the increment size
-    (1 % and 10 %; 4 % is a20-qv-s1) and the quench rule (per velocity component).
-    a<alpha>-s1-base is the baseline they are compared with."""
+    (1 % and 10 %; 4 % is a20-qv-s1), the quench rule (per velocity component) and the
+    placement. a<alpha>-s1-base is the baseline they are compared with."""
     out = []
     for alpha in (20, 50):
         # the baseline, rerun with the code of the sweeps (a20-s1 and a50-s1 predate the fibers'
@@ -83,6 +83,9 @@ def sweepRuns():
         out.append(_run("a20-qv-s1-inc%g" % (100 * inc), 20, 1, inc=inc, **dict(PROTOCOL, group="sweep")))
     # the quench rule: each velocity component zeroed on its own where F_c v_c < 0
     out.append(_run("a20-qv-s1-qcomp", 20, 1, quenchRule="component", **dict(PROTOCOL, group="sweep")))
+    # the sweep point that moved the FIRE transition most (the non-overlapping placement),
+    # under the reference protocol: does it move the same way?
+    out.append(_run("a20-qv-s1-nooverlap", 20, 1, overlap=False, **dict(PROTOCOL, group="sweep")))
     # the flexible fibers again, now that every increment records the contact number under other
     # definitions (K = 100: no pair closer than 0.996 D, yet the energy rises)
     out.append(_run("a20-K100-s1-defs", 20, 1, K=100.0, group="sweep"))
