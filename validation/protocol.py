@@ -7,6 +7,7 @@ sets beside them the converged FIRE runs of the same fibers and the reference:
 - the transition by the trace criterion (z changes by at most f over the last decade of an
   increment's steps), by its variant with the retain condition, and by the energy and
   pressure criteria on trace-settled increments; how the result moves with f;
+- the sweeps under the protocol (increment size, quench rule, placement) against a20-qv-s1;
 - the scaling fits beyond each rho_c (energy, pressure, bulk modulus);
 - z(t) inside the increments across the transition (a figure per alpha);
 - the cell size against the fiber length at each rho_c, and contacts with a fiber's own image;
@@ -103,6 +104,57 @@ def figTraces(rep, runs, alpha, figdir, detect):
     return name
 
 
+#: The sweeps under the reference protocol (alpha = 20, configuration 1): run, what differs from
+#: a20-qv-s1, and the FIRE pair (baseline, sweep) of the same change, where the FIRE sweeps have one.
+QV_SWEEPS = (("a20-qv-s1-inc1", "increments of 1 %", None),
+             ("a20-qv-s1-inc10", "increments of 10 %", None),
+             ("a20-qv-s1-qcomp", "quench per velocity component", None),
+             ("a20-qv-s1-nooverlap", "non-overlapping placement", ("a20-s1-base", "a20-s1-nooverlap")))
+
+
+def sweepSection(rep, runs, state):
+    """The table of the sweeps under the reference protocol against a20-qv-s1, with the shift of
+    alpha rho_c by the trace criterion, and that of FIRE for the same change."""
+    base = state.get("a20-qv-s1")
+    if not base or not base["rows"]:
+        return []
+    alpha = 20
+
+    def crit(run, key):
+        return (run["transition"] or {}).get(key) if run and run["rows"] else None
+
+    def shift(run, ref, key):
+        a, b = crit(run, key), crit(ref, key)
+        return "%+.2f" % (alpha * (a["packing_density"] - b["packing_density"])) if a and b else "n/a"
+
+    rows = [("a20-qv-s1", "(the protocol: 4 %, per node, overlapping placement)",
+             "%s %d/%d" % (base["state"], len(base["rows"]), plannedIncrements(base["spec"])),
+             fmtT(crit(base, "trace"), alpha), fmtT(crit(base, "trace_retain"), alpha), fmtT(crit(base, "energy"), alpha),
+             "", "")]
+    for name, what, firePair in QV_SWEEPS:
+        r = state.get(name)
+        if not r:
+            continue
+        planned = plannedIncrements(r["spec"])
+        fire = ""
+        if firePair and all(state.get(n) for n in firePair):
+            fb, fs = (state[n] for n in firePair)
+            fire = "%s (%s against %s)" % (shift(fs, fb, "reference"), firePair[1], firePair[0])
+        if not r["rows"]:
+            rows.append((name, what, "%s 0/%d" % (r["state"], planned), "no data", "no data", "no data", "n/a", fire))
+            continue
+        rows.append((name, what, "%s %d/%d" % (r["state"], len(r["rows"]), planned), fmtT(crit(r, "trace"), alpha),
+                     fmtT(crit(r, "trace_retain"), alpha), fmtT(crit(r, "energy"), alpha),
+                     shift(r, base, "trace"), fire))
+    out = ["### What the reference leaves open, under its protocol (alpha = 20, configuration 1)", "",
+           "Each run changes one thing of a20-qv-s1. Shift: the change of alpha rho_c by the trace criterion "
+           "(f = 1 %); FIRE: the change of alpha rho_c by the FIRE runs' reference criterion for the same change, "
+           "where the FIRE sweeps have it.", ""]
+    out += rep.table(("run", "change", "state", "trace", "trace + retain", "energy", "shift of alpha rho_c (trace)",
+                      "FIRE, same change"), rows)
+    return out + ["Partial runs give the criteria on the increments done so far.", ""]
+
+
 def lammpsNsPerAtomStep(root):
     """{alpha: LAMMPS ns per atom-step on one process}, the mean over the benchmark's densities
     (bench/results/benchmark.json), or {} when absent."""
@@ -179,6 +231,8 @@ def section(rep, runs, figdir, detect):
     out += ["### How the trace criterion moves with f", ""]
     out += rep.table(("run",) + tuple("f = %g" % f for f in F_VALUES) + ("trace + retain, f = 0.01",), rows)
     out += [""]
+
+    out += sweepSection(rep, runs, state)
 
     # fits with each rho_c
     rows = []

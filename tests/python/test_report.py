@@ -223,7 +223,11 @@ def test_campaign_holds_the_runs_the_validation_asks_for():
     assert any(r["group"] == "budget" and r["relax"] == "quench" and r["tol"] == 0 for r in c)
     assert [r["name"] for r in c if r["name"] in runs.QUICK] == ["a20-s1", "a20-s2"]
     cmd = runs.command(ref[0])
-    assert cmd[:3] == ["yade", "-n", "-x"] and "--out" in cmd
+    assert cmd[:3] == ["yade", "-n", "-x"] and "--out" in cmd and "--quench-rule" not in cmd
+    qcomp = next(r for r in c if r["name"] == "a20-qv-s1-qcomp")
+    assert qcomp["quenchRule"] == "component" and qcomp["steps"] == 2000000 and qcomp["relax"] == "quench"
+    cmd = runs.command(qcomp)
+    assert cmd[cmd.index("--quench-rule") + 1] == "component"
 
 
 # ---- the polydisperse and pore-space section (validation/beyond.py) --------------------------
