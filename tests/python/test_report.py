@@ -204,7 +204,7 @@ def test_missing_runs_directory_is_a_clear_error(report, tmp_path, capsys):
     assert not os.path.exists(tmp_path / "REPORT.md")
 
 
-def test_campaign_holds_the_runs_the_validation_asks_for():
+def test_campaign_holds_the_runs_the_validation_asks_for(tmp_path):
     """validation/runs.py: alpha 10-100 in two configurations (N_F 400, 750 at alpha = 100),
     K_S/K_B = K_I/K_B = 10 and 100 for alpha 20 and 50, all from 0.5 x 4.6/alpha, names unique."""
     spec = importlib.util.spec_from_file_location("validation_runs", os.path.join(SOURCE_DIR, "validation", "runs.py"))
@@ -226,6 +226,7 @@ def test_campaign_holds_the_runs_the_validation_asks_for():
     assert cmd[:3] == ["yade", "-n", "-x"] and "--out" in cmd and "--quench-rule" not in cmd
     qcomp = next(r for r in c if r["name"] == "a20-qv-s1-qcomp")
     assert qcomp["quenchRule"] == "component" and qcomp["steps"] == 2000000 and qcomp["relax"] == "quench"
+    runs.RUNS_DIR = str(tmp_path)  # no run there: the command of a fresh start
     cmd = runs.command(qcomp)
     assert cmd[cmd.index("--quench-rule") + 1] == "component"
 
