@@ -155,6 +155,33 @@ def sweepSection(rep, runs, state):
     return out + ["Partial runs give the criteria on the increments done so far.", ""]
 
 
+#: The converged FIRE runs at alpha = 100 with the reference's N_F = 750 and the large one.
+FINITE_SIZE_RUNS = ("a100-s1", "a100-s2", "a100-n5800-s1")
+
+
+def finiteSizeFire(rep, state):
+    """alpha = 100 under converged FIRE: the transition of N_F = 750 (a cell of 1.08 L at
+    4.6/alpha) against N_F = 5800 (1.5 L at rho = 0.133), each criterion with its cell size."""
+    rows = []
+    for name in FINITE_SIZE_RUNS:
+        r = state.get(name)
+        if not r or not r["rows"]:
+            continue
+        nf = r["spec"]["fibers"]
+        for crit in ("reference", "energy", "pressure"):
+            t = (r["transition"] or {}).get(crit)
+            row = rowAt(r, t)
+            ratio = cellOverLength(100, nf, t["packing_density"]) if t else None
+            rows.append(("%s (%s %d/%d)" % (name, r["state"], len(r["rows"]), plannedIncrements(r["spec"])), "%d" % nf,
+                         crit, fmtT(t, 100), rep.num(ratio, "%.2f"), rep.num(row.get("image_contacts") if row else None,
+                                                                            "%d")))
+    if not rows:
+        return []
+    out = ["", "Converged FIRE at alpha = 100 with the reference's N_F = 750 and with N_F = 5800, whose cell stays "
+           "above 1.5 L up to rho = 0.133 (alpha rho = 13.3, the end of the 750-fiber runs' transition):", ""]
+    return out + rep.table(("run", "N_F", "criterion", "alpha rho_c / z", "cell / L", "image contacts"), rows)
+
+
 def lammpsNsPerAtomStep(root):
     """{alpha: LAMMPS ns per atom-step on one process}, the mean over the benchmark's densities
     (bench/results/benchmark.json), or {} when absent."""
@@ -286,6 +313,7 @@ def section(rep, runs, figdir, detect):
             "the unwrapped fiber), at that increment. (For alpha = 100 and N_F = 750 the cell is 1.08 L at the "
             "reference's own rho_c = 4.6/alpha.)" % FINITE_SIZE, ""]
     out += rep.table(("run", "criterion", "rho_c", "cell / L", ">= 1.5 L", "self contacts", "image contacts"), rows)
+    out += finiteSizeFire(rep, state)
     out += ["", "### The contact number at the trace criterion's transition under other definitions", ""]
     out += rep.table(("run", "alpha rho_c") + tuple(n for n, _ in DEFINITIONS), crows)
     out += [""]
