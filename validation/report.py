@@ -715,6 +715,47 @@ def flexSection(flex, figs):
     return out, trend
 
 
+#: The flexible run that records the contact number under every definition.
+FORCE_CARRYING_RUN = "a20-K100-s1-defs"
+
+
+def forceCarryingSection(runs):
+    """The flexible fibers (K_S/K_B = K_I/K_B = 100) counted by the contacts that carry force:
+    two fibers are in contact when any of their node pairs is closer than D (a Hertz force),
+    one contact per fiber pair. The energy criterion's rho_c (the zero of the sqrt(E/N_F)
+    line) and the first relaxed increment with a pressure above 1e-6 K_B/D^3, each with its z
+    by that count and at 0.996 D."""
+    r = next((x for x in runs if x["name"] == FORCE_CARRYING_RUN), None)
+    rows = [x for x in (r["rows"] if r else []) if x.get("phase", "load") == "load" and x.get("contacts_overlap") is not None]
+    if not rows:
+        return []
+    alpha = r["spec"]["alpha"]
+    dens = [x["density"] for x in rows]
+    at = lambda key, rho: float(np.interp(rho, dens, [x[key] for x in rows]))  # noqa: E731
+    out = ["### The flexible fibers by the contacts that carry force (%s)" % label(r), "",
+           "K_S/K_B = K_I/K_B = 100, alpha = 20, configuration 1, converged FIRE. Here no node pair comes closer than "
+           "0.996 D, so the reference's count finds no contact, yet the energy rises. Rule: two fibers are in "
+           "contact when any node pair of theirs is closer than D, i.e. carries a Hertz force, counted once per "
+           "fiber pair.", ""]
+    crit = []
+    t = (r["transition"] or {}).get("energy")
+    if t:
+        crit.append(("energy (zero of the sqrt(E/N_F) line)", t["packing_density"]))
+    first = next((x for x in rows if x.get("converged") and (x.get("pressure") or 0) > 1e-6), None)
+    if first:
+        crit.append(("first relaxed increment with P > 1e-6 K_B/D^3", first["density"]))
+    out += table(("criterion", "alpha rho_c", "z, r < D (force-carrying)", "z, 0.999 D", "z, 0.996 D"),
+                 [(name, "%.2f" % (alpha * rho), "%.2f" % at("contacts_overlap", rho), "%.2f" % at("contacts_d0999", rho),
+                   "%.2f" % at("contacts_per_fiber", rho)) for name, rho in crit])
+    out += ["Per increment, from the first with a force-carrying contact:", ""]
+    start = next((i for i, x in enumerate(rows) if x["contacts_overlap"] > 0), len(rows))
+    out += table(("alpha rho", "z, r < D", "z, 0.999 D", "z, 0.996 D", "E/N_F (K_B)", "P (K_B/D^3)"),
+                 [("%.2f" % (alpha * x["density"]), "%.2f" % x["contacts_overlap"], num(x.get("contacts_d0999"), "%.2f"),
+                   "%.2f" % x["contacts_per_fiber"], num(x.get("energy_per_fiber"), "%.3g"), num(x.get("pressure"), "%.3g"))
+                  for x in rows[max(start - 1, 0):]])
+    return out
+
+
 def relativeSpread(values):
     """(max - min) / |median| of the finite values; None with fewer than two or a zero median."""
     v = [x for x in values if x is not None and math.isfinite(x)]
@@ -967,7 +1008,7 @@ def main(argv=None):
     startLines, startVerdict = (budgetSection(start, figs, "Initial density", "initial density", "fig7")
                                 if start else ([], None))
     lines = (header(runs, runsMod, libVersion, args) + statusSection(runs) + transitionSection(runs)
-             + mainSection(ref, fit, figs) + scalingSection(byAlpha, figs) + flexLines + budgetLines
+             + mainSection(ref, fit, figs) + scalingSection(byAlpha, figs) + flexLines + forceCarryingSection(runs) + budgetLines
              + startLines + importSibling("protocol").section(types.SimpleNamespace(**globals()), runs, figdir, detect)
              + importSibling("moduli").section(types.SimpleNamespace(**globals()), runs, figdir, args.runs)
              + importSibling("beyond").section(types.SimpleNamespace(**globals()), runs, figdir)
