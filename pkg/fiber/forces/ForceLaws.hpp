@@ -13,9 +13,13 @@
 // compiler vectorizes, and the energy/virial pass (Observables.cpp). Energies are in the unit
 // of the stiffnesses K_S, K_B, K_I; forces in K / D.
 //
-// The call operators are templated on the lane type R, the type of one coordinate: Real here.
-// A SIMD lane type would provide the operations the laws use (+ - * /, sqrt, comparisons
-// giving a mask M with & and !, and the lane functions below: fmadd, fmsub, fnmadd, select).
+// The call operators are templated on the lane type R, the type of one coordinate, and its mask
+// type M: Real and bool, or simd::D8 and simd::M8, eight lanes in an AVX-512 register
+// (forces/simd/LaneAvx512.hpp, the bonded pass's forces/simd/BondedAvx512.hpp). A lane type
+// provides what the laws use, each lane rounded as Real is: + - * / between lanes and with a
+// Real (broadcast) either side, unary -, construction from a Real, the comparisons < <= > >=
+// giving an M with & and !, and, found by argument-dependent lookup, sqrt, atan2 and the lane
+// functions below (fmadd, fmsub, fnmadd, select). The laws never convert a mask to bool.
 //
 // Rounding is part of the law: products that are added are written as fused multiply-adds
 // (fmadd), which round once, when the target has FMA; without FMA the plain expressions. A
@@ -31,6 +35,10 @@ namespace yadefiber {
 namespace law {
 
 // ---- lane operations for R = Real ----------------------------------------------------------
+
+// (the laws call sqrt and atan2 unqualified: std's for Real, a lane type's by its namespace)
+using std::atan2;
+using std::sqrt;
 
 /// a b + c, rounded once where the target has FMA.
 inline Real fmadd(Real a, Real b, Real c) {
@@ -93,7 +101,7 @@ struct Stretch {
   /// hold (no bond: the last node of a fiber and the first of the next), zero force.
   template <class R, class M>
   Term<R> operator()(const V3<R>& p, R r2, M exists) const {
-    const R r = std::sqrt(r2), ir2 = 1 / r2;
+    const R r = sqrt(r2), ir2 = 1 / r2;
     const R g = kS2 * (D - r) * (r * ir2);
     const M along = exists & (r > 0);
     const R zero = R(0);
@@ -173,13 +181,13 @@ struct Bend {
     const M within = (g.x > 0) & (t2 <= kAtanSeriesMaxT * kAtanSeriesMaxT);
     R c, phi;
     if (beyondSeries) {
-      const R y = std::sqrt(g.y2);
-      phi = std::atan2(y, g.x);
+      const R y = sqrt(g.y2);
+      phi = atan2(y, g.x);
       c = KB * phi / y;
     } else {
       const R s = fmadd(t2, atanSeriesTail(t2), R(1));  // phi / t
       c = KB * s * ix;
-      phi = (std::sqrt(g.y2) * ix) * s;
+      phi = (sqrt(g.y2) * ix) * s;
     }
     const M use = exists & (g.y2 > 0);
     const R zero = R(0);
@@ -221,8 +229,8 @@ struct Hertz {
   };
   template <class R>
   Term<R> operator()(const V3<R>& d, R r2, R push) const {
-    const R r = std::sqrt(r2), delta = fnmadd(r, R(invD), R(1));  // delta >= 0: r <= D
-    const R sd = std::sqrt(delta);
+    const R r = sqrt(r2), delta = fnmadd(r, R(invD), R(1));  // delta >= 0: r <= D
+    const R sd = sqrt(delta);
     const R g = coef * delta * sd;
     const auto apart = r > 0;
     const R ir = select(apart, 1 / r, R(0));

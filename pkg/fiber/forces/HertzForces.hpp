@@ -13,9 +13,9 @@
 
 #include <algorithm>
 
-#if defined(__AVX512F__) && defined(__AVX512VL__)
+#include "forces/simd/Avx512.hpp"
+#if defined(YADEFIBER_FF_AVX512)
 // the AVX-512 forms of the data movement (without: portable loops, the same forces)
-#define YADEFIBER_FF_AVX512 1
 #include "forces/simd/HertzAvx512.hpp"
 #endif
 

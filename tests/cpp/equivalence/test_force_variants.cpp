@@ -1,13 +1,16 @@
 // The block force pass against the laws: its bookkeeping (bond and triple slots, fiber ends
 // anywhere in a vector of lanes and at block boundaries, the atan series and the atan2
 // recomputation) gives every node exactly the terms of law::Stretch and law::Bend, summed in
-// the documented order.
+// the documented order. The laws with the AVX-512 lane type give in each lane the bits they
+// give for Real.
 #include "core/FiberNetwork.hpp"
 #include "forces/ForceLaws.hpp"
+#include "forces/simd/LaneAvx512.hpp"
 
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstring>
 #include <random>
 
 using namespace yadefiber;
@@ -95,4 +98,80 @@ TEST(ForcePass, BondedForcesAreTheLawsTermsInOrder) {
       ADD_FAILURE() << "node " << i << ": the pass " << net.force[i].transpose() << ", the laws " << expected.transpose();
   }
   EXPECT_EQ(differ, 0);
+}
+
+// Each law with the lane type simd::D8 against the law for Real on each lane's geometry, bit for
+// bit (every value of the terms: forces, 1/r^2, energies, the beyond-series mask): random bonds
+// and pairs, and the hard ones (coincident nodes, exactly straight and folded triples, triples
+// beyond the series, bonds and triples that do not exist). Bend both ways: the series in every
+// lane (beyondSeries false) and atan2 (true).
+TEST(ForceLaws, Avx512LaneTypeGivesTheScalarBits) {
+#if !defined(YADEFIBER_FF_AVX512)
+  GTEST_SKIP() << "built without AVX-512";
+#else
+  using simd::D8;
+  using simd::M8;
+  std::mt19937_64 rng(13);
+  std::uniform_real_distribution<Real> u(-1, 1);
+  const law::Stretch stretch(1, 1.7);
+  const law::Bend bend(0.6);
+  const law::Hertz hertz(1, 2.3);
+  auto same = [](Real a, Real b) { return std::memcmp(&a, &b, sizeof(Real)) == 0; };
+  auto lanes = [](const Real (&v)[8]) { return D8(_mm512_loadu_pd(v)); };
+  auto lane = [](D8 a, int l) {
+    alignas(64) Real v[8];
+    _mm512_store_pd(v, a.v);
+    return v[l];
+  };
+  auto sameV3 = [&](const law::V3<D8>& a, const law::V3<Real>& b, int l) {
+    return same(lane(a.x, l), b.x) && same(lane(a.y, l), b.y) && same(lane(a.z, l), b.z);
+  };
+  Index differ = 0;
+  for (int group = 0; group < 64; ++group) {
+    Real p[3][8], q[3][8], push[8];
+    std::uint8_t exists = 0;
+    for (int l = 0; l < 8; ++l) {
+      const int kind = (group + l) % 8;
+      Vec3 a(u(rng), u(rng), u(rng)), b = a + 0.3 * Vec3(u(rng), u(rng), u(rng));  // bent, mostly beyond
+      if (kind == 1) b = a + 1e-3 * Vec3(u(rng), u(rng), u(rng));                      // the series
+      if (kind == 2) a = Vec3::Zero();                                                   // coincident
+      if (kind == 3) a = b = Vec3(1, -2, 3);                                              // exactly straight
+      if (kind == 4) {  // exactly folded
+        b = Vec3(-1, 0, 2);
+        a = -b;
+      }
+      if (kind == 5) a = b = Vec3::Zero();
+      for (int k = 0; k < 3; ++k) {
+        p[k][l] = a[k];
+        q[k][l] = b[k];
+      }
+      push[l] = l % 2 ? 1 : -1;
+      if (kind != 6) exists |= static_cast<std::uint8_t>(1u << l);
+    }
+    const law::V3<D8> P{lanes(p[0]), lanes(p[1]), lanes(p[2])}, Q{lanes(q[0]), lanes(q[1]), lanes(q[2])};
+    const M8 E{exists};
+    const law::Stretch::Term<D8> sp = stretch(P, law::dot(P, P), E), sq = stretch(Q, law::dot(Q, Q), E);
+    const law::Bend::Geometry<D8> g = law::Bend::geometry(P, Q);
+    const law::V3<D8> H{0.3 * Q.x, 0.3 * Q.y, 0.3 * Q.z};  // (touching: r < D)
+    const law::Hertz::Term<D8> h = hertz(H, law::dot(H, H), lanes(push));
+    for (bool beyondSeries : {false, true}) {
+      const law::Bend::Term<D8, M8> t = bend(P, Q, g, sp.ir2, sq.ir2, E, beyondSeries);
+      for (int l = 0; l < 8; ++l) {
+        const law::V3<Real> pl{p[0][l], p[1][l], p[2][l]}, ql{q[0][l], q[1][l], q[2][l]};
+        const bool el = (exists >> l) & 1;
+        const law::Stretch::Term<Real> spl = stretch(pl, law::dot(pl, pl), el), sql = stretch(ql, law::dot(ql, ql), el);
+        const law::Bend::Term<Real, bool> tl =
+            bend(pl, ql, law::Bend::geometry(pl, ql), spl.ir2, sql.ir2, el, beyondSeries);
+        const law::V3<Real> hq{0.3 * ql.x, 0.3 * ql.y, 0.3 * ql.z};
+        const law::Hertz::Term<Real> hl = hertz(hq, law::dot(hq, hq), push[l]);
+        const bool ok = sameV3(sp.fj, spl.fj, l) && same(lane(sp.ir2, l), spl.ir2) && same(lane(sp.energy, l), spl.energy) &&
+                        sameV3(t.fa, tl.fa, l) && sameV3(t.fb, tl.fb, l) && same(lane(t.energy, l), tl.energy) &&
+                        ((t.beyond.bits >> l) & 1) == tl.beyond && sameV3(h.fj, hl.fj, l) && same(lane(h.energy, l), hl.energy);
+        if (!ok && ++differ <= 5)
+          ADD_FAILURE() << "group " << group << " lane " << l << (beyondSeries ? " (atan2)" : " (series)");
+      }
+    }
+  }
+  EXPECT_EQ(differ, 0);
+#endif
 }
