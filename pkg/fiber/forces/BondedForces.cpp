@@ -4,10 +4,19 @@
 // that sums for each node the contributions of its two bonds and three triples in a fixed
 // order. The block recomputes the few bonds and triples it shares with its neighbours, so
 // that it writes only its own nodes.
+//
+// These loops are the reference. With AVX-512 the three run as one pass in registers
+// (forces/simd/BondedAvx512.hpp) that calls the same laws with a lane type and gives the
+// same bits.
 #include "forces/BlockPasses.hpp"
 #include "forces/ForceLaws.hpp"
+#include "forces/simd/Avx512.hpp"
 
 #include <algorithm>
+
+#if defined(YADEFIBER_FF_AVX512)
+#include "forces/simd/BondedAvx512.hpp"
+#endif
 
 namespace yadefiber {
 
@@ -21,15 +30,12 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
   const law::Bend bend(p.KB);
 
   // Bond slots [kb, ke) exist (0 <= j <= n-2); the others get zero vectors and forces, so
-  // that the gather needs no case for the ends of the node range.
+  // that the gather needs no case for the ends of the node range. Triple slots [tb, te) lie
+  // in the node range (0 <= c <= n-1); the others get zero forces.
   const Index kb = std::max<Index>(lo - 2, 0) - (lo - 2);
   const Index ke = std::min<Index>(hi, n - 2) + 1 - (lo - 2);
-  auto clearBond = [&s](Index k) {
-    s.px[k] = s.py[k] = s.pz[k] = s.ir2[k] = s.sx[k] = s.sy[k] = s.sz[k] = 0;
-    s.bonded[k] = 0;
-  };
-  for (Index k = 0; k < kb; ++k) clearBond(k);
-  for (Index k = ke; k < BlockScratch::kBonds; ++k) clearBond(k);
+  const Index tb = std::max<Index>(lo - 1, 0) - (lo - 1);
+  const Index te = std::min<Index>(hi, n - 1) + 1 - (lo - 1);
   for (Index k = kb; k < ke; ++k) s.bonded[k] = (links[lo - 2 + k] >> 1) & 1;
 #pragma omp simd
   for (Index k = kb; k <= ke; ++k) {
@@ -38,6 +44,18 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
     s.ys[k] = X[3 * j + 1];
     s.zs[k] = X[3 * j + 2];
   }
+#if defined(YADEFIBER_FF_AVX512)
+  if (net.forcePassState().bondedPass == BondedPass::Auto) {
+    simd::bondedForces(s, hi - lo, kb, ke, tb, te, stretch, bend);
+    return;
+  }
+#endif
+  auto clearBond = [&s](Index k) {
+    s.px[k] = s.py[k] = s.pz[k] = s.ir2[k] = s.sx[k] = s.sy[k] = s.sz[k] = 0;
+    s.bonded[k] = 0;
+  };
+  for (Index k = 0; k < kb; ++k) clearBond(k);
+  for (Index k = ke; k < BlockScratch::kBonds; ++k) clearBond(k);
 
   // Stretch (law::Stretch), one pass per slot: the bond vector, the force, and the bond's
   // existence as a select (a bond between the last node of a fiber and the first of the next
@@ -57,9 +75,6 @@ void bondedForces(const FiberNetwork& net, const PositionView& view, Index lo, I
     s.sz[k] = t.fj.z;
   }
 
-  // Triple slots [tb, te) lie in the node range (0 <= c <= n-1); the others get zero forces.
-  const Index tb = std::max<Index>(lo - 1, 0) - (lo - 1);
-  const Index te = std::min<Index>(hi, n - 1) + 1 - (lo - 1);
   auto clearTriple = [&s](Index k) { s.fax[k] = s.fay[k] = s.faz[k] = s.fbx[k] = s.fby[k] = s.fbz[k] = 0; };
   for (Index k = 0; k < tb; ++k) clearTriple(k);
   for (Index k = te; k < BlockScratch::kTriples; ++k) clearTriple(k);

@@ -42,11 +42,18 @@ enum class HalfListSums { Auto, PerBlock, Dense };
 /// (docs/PERFORMANCE.md).
 constexpr Real kDenseTouching = 0.15;
 
+/// Which form of the bonded pass of a block runs (BondedForces.cpp). Auto: the AVX-512 pass
+/// where the build has it (forces/simd/BondedAvx512.hpp), else the loops; Loops: the portable
+/// loops, the reference. The same bits either way (the equivalence tests force either:
+/// forces/ForcePassVariants.hpp).
+enum class BondedPass { Auto, Loops };
+
 struct ForcePassState {
   OwedForces owed;
   /// The touching pairs (r < D) the last pass over a half list found, either way (-1: none yet).
   Index touching = -1;
   HalfListSums halfListSums = HalfListSums::Auto;
+  BondedPass bondedPass = BondedPass::Auto;
   std::size_t bytes() const { return owed.bytes(); }
 };
 
