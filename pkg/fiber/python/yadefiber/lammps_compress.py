@@ -208,8 +208,8 @@ def settingsOf(a):
     its --resume for a run started from a random network, find them), plus this driver's."""
     out = {k: getattr(a, k) for k in ("alpha", "fibers", "seed", "rho0", "rho1", "increment", "tol", "steps", "KS",
                                       "KB", "KI", "effectiveDiameter", "stabilityTol", "retain", "overlap")}
-    out.update(unload=False, stresses=None, relax="fire", trace=False, freeStop=None, lengths=None, uniaxial=None,
-               lateralStress=None, shearModulus=False, shearGamma=1e-3, pores=False, crosslinkAt=None,
+    out.update(unload=False, stresses=None, relax="fire", quenchRule="node", trace=False, freeStop=None, lengths=None,
+               uniaxial=None, lateralStress=None, shearModulus=False, shearGamma=1e-3, pores=False, crosslinkAt=None,
                crosslinkFraction=1.0, KX=1.0,
                fromCheckpoint=a.fromCheckpoint, tablePoints=a.tablePoints, angleTablePoints=a.angleTablePoints)
     return out
