@@ -573,8 +573,9 @@ def main(argv):
     if a.uniaxial:
         from yadefiber.mechanics import FiberUniaxialCompressor
         kind, extra = FiberUniaxialCompressor, dict(axis=a.uniaxial, lateralStress=a.lateralStress)
-    relaxer = yadefiber.QuenchedVerletIntegrator(tolerance=a.tol, quenchRule=a.quenchRule) if a.relax == "quench" else None
-    comp = kind(net, relax=a.relax, relaxer=relaxer, tolerance=a.tol, maxSteps=a.steps, effectiveDiameter=a.effectiveDiameter * net.D,
+    relaxer = C.makeRelaxer(a.relax, a.tol, **({"quenchRule": a.quenchRule} if a.relax == "quench" else {}))
+    comp = kind(net, relax=a.relax, relaxer=relaxer, tolerance=a.tol, maxSteps=a.steps,
+                effectiveDiameter=a.effectiveDiameter * net.D,
                 checkpoint=ckpt, stabilityTolerance=a.stabilityTol, retainFraction=a.retain, trace=a.trace,
                 freeStop=a.freeStop, checkpointEvery=a.checkpointEvery, **extra)
     if a.shearModulus:
