@@ -167,13 +167,13 @@ def finiteSizeFire(rep, state):
         r = state.get(name)
         if not r or not r["rows"]:
             continue
-        nf = r["spec"]["fibers"]
+        alpha, nf = r["spec"]["alpha"], r["spec"]["fibers"]
         for crit in ("reference", "energy", "pressure"):
             t = (r["transition"] or {}).get(crit)
             row = rowAt(r, t)
-            ratio = cellOverLength(100, nf, t["packing_density"]) if t else None
+            ratio = cellOverLength(alpha, nf, t["packing_density"]) if t else None
             rows.append(("%s (%s %d/%d)" % (name, r["state"], len(r["rows"]), plannedIncrements(r["spec"])), "%d" % nf,
-                         crit, fmtT(t, 100), rep.num(ratio, "%.2f"), rep.num(row.get("image_contacts") if row else None,
+                         crit, fmtT(t, alpha), rep.num(ratio, "%.2f"), rep.num(row.get("image_contacts") if row else None,
                                                                             "%d")))
     if not rows:
         return []
