@@ -5,8 +5,9 @@
 // It provides what the laws use (ForceLaws.hpp lists it) and nothing more. Every operation is
 // the scalar one lane by lane, rounded as IEEE rounds it: + - * / and sqrt (vaddpd, vsubpd,
 // vmulpd, vdivpd, vsqrtpd), the comparisons ordered (false where a lane is NaN, as for Real),
-// fmadd, fmsub and fnmadd fused (as law's are on every AVX-512 target: it defines FP_FAST_FMA). A law thus gives in each lane the bits it gives
-// for Real on that lane's geometry. A Real mixed with a lane is broadcast.
+// fmadd, fmsub and fnmadd fused (as law's are on every AVX-512 target: it defines
+// FP_FAST_FMA). A law thus gives in each lane the bits it gives for Real on that lane's
+// geometry. A Real mixed with a lane is broadcast.
 #pragma once
 
 #include "forces/simd/Avx512.hpp"
