@@ -5,6 +5,7 @@ it changes the trajectory. The SIGINT tests send the signal to a separate proces
 `yade -n -x`). Runs in /usr/bin/python3 and inside yade (tests/python/run_in_yade.py)."""
 import hashlib
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -134,9 +135,11 @@ CHILD = textwrap.dedent("""
         integ.run(net, 3000000)
         print("finished", flush=True)
     except KeyboardInterrupt:
+        stopped = time.monotonic()
         ok = bool(np.all(np.isfinite(np.asarray(net.pos))) and np.all(np.isfinite(np.asarray(net.vel))))
         r = integ.run(net, 10)
         print("interrupted", ok, r.steps, bool(np.isfinite(r.residual)), flush=True)
+        print("stopped at", repr(stopped), flush=True)
     sys.exit(0)
 """)
 
@@ -181,4 +184,9 @@ def test_sigint_stops_a_long_run_in_another_process(tmp_path, interpreter, kind,
             p.kill()
             p.wait()
     assert "interrupted True 10 True" in out, (out, err)
-    assert latency < 5, latency
+    # the guarantee is about run(): it returns within about 0.1 s plus one step of the signal
+    # (CLOCK_MONOTONIC is one clock for both processes); the margin is for a loaded machine.
+    # Leaving the interpreter afterwards (yade's shutdown) is bounded more loosely.
+    stopped = float(re.search(r"stopped at (\S+)", out).group(1))
+    assert 0 <= stopped - t0 < 2.0, stopped - t0
+    assert latency < 20, latency
