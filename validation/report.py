@@ -1012,6 +1012,7 @@ def main(argv=None):
              + startLines + importSibling("protocol").section(types.SimpleNamespace(**globals()), runs, figdir, detect)
              + importSibling("moduli").section(types.SimpleNamespace(**globals()), runs, figdir, args.runs)
              + importSibling("beyond").section(types.SimpleNamespace(**globals()), runs, figdir)
+             + importSibling("dense").section(types.SimpleNamespace(**globals()), runs, figdir)
              + yadeSection(args.yade, args.out) + wallSection(runs)
              + differencesSection(byAlpha, fit, flexTrend, verdict, startVerdict))
     path = os.path.join(args.out, "REPORT.md")

@@ -118,6 +118,16 @@ def beyondRuns():
             for seed in (1, 2)] + [_run("a20-pores-s1", 20, 1, pores=True, group="beyond")]
 
 
+def denseRuns():
+    """The reference's exponent 3 (P, B ~ rho^3 for long fibers) is a limit: with its own form P ~
+    rho^2 (rho - rho_c)^(a-1), the local slope d ln P / d ln rho = 2 + (a - 1) rho / (rho - rho_c)
+    reaches 3 only where rho >> rho_c; at 2 rho_c it is 4 (a = 2). The reference campaign stops
+    at 2.2-3.5 x 4.6/alpha. This run continues alpha = 100, configuration 1 (a100-s1's schedule
+    and fibers) up to rho = 0.5, about 4 x its end of the transition, where the form's slope is
+    3.3. Converged FIRE, as the reference campaign."""
+    return [_run("a100-s1-dense", 100, 1, nf=750, inc=0.05, rho1Factor=0.5 * 100 / RHO_C_REF, group="dense")]
+
+
 def campaign():
     """The list of runs (dicts), cheapest group first."""
     runs = []
@@ -143,6 +153,7 @@ def campaign():
     runs.extend(sweepRuns())
     runs.extend(moduliRuns())
     runs.extend(beyondRuns())
+    runs.extend(denseRuns())
 
     def cost(r):  # rough: nodes x steps per relaxation (~alpha, ~sqrt(K) through the time step)
         extra = {"a20-s1-tol1e-6": 2.0, "a20-s1-qv1e5": 1.5}.get(r["name"], 1.0)  # QV: wanted early

@@ -224,6 +224,8 @@ def test_campaign_holds_the_runs_the_validation_asks_for(tmp_path):
     assert [r["name"] for r in c if r["name"] in runs.QUICK] == ["a20-s1", "a20-s2"]
     cmd = runs.command(ref[0])
     assert cmd[:3] == ["yade", "-n", "-x"] and "--out" in cmd and "--quench-rule" not in cmd
+    dense = next(r for r in c if r["group"] == "dense")
+    assert (dense["alpha"], dense["fibers"], dense["rho1"], dense["relax"]) == (100, 750, 0.5, "fire")
     qcomp = next(r for r in c if r["name"] == "a20-qv-s1-qcomp")
     assert qcomp["quenchRule"] == "component" and qcomp["steps"] == 2000000 and qcomp["relax"] == "quench"
     runs.RUNS_DIR = str(tmp_path)  # no run there: the command of a fresh start
@@ -283,3 +285,54 @@ def test_the_linear_regime_of_g_is_read_from_the_ratios(report, tmp_path):
     assert ("Of 2 states, G stays within 5 % of its value at gamma = 1e-3 over gamma = 0.00025-0.002 at z = 9.0; "
             "within 5-10 % at z = none; it moves by more, or changes sign, at z = 2.0") in text
     assert "| 20 | 0.3000 | 9.00 | 0.0103 (1.030) | 0.01 (1.000) | 0.0099 (0.990) | 0.0101 (1.010) |" in text
+
+
+# ---- the pressure's exponent far beyond rho_c (validation/dense.py) --------------------------
+@pytest.fixture(scope="module")
+def dense(report):
+    import types
+    return report.importSibling("dense"), types.SimpleNamespace(**vars(report))
+
+
+@pytest.mark.parametrize("a", [2.0, 1.5, 3.0])
+def test_the_forms_slopes_are_the_log_derivatives_of_the_forms(dense, report, a):
+    mod, _ = dense
+    rhoc, rho, h = 0.13, np.array([0.15, 0.2, 0.3, 0.5]), 1e-6
+    lnP = lambda r: np.log(r ** 2 * (r - rhoc) ** (a - 1))  # noqa: E731
+    lnB = lambda r: np.log(report.bulkModel(r, rhoc, a))  # noqa: E731
+    for lnY, slope in ((lnP, mod.pressureFormSlope), (lnB, mod.bulkFormSlope)):
+        fd = (lnY(rho * math.exp(h)) - lnY(rho * math.exp(-h))) / (2 * h)
+        assert slope(rho, rhoc, a) == pytest.approx(fd, rel=1e-7)
+    # 3 only in the limit: 4 at 2 rho_c, 3.33 at 4 rho_c (a = 2)
+    assert mod.pressureFormSlope([2 * rhoc, 4 * rhoc, 1e6 * rhoc], rhoc) == pytest.approx([4.0, 10 / 3, 3.0], abs=1e-5)
+
+
+def _denseRun(report, rhoc, pressure, bulk, n=64):
+    rho = 0.023 * 1.05 ** np.arange(n)
+    rhoB = np.sqrt(rho * np.concatenate([[np.nan], rho[:-1]]))
+    below = rho <= rhoc
+    a = {"density": rho, "pressure": np.where(below, 0.0, pressure(rho)), "rhoB": rhoB,
+         "bulk_modulus": np.where(below, 0.0, bulk(rhoB))}
+    return {"name": "a100-s1-dense", "spec": {"alpha": 100, "group": "dense"}, "state": "finished",
+            "rows": [{}] * n, "a": a, "rhoc": rhoc, "zc": 17.0, "primary": "primary",
+            "transition": {"energy": {"packing_density": 0.05, "caging_number": 0.1}}}
+
+
+def test_local_slopes_follow_the_forms_and_read_a_power_law_exactly(dense, report, tmp_path):
+    mod, rep = dense
+    rhoc = 0.133
+    run = _denseRun(report, rhoc, lambda r: r ** 2 * (r - rhoc), lambda r: report.bulkModel(r, rhoc, 2.0))
+    pw = mod.localSlopes(rep, run["a"]["density"], run["a"]["pressure"], rhoc)
+    assert len(pw) >= 4 and pw[-1]["hi"] == pytest.approx(run["a"]["density"][-1])
+    for w in pw[1:]:  # the first window starts at rho_c, where the slope diverges
+        assert w["slope"] == pytest.approx(mod.pressureFormSlope(w["mid"], rhoc), abs=0.05)
+    assert pw[-1]["slope"] < 3.5 < pw[0]["slope"]
+    cube = mod.localSlopes(rep, run["a"]["density"], run["a"]["density"] ** 3, rhoc)
+    assert all(w["slope"] == pytest.approx(3.0, abs=1e-9) for w in cube)
+    text = "\n".join(mod.section(rep, [run], str(tmp_path)))
+    last = "%.3f-%.3f" % (pw[-1]["lo"], pw[-1]["hi"])
+    assert re.search(r"\| %s \| [0-9.]+ \| %.2f ± [0-9.]+ \| %.2f \|" % (re.escape(last), pw[-1]["slope"],
+                                                                         mod.pressureFormSlope(pw[-1]["mid"], rhoc)),
+                     text), text
+    assert "a from the P form over all increments beyond the end: 2.00" in text
+    assert os.path.getsize(tmp_path / "fig11_dense_slopes_a100.png") > 1000

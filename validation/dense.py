@@ -1,0 +1,127 @@
+"""The report's section on the pressure and bulk modulus far beyond rho_c (the 'dense' runs of
+validation/runs.py), called by validation/report.py.
+
+The reference's exponent 3 (P, B ~ rho^beta, beta = a + 1 = 3 for long fibers) is the limit of its
+own forms, P ~ rho^2 (rho - rho_c)^(a-1) and B ~ rho^2 (rho - rho_c)^(a-2) ((a+1) rho - 2 rho_c),
+where rho >> rho_c. Their local log-log slopes are
+
+    d ln P / d ln rho = 2 + (a - 1) rho / (rho - rho_c),
+    d ln B / d ln rho = 2 + (a - 2) rho / (rho - rho_c) + (a + 1) rho / ((a + 1) rho - 2 rho_c),
+
+both 3 + O(rho_c / rho) for a = 2. A fit of rho^beta close to rho_c therefore reads a larger beta
+even where the forms hold. This section measures the local slopes of P and B in windows of
+consecutive increments and sets them beside the forms' slopes (a = 2, and the a fitted from the
+P form), with the run's own rho_c by its primary criterion (the end of the transition) and by
+the energy criterion (its onset). The slopes of B come from B at the geometric mean density of
+two increments (report.py's rhoB).
+
+The functions take the report module (``rep``) for its fits and formatting.
+"""
+import math
+import os
+
+import numpy as np
+
+#: increments per window of the local slopes (5 % increments: a density span of 28 %)
+WINDOW = 5
+
+
+def pressureFormSlope(rho, rhoc, a=2.0):
+    """d ln P / d ln rho of P ~ rho^2 (rho - rho_c)^(a-1)."""
+    rho = np.asarray(rho, float)
+    return 2.0 + (a - 1.0) * rho / (rho - rhoc)
+
+
+def bulkFormSlope(rho, rhoc, a=2.0):
+    """d ln B / d ln rho of B ~ rho^2 (rho - rho_c)^(a-2) ((a+1) rho - 2 rho_c)."""
+    rho = np.asarray(rho, float)
+    return 2.0 + (a - 2.0) * rho / (rho - rhoc) + (a + 1.0) * rho / ((a + 1.0) * rho - 2.0 * rhoc)
+
+
+def localSlopes(rep, rho, y, rhoc, window=WINDOW):
+    """Log-log slopes of y(rho) over consecutive, non-overlapping windows of `window` points
+    beyond rho_c (y finite and > 0), the last window ending at the last point: a list of dicts
+    (lo, hi, mid: the window's densities, the geometric mean in the middle; slope, err, n)."""
+    r, v, _ = rep._beyond(rho, y, rhoc)
+    out = []
+    for end in range(len(r), window - 1, -window):
+        f = rep.powerFit(r[end - window:end], v[end - window:end])
+        if f:
+            lo, hi = float(r[end - window]), float(r[end - 1])
+            out.append({"lo": lo, "hi": hi, "mid": math.sqrt(lo * hi), "slope": f["exponent"], "err": f["err"],
+                        "n": f["n"]})
+    return out[::-1]
+
+
+def _rhoc(run, criterion):
+    t = (run.get("transition") or {}).get(criterion)
+    return t["packing_density"] if t else None
+
+
+def runLines(rep, run, figdir):
+    """The table and figure of one dense run."""
+    a = run["a"]
+    name, alpha = run["name"], run["spec"]["alpha"]
+    rhocEnd, rhocOnset = run["rhoc"], _rhoc(run, "energy")
+    if rhocEnd is None:
+        return ["%s: %s, %d increments; no transition in range yet." % (name, run["state"], len(run["rows"])), ""]
+    fitA = rep.pressureFormExponent(a["density"], a["pressure"], rhocEnd)
+    aP = fitA["exponent"] if fitA else None
+    pw = localSlopes(rep, a["density"], a["pressure"], rhocEnd)
+    bw = localSlopes(rep, a["rhoB"], a["bulk_modulus"], rhocEnd)
+    out = ["%s (%s, %d increments, up to rho = %.3f): end of the transition (%s) at alpha rho_c = %.2f, "
+           "z = %.2f; energy onset at alpha rho_c = %s. a from the P form over all increments beyond the end: %s."
+           % (name, run["state"], len(run["rows"]), float(np.nanmax(a["density"])), run["primary"], alpha * rhocEnd,
+              run["zc"], "%.2f" % (alpha * rhocOnset) if rhocOnset else "n/a", rep.fitStr(fitA)), ""]
+    num = lambda v: "n/a" if v is None else "%.2f" % v  # noqa: E731
+    rows = []
+    for w in pw:
+        b = min(bw, key=lambda x: abs(x["mid"] - w["mid"]), default=None)
+        rows.append(("%.3f-%.3f" % (w["lo"], w["hi"]), "%.2f" % (w["mid"] / rhocEnd),
+                     "%.2f ± %.2f" % (w["slope"], w["err"]), num(pressureFormSlope(w["mid"], rhocEnd)),
+                     num(pressureFormSlope(w["mid"], rhocOnset) if rhocOnset else None),
+                     num(pressureFormSlope(w["mid"], rhocEnd, aP) if aP is not None else None),
+                     "%.2f ± %.2f (at %.3f)" % (b["slope"], b["err"], b["mid"]) if b else "n/a",
+                     num(bulkFormSlope(b["mid"], rhocEnd)) if b else "n/a"))
+    out += rep.table(("densities", "rho / rho_c (end)", "P: local beta", "P form, a = 2", "P form, a = 2, onset rho_c",
+                      "P form, fitted a", "B: local beta", "B form, a = 2"), rows)
+    out += [""]
+    if pw:
+        fig = rep.Figure(figsize=(6.5, 4.2))
+        ax = fig.add_subplot(1, 1, 1)
+        mids = np.array([w["mid"] for w in pw])
+        ax.errorbar(mids, [w["slope"] for w in pw], yerr=[w["err"] for w in pw], fmt="o", label="P, local slope")
+        if bw:
+            ax.errorbar([x["mid"] for x in bw], [x["slope"] for x in bw], yerr=[x["err"] for x in bw], fmt="s",
+                        mfc="none", label="B, local slope")
+        grid = np.geomspace(max(rhocEnd * 1.15, mids.min() * 0.9), mids.max() * 1.1, 100)
+        ax.plot(grid, pressureFormSlope(grid, rhocEnd), "-", label="P form, a = 2, rho_c = end")
+        if rhocOnset:
+            ax.plot(grid, pressureFormSlope(grid, rhocOnset), "--", label="P form, a = 2, rho_c = onset")
+        ax.axhline(3.0, color="k", lw=0.8, label="beta = 3")
+        ax.set_xscale("log")
+        ax.set_xlabel("relative density rho")
+        ax.set_ylabel("d ln P / d ln rho")
+        ax.set_title("alpha = %d: local exponents of P and B" % alpha)
+        ax.legend(fontsize=7)
+        fn = "fig11_dense_slopes_a%d.png" % alpha
+        rep.save(fig, os.path.join(figdir, fn))
+        out += ["![local exponents, alpha = %d](figures/%s)" % (alpha, fn), ""]
+    return out
+
+
+def section(rep, runs, figdir):
+    """Markdown lines of the section; runs are the report's loaded runs (all groups)."""
+    dense = [r for r in runs if r["spec"]["group"] == "dense"]
+    if not dense:
+        return []
+    out = ["## Far beyond rho_c: the pressure's exponent", "",
+           "The reference's P, B ~ rho^3 is the limit rho >> rho_c of its forms P ~ rho^2 (rho - rho_c)^(a-1) and "
+           "B ~ rho^2 (rho - rho_c)^(a-2) ((a+1) rho - 2 rho_c), whose local slopes are d ln P / d ln rho = 2 + (a-1) "
+           "rho / (rho - rho_c) (4 at 2 rho_c, 3.33 at 4 rho_c for a = 2) and the like for B. The dense runs continue "
+           "the reference campaign's schedule to rho = 0.5. Local beta: the log-log slope over windows of %d "
+           "consecutive increments beyond the end of the transition; beside it, the forms' slopes at the window's "
+           "middle density." % WINDOW, ""]
+    for run in dense:
+        out += runLines(rep, run, figdir)
+    return out
