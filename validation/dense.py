@@ -13,7 +13,7 @@ even where the forms hold. This section measures the local slopes of P and B in 
 consecutive increments and sets them beside the forms' slopes (a = 2, and the a fitted from the
 P form), with the run's own rho_c by its primary criterion (the end of the transition) and by
 the energy criterion (its onset). The slopes of B come from B at the geometric mean density of
-two increments (report.py's rhoB).
+two increments (report.py's rhoB), leaving out the steps shorter than half the schedule's.
 
 The functions take the report module (``rep``) for its fits and formatting.
 """
@@ -53,13 +53,23 @@ def localSlopes(rep, rho, y, rhoc, window=WINDOW):
     return out[::-1]
 
 
+def shortStepsOut(rho, bulk, increment):
+    """B with NaN where the density step from the previous increment is below half the
+    schedule's relative increment (the last step, clipped to the schedule's end density): a
+    backward difference over a short step is dominated by the relaxation's noise."""
+    rho, bulk = np.asarray(rho, float), np.array(bulk, float)
+    step = np.concatenate([[np.nan], rho[1:] / rho[:-1] - 1.0])
+    bulk[~(step >= 0.5 * increment)] = np.nan
+    return bulk
+
+
 def _rhoc(run, criterion):
     t = (run.get("transition") or {}).get(criterion)
     return t["packing_density"] if t else None
 
 
 def runLines(rep, run, figdir):
-    """The table and figure of one dense run."""
+    """The table of one dense run (its windows kept in run["denseSlopes"] for the figure)."""
     a = run["a"]
     name, alpha = run["name"], run["spec"]["alpha"]
     rhocEnd, rhocOnset = run["rhoc"], _rhoc(run, "energy")
@@ -68,7 +78,8 @@ def runLines(rep, run, figdir):
     fitA = rep.pressureFormExponent(a["density"], a["pressure"], rhocEnd)
     aP = fitA["exponent"] if fitA else None
     pw = localSlopes(rep, a["density"], a["pressure"], rhocEnd)
-    bw = localSlopes(rep, a["rhoB"], a["bulk_modulus"], rhocEnd)
+    bw = localSlopes(rep, a["rhoB"], shortStepsOut(a["density"], a["bulk_modulus"], run["spec"]["increment"]),
+                     rhocEnd)
     out = ["%s (%s, %d increments, up to rho = %.3f): end of the transition (%s) at alpha rho_c = %.2f, "
            "z = %.2f; energy onset at alpha rho_c = %s. a from the P form over all increments beyond the end: %s."
            % (name, run["state"], len(run["rows"]), float(np.nanmax(a["density"])), run["primary"], alpha * rhocEnd,
@@ -86,27 +97,7 @@ def runLines(rep, run, figdir):
     out += rep.table(("densities", "rho / rho_c (end)", "P: local beta", "P form, a = 2", "P form, a = 2, onset rho_c",
                       "P form, fitted a", "B: local beta", "B form, a = 2"), rows)
     out += [""]
-    if pw:
-        fig = rep.Figure(figsize=(6.5, 4.2))
-        ax = fig.add_subplot(1, 1, 1)
-        mids = np.array([w["mid"] for w in pw])
-        ax.errorbar(mids, [w["slope"] for w in pw], yerr=[w["err"] for w in pw], fmt="o", label="P, local slope")
-        if bw:
-            ax.errorbar([x["mid"] for x in bw], [x["slope"] for x in bw], yerr=[x["err"] for x in bw], fmt="s",
-                        mfc="none", label="B, local slope")
-        grid = np.geomspace(max(rhocEnd * 1.15, mids.min() * 0.9), mids.max() * 1.1, 100)
-        ax.plot(grid, pressureFormSlope(grid, rhocEnd), "-", label="P form, a = 2, rho_c = end")
-        if rhocOnset:
-            ax.plot(grid, pressureFormSlope(grid, rhocOnset), "--", label="P form, a = 2, rho_c = onset")
-        ax.axhline(3.0, color="k", lw=0.8, label="beta = 3")
-        ax.set_xscale("log")
-        ax.set_xlabel("relative density rho")
-        ax.set_ylabel("d ln P / d ln rho")
-        ax.set_title("alpha = %d: local exponents of P and B" % alpha)
-        ax.legend(fontsize=7)
-        fn = "fig11_dense_slopes_a%d.png" % alpha
-        rep.save(fig, os.path.join(figdir, fn))
-        out += ["![local exponents, alpha = %d](figures/%s)" % (alpha, fn), ""]
+    run["denseSlopes"] = (pw, bw)
     return out
 
 
@@ -124,4 +115,38 @@ def section(rep, runs, figdir):
            "middle density." % WINDOW, ""]
     for run in dense:
         out += runLines(rep, run, figdir)
+    for alpha in sorted({r["spec"]["alpha"] for r in dense}):
+        out += figureLines(rep, [r for r in dense if r["spec"]["alpha"] == alpha and r.get("denseSlopes")], figdir)
     return out
+
+
+def figureLines(rep, runs, figdir):
+    """The local slopes of P and B of the runs of one alpha against rho, with the forms' slopes."""
+    if not runs or not runs[0]["denseSlopes"][0]:
+        return []
+    alpha = runs[0]["spec"]["alpha"]
+    fig = rep.Figure(figsize=(6.5, 4.2))
+    ax = fig.add_subplot(1, 1, 1)
+    for k, run in enumerate(runs):
+        pw, bw = run["denseSlopes"]
+        ax.errorbar([w["mid"] for w in pw], [w["slope"] for w in pw], yerr=[w["err"] for w in pw], fmt="o",
+                    color="C%d" % k, label="P, %s" % run["name"])
+        if bw:
+            ax.errorbar([w["mid"] for w in bw], [w["slope"] for w in bw], yerr=[w["err"] for w in bw], fmt="s",
+                        color="C%d" % k, mfc="none", label="B, %s" % run["name"])
+    run = runs[0]
+    mids = [w["mid"] for r in runs for w in r["denseSlopes"][0]]
+    grid = np.geomspace(max(run["rhoc"] * 1.15, min(mids) * 0.9), max(mids) * 1.1, 100)
+    ax.plot(grid, pressureFormSlope(grid, run["rhoc"]), "k-", label="P form, a = 2, rho_c = end (%s)" % run["name"])
+    onset = _rhoc(run, "energy")
+    if onset:
+        ax.plot(grid, pressureFormSlope(grid, onset), "k--", label="P form, a = 2, rho_c = onset (%s)" % run["name"])
+    ax.axhline(3.0, color="k", lw=0.8, ls=":", label="beta = 3")
+    ax.set_xscale("log")
+    ax.set_xlabel("relative density rho")
+    ax.set_ylabel("local exponent d ln y / d ln rho")
+    ax.set_title("alpha = %d: local exponents of P and B" % alpha)
+    ax.legend(fontsize=7)
+    fn = "fig11_dense_slopes_a%d.png" % alpha
+    rep.save(fig, os.path.join(figdir, fn))
+    return ["![local exponents, alpha = %d](figures/%s)" % (alpha, fn), ""]

@@ -122,10 +122,11 @@ def denseRuns():
     """The reference's exponent 3 (P, B ~ rho^3 for long fibers) is a limit: with its own form P ~
     rho^2 (rho - rho_c)^(a-1), the local slope d ln P / d ln rho = 2 + (a - 1) rho / (rho - rho_c)
     reaches 3 only where rho >> rho_c; at 2 rho_c it is 4 (a = 2). The reference campaign stops
-    at 2.2-3.5 x 4.6/alpha. This run continues alpha = 100, configuration 1 (a100-s1's schedule
-    and fibers) up to rho = 0.5, about 4 x its end of the transition, where the form's slope is
-    3.3. Converged FIRE, as the reference campaign."""
-    return [_run("a100-s1-dense", 100, 1, nf=750, inc=0.05, rho1Factor=0.5 * 100 / RHO_C_REF, group="dense")]
+    at 2.2-3.5 x 4.6/alpha. These runs continue alpha = 100 (a100-s1 and -s2's schedule
+    and fibers) up to rho = 0.5, about 4 x their end of the transition, where the form's slope is
+    3.3. Converged FIRE, as the reference campaign; configurations 1 and 2."""
+    return [_run("a100-s%d-dense" % seed, 100, seed, nf=750, inc=0.05, rho1Factor=0.5 * 100 / RHO_C_REF, group="dense")
+            for seed in (1, 2)]
 
 
 def campaign():

@@ -224,7 +224,7 @@ def test_campaign_holds_the_runs_the_validation_asks_for(tmp_path):
     assert [r["name"] for r in c if r["name"] in runs.QUICK] == ["a20-s1", "a20-s2"]
     cmd = runs.command(ref[0])
     assert cmd[:3] == ["yade", "-n", "-x"] and "--out" in cmd and "--quench-rule" not in cmd
-    dense = next(r for r in c if r["group"] == "dense")
+    dense = next(r for r in c if r["name"] == "a100-s2-dense")
     assert (dense["alpha"], dense["fibers"], dense["rho1"], dense["relax"]) == (100, 750, 0.5, "fire")
     qcomp = next(r for r in c if r["name"] == "a20-qv-s1-qcomp")
     assert qcomp["quenchRule"] == "component" and qcomp["steps"] == 2000000 and qcomp["relax"] == "quench"
@@ -313,7 +313,7 @@ def _denseRun(report, rhoc, pressure, bulk, n=64):
     below = rho <= rhoc
     a = {"density": rho, "pressure": np.where(below, 0.0, pressure(rho)), "rhoB": rhoB,
          "bulk_modulus": np.where(below, 0.0, bulk(rhoB))}
-    return {"name": "a100-s1-dense", "spec": {"alpha": 100, "group": "dense"}, "state": "finished",
+    return {"name": "a100-s1-dense", "spec": {"alpha": 100, "group": "dense", "increment": 0.05}, "state": "finished",
             "rows": [{}] * n, "a": a, "rhoc": rhoc, "zc": 17.0, "primary": "primary",
             "transition": {"energy": {"packing_density": 0.05, "caging_number": 0.1}}}
 
@@ -336,3 +336,9 @@ def test_local_slopes_follow_the_forms_and_read_a_power_law_exactly(dense, repor
                      text), text
     assert "a from the P form over all increments beyond the end: 2.00" in text
     assert os.path.getsize(tmp_path / "fig11_dense_slopes_a100.png") > 1000
+
+
+def test_bulk_modulus_of_a_short_last_step_is_left_out(dense):
+    mod, _ = dense
+    rho = np.array([0.4, 0.42, 0.441, 0.442])  # the last step clipped to the schedule's end
+    assert np.isnan(mod.shortStepsOut(rho, [1.0, 2.0, 3.0, 4.0], 0.05)).tolist() == [True, False, False, True]
