@@ -68,18 +68,22 @@ def _rhoc(run, criterion):
     return t["packing_density"] if t else None
 
 
-def runLines(rep, run, figdir):
-    """The table of one dense run (its windows kept in run["denseSlopes"] for the figure)."""
+def runSlopes(rep, run):
+    """(P windows, B windows) of one run beyond its end of the transition (run["rhoc"] set)."""
+    a = run["a"]
+    pw = localSlopes(rep, a["density"], a["pressure"], run["rhoc"])
+    bw = localSlopes(rep, a["rhoB"], shortStepsOut(a["density"], a["bulk_modulus"], run["spec"]["increment"]),
+                     run["rhoc"])
+    return pw, bw
+
+
+def runLines(rep, run, pw, bw):
+    """The table of one dense run with a transition, from its windows (runSlopes)."""
     a = run["a"]
     name, alpha = run["name"], run["spec"]["alpha"]
     rhocEnd, rhocOnset = run["rhoc"], _rhoc(run, "energy")
-    if rhocEnd is None:
-        return ["%s: %s, %d increments; no transition in range yet." % (name, run["state"], len(run["rows"])), ""]
     fitA = rep.pressureFormExponent(a["density"], a["pressure"], rhocEnd)
     aP = fitA["exponent"] if fitA else None
-    pw = localSlopes(rep, a["density"], a["pressure"], rhocEnd)
-    bw = localSlopes(rep, a["rhoB"], shortStepsOut(a["density"], a["bulk_modulus"], run["spec"]["increment"]),
-                     rhocEnd)
     out = ["%s (%s, %d increments, up to rho = %.3f): end of the transition (%s) at alpha rho_c = %.2f, "
            "z = %.2f; energy onset at alpha rho_c = %s. a from the P form over all increments beyond the end: %s."
            % (name, run["state"], len(run["rows"]), float(np.nanmax(a["density"])), run["primary"], alpha * rhocEnd,
@@ -97,7 +101,6 @@ def runLines(rep, run, figdir):
     out += rep.table(("densities", "rho / rho_c (end)", "P: local beta", "P form, a = 2", "P form, a = 2, onset rho_c",
                       "P form, fitted a", "B: local beta", "B form, a = 2"), rows)
     out += [""]
-    run["denseSlopes"] = (pw, bw)
     return out
 
 
@@ -113,29 +116,35 @@ def section(rep, runs, figdir):
            "the reference campaign's schedule to rho = 0.5. Local beta: the log-log slope over windows of %d "
            "consecutive increments beyond the end of the transition; beside it, the forms' slopes at the window's "
            "middle density." % WINDOW, ""]
+    done = []  # (run, P windows, B windows) of the runs with a transition
     for run in dense:
-        out += runLines(rep, run, figdir)
-    for alpha in sorted({r["spec"]["alpha"] for r in dense}):
-        out += figureLines(rep, [r for r in dense if r["spec"]["alpha"] == alpha and r.get("denseSlopes")], figdir)
+        if run["rhoc"] is None:
+            out += ["%s: %s, %d increments; no transition in range yet." % (run["name"], run["state"],
+                                                                          len(run["rows"])), ""]
+            continue
+        done.append((run,) + runSlopes(rep, run))
+        out += runLines(rep, *done[-1])
+    for alpha in sorted({d[0]["spec"]["alpha"] for d in done}):
+        out += figureLines(rep, [d for d in done if d[0]["spec"]["alpha"] == alpha], figdir)
     return out
 
 
 def figureLines(rep, runs, figdir):
-    """The local slopes of P and B of the runs of one alpha against rho, with the forms' slopes."""
-    if not runs or not runs[0]["denseSlopes"][0]:
+    """The local slopes of P and B of the runs of one alpha ((run, P windows, B windows)) against
+    rho, with the forms' slopes."""
+    if not runs[0][1]:
         return []
-    alpha = runs[0]["spec"]["alpha"]
+    alpha = runs[0][0]["spec"]["alpha"]
     fig = rep.Figure(figsize=(6.5, 4.2))
     ax = fig.add_subplot(1, 1, 1)
-    for k, run in enumerate(runs):
-        pw, bw = run["denseSlopes"]
+    for k, (run, pw, bw) in enumerate(runs):
         ax.errorbar([w["mid"] for w in pw], [w["slope"] for w in pw], yerr=[w["err"] for w in pw], fmt="o",
                     color="C%d" % k, label="P, %s" % run["name"])
         if bw:
             ax.errorbar([w["mid"] for w in bw], [w["slope"] for w in bw], yerr=[w["err"] for w in bw], fmt="s",
                         color="C%d" % k, mfc="none", label="B, %s" % run["name"])
-    run = runs[0]
-    mids = [w["mid"] for r in runs for w in r["denseSlopes"][0]]
+    run = runs[0][0]
+    mids = [w["mid"] for _, pw, _ in runs for w in pw]
     grid = np.geomspace(max(run["rhoc"] * 1.15, min(mids) * 0.9), max(mids) * 1.1, 100)
     ax.plot(grid, pressureFormSlope(grid, run["rhoc"]), "k-", label="P form, a = 2, rho_c = end (%s)" % run["name"])
     onset = _rhoc(run, "energy")
