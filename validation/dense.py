@@ -13,7 +13,8 @@ even where the forms hold. This section measures the local slopes of P and B in 
 consecutive increments and sets them beside the forms' slopes (a = 2, and the a fitted from the
 P form), with the run's own rho_c by its primary criterion (the end of the transition) and by
 the energy criterion (its onset). The slopes of B come from B at the geometric mean density of
-two increments (report.py's rhoB), leaving out the steps shorter than half the schedule's.
+two increments (report.py's rhoB), without the steps shorter than half the schedule's, which
+report.loadRun leaves out.
 
 The functions take the report module (``rep``) for its fits and formatting.
 """
@@ -53,16 +54,6 @@ def localSlopes(rep, rho, y, rhoc, window=WINDOW):
     return out[::-1]
 
 
-def shortStepsOut(rho, bulk, increment):
-    """B with NaN where the density step from the previous increment is below half the
-    schedule's relative increment (the last step, clipped to the schedule's end density): a
-    backward difference over a short step is dominated by the relaxation's noise."""
-    rho, bulk = np.asarray(rho, float), np.array(bulk, float)
-    step = np.concatenate([[np.nan], rho[1:] / rho[:-1] - 1.0])
-    bulk[~(step >= 0.5 * increment)] = np.nan
-    return bulk
-
-
 def _rhoc(run, criterion):
     t = (run.get("transition") or {}).get(criterion)
     return t["packing_density"] if t else None
@@ -72,8 +63,7 @@ def runSlopes(rep, run):
     """(P windows, B windows) of one run beyond its end of the transition (run["rhoc"] set)."""
     a = run["a"]
     pw = localSlopes(rep, a["density"], a["pressure"], run["rhoc"])
-    bw = localSlopes(rep, a["rhoB"], shortStepsOut(a["density"], a["bulk_modulus"], run["spec"]["increment"]),
-                     run["rhoc"])
+    bw = localSlopes(rep, a["rhoB"], a["bulk_modulus"], run["rhoc"])
     return pw, bw
 
 

@@ -22,6 +22,10 @@ import numpy as np
 
 
 def column(run, key):
+    """(key, density) over the loading rows; the run's arrays where report.loadRun has them (B
+    there leaves out a short clipped last step)."""
+    if key in run["a"]:
+        return run["a"][key], run["a"]["density"]
     load = [r for r in run["rows"] if r["phase"] == "load"]
     return np.array([np.nan if r.get(key) is None else r[key] for r in load], float), \
         np.array([r["density"] for r in load], float)

@@ -259,6 +259,16 @@ def primaryCriterion(tr):
     return "energy" if "energy" in tr else next(iter(tr), None)
 
 
+def shortStepsOut(rho, bulk, increment):
+    """B with NaN where the density step from the previous increment is below half the
+    schedule's relative increment (the last step, clipped to the schedule's end density): a
+    backward difference over a short step is dominated by the relaxation's noise."""
+    rho, bulk = np.asarray(rho, float), np.array(bulk, float)
+    step = np.concatenate([[np.nan], rho[1:] / rho[:-1] - 1.0])[:len(rho)]
+    bulk[~(step >= 0.5 * increment)] = np.nan
+    return bulk
+
+
 def loadRun(spec, runsDir, state, detect):
     """Everything the report needs about one run: rows, summary, transition, arrays, fits."""
     d = os.path.join(runsDir, spec["name"])
@@ -288,6 +298,7 @@ def loadRun(spec, runsDir, state, detect):
                                         "bulk_modulus", "e_stretch", "e_bend", "e_contact", "max_stretch_strain")}
     # B of row k is the backward difference between increments k-1 and k: at their geometric mean
     a["rhoB"] = np.sqrt(a["density"] * np.concatenate([[np.nan], a["density"][:-1]]))
+    a["bulk_modulus"] = shortStepsOut(a["density"], a["bulk_modulus"], spec["increment"])
     run["steps"] = sum(r.get("steps") or 0 for r in rows)
     run["wall"] = run["summary"].get("wall_s_total") if run["state"] == "finished" else None
     if run["wall"] is None and rows:

@@ -338,7 +338,18 @@ def test_local_slopes_follow_the_forms_and_read_a_power_law_exactly(dense, repor
     assert os.path.getsize(tmp_path / "fig11_dense_slopes_a100.png") > 1000
 
 
-def test_bulk_modulus_of_a_short_last_step_is_left_out(dense):
-    mod, _ = dense
+def test_bulk_modulus_of_a_short_last_step_is_left_out(report, tmp_path):
     rho = np.array([0.4, 0.42, 0.441, 0.442])  # the last step clipped to the schedule's end
-    assert np.isnan(mod.shortStepsOut(rho, [1.0, 2.0, 3.0, 4.0], 0.05)).tolist() == [True, False, False, True]
+    assert np.isnan(report.shortStepsOut(rho, [1.0, 2.0, 3.0, 4.0], 0.05)).tolist() == [True, False, False, True]
+    # and every fit of B takes it from loadRun's arrays: a run whose last step is clipped to 0.5 %
+    runs = str(tmp_path / "runs")
+    writeRun(runs, "a20-s1", 20, 17, 6.0)
+    path = os.path.join(runs, "a20-s1", "compress.csv")
+    lines = open(path).read().splitlines()
+    last = lines[-1].split(",")
+    last[0], last[1] = str(int(last[0]) + 1), repr(float(last[1]) * 1.005)
+    open(path, "w").write("\n".join(lines + [",".join(last)]) + "\n")
+    spec = {"name": "a20-s1", "alpha": 20, "KS": 1.0, "increment": 0.04}
+    run = report.loadRun(spec, runs, lambda s: "finished", lambda rows: {})
+    b = run["a"]["bulk_modulus"]
+    assert np.isnan(b[-1]) and np.isfinite(b[1:-1]).all() and float(run["rows"][-1]["bulk_modulus"]) > 0
