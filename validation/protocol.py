@@ -45,6 +45,31 @@ def readTrace(path):
     return out
 
 
+def budgetCheck(run, traces):
+    """Whether every finished increment of a protocol run kept the protocol: a loading row ran
+    the spec's full budget of steps, or stopped early exactly relaxed (early_stop, no contact at
+    0.996 D, residual below the spec's freeStop); its trace holds step 0 and ends at the row's
+    steps. Returns (full, early, problems: ['increment k: why', ...])."""
+    spec, full, early, problems = run["spec"], 0, 0, []
+    for r in run["rows"]:
+        k, steps = r["increment"], r.get("steps")
+        if r.get("early_stop"):
+            early += 1
+            if not (r.get("contacts_per_fiber") == 0 and (r.get("residual") or math.inf) < spec["freeStop"]
+                    and steps is not None and steps <= spec["steps"]):
+                problems.append("increment %d: stopped early at %s steps with z = %s and residual %s"
+                                % (k, steps, r.get("contacts_per_fiber"), r.get("residual")))
+        elif steps == spec["steps"]:
+            full += 1
+        else:
+            problems.append("increment %d: %s steps, not %d" % (k, steps, spec["steps"]))
+        tr = traces.get(k, [])
+        if not tr or tr[0]["step"] != 0 or tr[-1]["step"] != steps:
+            problems.append("increment %d: its trace %s" % (k, "is missing" if not tr else "runs over steps %d-%d"
+                                                            % (tr[0]["step"], tr[-1]["step"])))
+    return full, early, problems
+
+
 def plannedIncrements(spec):
     """The number of increments of a run's loading schedule (as compress.densitySchedule)."""
     return int(math.ceil(abs(math.log(spec["rho1"] / spec["rho0"])) / math.log1p(spec["increment"]) - 1e-9))
@@ -245,6 +270,16 @@ def section(rep, runs, figdir, detect):
                       "FIRE 1e-5: energy", "FIRE 1e-5: pressure", "reference"), table)
     out += ["", "Runs still partial give the criteria on the increments done so far ('none in range' may become a "
             "transition as the run goes on).", ""]
+    underIt = [r for r in runs if r["spec"].get("freeStop") and r["spec"].get("relax") == "quench" and r["rows"]]
+    checks = [(r["name"],) + budgetCheck(r, readTrace(os.path.join(r["dir"], "trace.csv"))) for r in underIt]
+    full, early = sum(c[1] for c in checks), sum(c[2] for c in checks)
+    problems = ["%s, %s" % (c[0], p) for c in checks for p in c[3]]
+    out += ["The budget, checked on every finished increment of the %d runs with data under the protocol (the "
+            "sweeps below included): %d ran the full 2e6 "
+            "steps, %d stopped early exactly relaxed (z = 0 at 0.996 D and max|F| D/K_B < 1e-10 at the stop); each "
+            "has its trace from step 0 to its last step. %s" % (len(checks), full, early,
+                                                               "Not kept: " + "; ".join(problems) + "." if problems
+                                                               else "No increment departs from the protocol."), ""]
 
     # sensitivity to f
     rows = []
