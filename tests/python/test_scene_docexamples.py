@@ -65,6 +65,16 @@ os._exit(0)
 """
 
 
+def yadeEnv():
+    """The environment of a child yade: one OpenMP thread, this yadefiber first on the path."""
+    import yadefiber
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    here = os.path.dirname(os.path.dirname(os.path.abspath(yadefiber.__file__)))
+    env["PYTHONPATH"] = os.pathsep.join([here] + [os.path.abspath(p) for p in
+                                                  os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return env
+
+
 @pytest.fixture(scope="module")
 def yadeResults(tmp_path_factory):
     if YADE is None or INSIDE_YADE:
@@ -72,10 +82,7 @@ def yadeResults(tmp_path_factory):
     d = tmp_path_factory.mktemp("docexamples")
     (d / "examples.json").write_text(json.dumps(YADE_EXAMPLES))
     (d / "driver.py").write_text(DRIVER)
-    import yadefiber
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    env["PYTHONPATH"] = os.pathsep.join([os.path.dirname(os.path.dirname(os.path.abspath(yadefiber.__file__)))] +
-                                        [os.path.abspath(p) for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])
+    env = yadeEnv()
     r = subprocess.run([YADE, "-n", "-x", str(d / "driver.py"), str(d / "examples.json"), str(d)], env=env,
                        capture_output=True, text=True, timeout=600, cwd=str(d))
     assert r.returncode == 0 and (d / "results.json").exists(), r.stdout[-3000:] + r.stderr[-3000:]
@@ -93,3 +100,19 @@ def test_python_example_runs(tmp_path, monkeypatch, name, code):
         pytest.skip("LAMMPS not installed")
     monkeypatch.chdir(tmp_path)
     exec(compile(code, name, "exec"), {"__name__": "__example__"})
+
+
+def test_readme_examples_run_as_two_sessions(tmp_path):
+    """README.md's two yade blocks, each as the user runs it (its own `yade -n -x` process, to the
+    interpreter's normal exit), the second in the first's directory: it loads the first's scene."""
+    if YADE is None or INSIDE_YADE:
+        pytest.skip("needs the yade executable, from plain python3")
+    blocks = markdownBlocks("../README.md")
+    assert len(blocks) == 2 and "O.save(" in blocks[0][1] and "O.load(" in blocks[1][1]
+    env = yadeEnv()
+    for k, (name, code) in enumerate(blocks):
+        (tmp_path / ("session%d.py" % k)).write_text(code)
+        r = subprocess.run([YADE, "-n", "-x", "session%d.py" % k], env=env, capture_output=True, text=True,
+                           timeout=300, cwd=str(tmp_path))
+        assert r.returncode == 0, "%s: exit %d\n%s%s" % (name, r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    assert (tmp_path / "vtk" / "fibers.pvd").exists() and (tmp_path / "vtk-resumed" / "fibers.pvd").exists()

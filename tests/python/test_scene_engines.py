@@ -1,6 +1,8 @@
 """The fiber engines of yadefiber.engines in O.engines (inside yade): YADE's clock, O.cell as a
 control, the compressor engine against the plain FiberIsoCompressor, getStress, YADE's keywords.
 Run through tests/python/run_in_yade.py; every test skips in plain python3."""
+import time
+
 import numpy as np
 import pytest
 
@@ -87,6 +89,30 @@ def test_compressor_engine_is_the_compressor(yade, O):
     assert plot.data["increment"][:5] == [1, 2, 3, 4, 5]
     assert plot.data["density"][4] == rows[-1]["density"]
     assert O.cell.hSize == net.hSize
+
+
+def test_wait_returns_after_the_paused_iterations_last_engine(yade, O):
+    """doneHook='O.pause()' stops the loop from inside an iteration whose later engines still run:
+    O.run(n, True) and O.wait() return only once they have (YADE's own wait returns at once, and a
+    script's next line, or its end, then races the simulation thread)."""
+    import __main__
+    from yadefiber import engines
+    __main__.lastSlowIter = None
+    net = yadefiber.FiberNetwork.random(10, 8, 0.05, seed=4)
+    O.engines = [engines.FiberPeriIsoCompressor(net, goal=0.08, increment=0.1, relax="quench", tolerance=1e-6,
+                                                maxSteps=600, label="fiberComp", doneHook="O.pause()"),
+                 yade.wrapper.PyRunner(command="import time; time.sleep(0.3); lastSlowIter = O.iter", iterPeriod=1)]
+    O.run(100, True)
+    seen = (O.subStep, O.running, __main__.lastSlowIter, O.iter)
+    O.run(1)
+    O.wait()
+    seen += (__main__.lastSlowIter, O.iter)
+    for _ in range(500):  # should the hook fail: let the thread leave the loop, or O.reset() would hang
+        if O.subStep == -1:
+            break
+        time.sleep(0.01)
+    assert seen[:4] == (-1, False, 4, 5)  # the 5th iteration reached the goal, and ran its last engine
+    assert seen[4:] == (5, 6)
 
 
 def test_a_users_hsize_reaches_the_network(yade, O):

@@ -36,6 +36,10 @@ What an engine does at each of its iterations, in this order:
 6. ``O.cell.hSize = net.hSize``; the bodies of :func:`yadefiber.yadeview.mirror` are refreshed every
    ``mirrorEvery`` iterations and :func:`yadefiber.yadeview.addPlotData` is called every ``plotEvery``.
 
+Waiting: once an engine exists, ``O.wait`` and ``O.run(n, True)`` are wrapped to return only when
+YADE's simulation thread has left its engine loop, not as soon as ``O.pause()`` (a ``doneHook``) drops
+the loop's flag with the iteration's later engines still to run (docs/YADE.md).
+
 Save and load: the engines' state (network, integrator, compressor record, counters, the mirrored body
 ids) is written into ``O.tags`` (key ``'yadefiber:'`` + the engine's key, JSON with the arrays' raw bytes
 in base64) whenever ``O.save`` or ``O.saveTmp`` is called (this module wraps these two methods of
@@ -352,7 +356,7 @@ def _engineClasses():
 
 def _register(e):
     _engines[e.key] = e
-    _installSaveHook()
+    _installOmegaHooks()
     return e
 
 
@@ -608,7 +612,7 @@ def sync():
     return present
 
 
-_saveHook = {}
+_omegaHooks = {}
 
 
 def _forgetLoaded():
@@ -623,11 +627,38 @@ def _forgetLoaded():
         _engines.pop(k, None)
 
 
-def _installSaveHook():
-    if _saveHook:
+def _settle(O):
+    """Return once YADE's simulation thread is out of its engine loop. ``O.wait()`` returns as soon as the
+    loop's running flag drops, and ``O.pause()`` called by an engine (a ``doneHook``) drops it at once, while
+    the engines after it in that iteration still run. Until they end, the script's next line (``O.save``, a
+    read of the network, the end of the script, which finalizes Python under a thread still in a PyRunner
+    and aborts the process) would race them. ``O.subStep`` is -1 outside the loop (with ``O.subStepping``
+    off, which this leaves alone)."""
+    import time
+    while O.subStep != -1 and not O.subStepping and not O.running:
+        time.sleep(0.005)
+
+
+def _installOmegaHooks():
+    if _omegaHooks:
         return
     import yade.wrapper
     Om = yade.wrapper.Omega
+    origWait, origRun = Om.wait, Om.run
+
+    def wait(self, _orig=origWait):
+        _orig(self)
+        _settle(self)
+
+    def run(self, nSteps=-1, wait=False, _orig=origRun):
+        _orig(self, nSteps, False)
+        if wait:
+            self.wait()
+    wait.__doc__ = (origWait.__doc__ or "") + ("\n(yadefiber: also waits until the iteration in progress, "
+                                               "paused from within by an engine, has run its last engine.)")
+    run.__doc__ = (origRun.__doc__ or "") + "\n(yadefiber: with wait, as O.wait().)"
+    _omegaHooks["wait"], _omegaHooks["run"] = origWait, origRun
+    Om.wait, Om.run = wait, run
     for name in ("save", "saveTmp"):
         orig = getattr(Om, name)
 
@@ -636,7 +667,7 @@ def _installSaveHook():
                 sync()
             return _orig(self, *args, **kw)
         wrapped.__doc__ = (orig.__doc__ or "") + "\n(yadefiber: writes the fiber engines' state into O.tags first.)"
-        _saveHook[name] = orig
+        _omegaHooks[name] = orig
         setattr(Om, name, wrapped)
     for name in ("load", "loadTmp", "reload"):
         orig = getattr(Om, name)
@@ -647,7 +678,7 @@ def _installSaveHook():
             return r
         wrappedLoad.__doc__ = (orig.__doc__ or "") + ("\n(yadefiber: the fiber engines of the loaded scene then need "
                                                       "yadefiber.engines.restore().)")
-        _saveHook[name] = orig
+        _omegaHooks[name] = orig
         setattr(Om, name, wrappedLoad)
 
 
@@ -698,7 +729,7 @@ def restore():
     restored engines, in ``O.engines`` order. Raises :class:`yadefiber.state.StateError` for a fiber engine in
     ``O.engines`` without saved state (a scene saved without this module's ``O.save`` hook)."""
     O, _ = _view._yade("restore")
-    _installSaveHook()
+    _installOmegaHooks()
     engs = list(O.engines)
     out = []
     for i, old in enumerate(engs):
