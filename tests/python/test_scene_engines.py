@@ -188,6 +188,12 @@ def test_get_stress_and_plot_data(yade, O):
     (dict(goal=0.3, increment=0), "increment"),
     (dict(goal=0.3, iterPeriod=0), "iterPeriod"),
     (dict(goal=0.3, doneHook=3), "doneHook"),
+    (dict(goal=-1), r"goal=-1; allowed: a relative density in \(0, 1\)"),
+    (dict(goal=float("nan")), "goal=nan"),
+    (dict(goal="0.1"), "goal='0.1'"),
+    (dict(goal=0.3, maxUnbalanced=float("inf")), "maxUnbalanced=inf"),
+    (dict(goal=0.3, stressTolerance=0), "stressTolerance=0"),
+    (dict(stresses=[-1e-3, "x"]), "stresses entry 'x'"),
 ])
 def test_compressor_refuses_bad_keywords(yade, O, kw, match):
     from yadefiber import engines

@@ -489,10 +489,25 @@ def _makeCompressor(net, goal=None, stresses=None, increment=0.05, relax="fire",
     if not (isinstance(increment, (int, float)) and math.isfinite(increment) and 0 < increment < 1):
         raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: increment=%r; allowed: a relative density step "
                          "in (0, 1)" % (increment,))
+    def number(name, v, ok, allowed):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not ok(v):
+            raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: %s=%r; allowed: %s" % (name, v, allowed))
+        return float(v)
+    if goal is not None:
+        goal = number("goal", goal, lambda v: 0 < v < 1, "a relative density in (0, 1)")
     if maxUnbalanced is not None:
-        tolerance = maxUnbalanced
+        tolerance = number("maxUnbalanced", maxUnbalanced, lambda v: v >= 0, "finite and >= 0 (the residual "
+                           "max|F_i| D/K_B of a converged relaxation)")
+    number("stressTolerance", stressTolerance, lambda v: 0 < v < 1, "a relative tolerance in (0, 1)")
     if stresses is not None:
-        stresses = [float(s) for s in stresses] if isinstance(stresses, (list, tuple)) else [float(stresses)]
+        entries = list(stresses) if isinstance(stresses, (list, tuple)) else [stresses]
+        stresses = []
+        for s in entries:
+            try:
+                stresses.append(float(s))
+            except (TypeError, ValueError):
+                raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: stresses entry %r; allowed: finite "
+                                 "numbers < 0 (compression is negative, as in YADE)" % (s,)) from None
         for s in stresses:
             if not (math.isfinite(s) and s < 0):
                 raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: stresses entry %r; allowed: finite and "
