@@ -111,6 +111,16 @@ def test_bad_distributions_are_refused_by_name(spec, match):
         yadefiber.FiberNetwork.random(nFibers=10, alpha=spec, density=0.1, seed=1)
 
 
+@pytest.mark.parametrize("spec", [[], [(10, -1)], {"name": "pareto"}, {"name": "uniform", "min": 9, "max": 3},
+                                  {"name": "lognormal", "median": -1, "sigma": 1}, [(10,)]])
+def test_the_message_names_the_parameter_the_caller_gave(spec):
+    """FiberNetwork.random's parameter is alpha, polydisperse.random's lengths."""
+    with pytest.raises(ValueError, match=r"^invalid alpha\b"):
+        yadefiber.FiberNetwork.random(nFibers=10, alpha=spec, density=0.1, seed=1)
+    with pytest.raises(ValueError, match=r"^invalid lengths\b"):
+        P.random(nFibers=10, lengths=spec, density=0.1, seed=1)
+
+
 def test_overlap_free_start_is_for_monodisperse_networks_only():
     with pytest.raises(ValueError, match="overlap"):
         yadefiber.FiberNetwork.random(nFibers=10, alpha=[(5, 1), (8, 1)], density=0.1, seed=1, overlap=False)

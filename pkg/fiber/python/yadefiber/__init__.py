@@ -103,7 +103,7 @@ def _polydisperse(nFibers, alpha, density, seed=0, D=1.0, KS=1.0, KB=1.0, KI=1.0
         raise ValueError("invalid overlap = False: the non-overlapping start is for monodisperse networks (an "
                          "integer alpha)")
     return _poly.random(nFibers=nFibers, lengths=alpha, density=density, seed=seed, D=D, KS=KS, KB=KB, KI=KI,
-                        mass=mass)
+                        mass=mass, _name="alpha")
 
 
 _polydisperse.__qualname__ = "FiberNetwork.random"

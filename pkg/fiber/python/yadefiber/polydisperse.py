@@ -55,44 +55,45 @@ class LengthDistribution:
     sample(n, rng) draws n integers; pmf() gives (values, probabilities) where it is finite
     (discrete and uniform), or None; describe() a JSON-friendly dict."""
 
-    def __init__(self, spec):
-        """spec as in the module doc; ValueError naming what is wrong."""
-        self.spec = spec
+    def __init__(self, spec, name="lengths"):
+        """spec as in the module doc; ValueError naming what is wrong, the parameter as ``name``
+        (FiberNetwork.random calls it alpha)."""
+        self.spec, self.name = spec, name
         self.values = self.probs = None
         if isinstance(spec, (int, np.integer)) and not isinstance(spec, bool):
             self.kind = "monodisperse"
-            self.values, self.probs = np.array([_int("lengths", spec, 2)]), np.array([1.0])
+            self.values, self.probs = np.array([_int(name, spec, 2)]), np.array([1.0])
         elif isinstance(spec, (list, tuple)):
             if not spec:
-                raise ValueError("invalid lengths = []: a mixture needs at least one (alpha, weight) pair")
+                raise ValueError("invalid %s = []: a mixture needs at least one (alpha, weight) pair" % name)
             vals, w = [], []
             for k, item in enumerate(spec):
                 if not (isinstance(item, (list, tuple)) and len(item) == 2):
-                    raise ValueError("invalid lengths entry %d = %r: must be an (alpha, weight) pair" % (k, item))
-                vals.append(_int("lengths entry %d alpha" % k, item[0], 2))
-                w.append(_pos("lengths entry %d weight" % k, item[1]))
+                    raise ValueError("invalid %s entry %d = %r: must be an (alpha, weight) pair" % (name, k, item))
+                vals.append(_int("%s entry %d alpha" % (name, k), item[0], 2))
+                w.append(_pos("%s entry %d weight" % (name, k), item[1]))
             self.kind = "discrete"
             self.values, self.probs = np.array(vals), np.array(w) / sum(w)
         elif isinstance(spec, dict):
-            name = spec.get("name")
-            if name == "uniform":
-                a, b = _int("lengths min", spec.get("min"), 2), _int("lengths max", spec.get("max"), 2)
+            law = spec.get("name")
+            if law == "uniform":
+                a, b = _int(name + " min", spec.get("min"), 2), _int(name + " max", spec.get("max"), 2)
                 if b < a:
-                    raise ValueError("invalid lengths max = %r: must be >= min = %r" % (b, a))
+                    raise ValueError("invalid %s max = %r: must be >= min = %r" % (name, b, a))
                 self.kind = "uniform"
                 self.values = np.arange(a, b + 1)
                 self.probs = np.full(len(self.values), 1.0 / len(self.values))
-            elif name == "lognormal":
+            elif law == "lognormal":
                 self.kind = "lognormal"
-                self.median = _pos("lengths median", spec.get("median"))
-                self.sigma = _pos("lengths sigma", spec.get("sigma"))
-                self.lo = _int("lengths min", spec.get("min", 2), 2)
-                self.hi = _int("lengths max", spec.get("max", int(100 * self.median)), self.lo)
+                self.median = _pos(name + " median", spec.get("median"))
+                self.sigma = _pos(name + " sigma", spec.get("sigma"))
+                self.lo = _int(name + " min", spec.get("min", 2), 2)
+                self.hi = _int(name + " max", spec.get("max", int(100 * self.median)), self.lo)
             else:
-                raise ValueError("invalid lengths name = %r: must be 'uniform' or 'lognormal'" % (name,))
+                raise ValueError("invalid %s name = %r: must be 'uniform' or 'lognormal'" % (name, law))
         else:
-            raise ValueError("invalid lengths = %r: an integer, a list of (alpha, weight) pairs or a dict with a "
-                             "name ('uniform', 'lognormal')" % (spec,))
+            raise ValueError("invalid %s = %r: an integer, a list of (alpha, weight) pairs or a dict with a "
+                             "name ('uniform', 'lognormal')" % (name, spec))
 
     def sample(self, n, rng):
         """n aspect ratios (int array) drawn with the numpy Generator rng."""
@@ -107,8 +108,8 @@ class LengthDistribution:
             filled += len(draw)
             if filled == n:
                 return out
-        raise ValueError("invalid lengths: the lognormal's range [%d, %d] holds almost none of its mass"
-                         % (self.lo, self.hi))
+        raise ValueError("invalid %s: the lognormal's range [%d, %d] holds almost none of its mass"
+                         % (self.name, self.lo, self.hi))
 
     def pmf(self):
         """(values, probabilities) of a discrete or uniform law, None for the lognormal."""
@@ -129,7 +130,7 @@ def fiberVolume(alpha, D=1.0):
     return math.pi * D ** 3 * (3 * np.asarray(alpha, dtype=float) - 1) / 12.0
 
 
-def random(nFibers, lengths, density, seed=0, D=1.0, KS=1.0, KB=1.0, KI=1.0, mass=1.0):
+def random(nFibers, lengths, density, seed=0, D=1.0, KS=1.0, KB=1.0, KI=1.0, mass=1.0, _name="lengths"):
     """A random network of nFibers straight fibers whose aspect ratios follow ``lengths``, in a
     cube at relative density ``density`` (see the module doc). An integer ``lengths`` gives
     FiberNetwork.random's monodisperse network."""
@@ -138,7 +139,7 @@ def random(nFibers, lengths, density, seed=0, D=1.0, KS=1.0, KB=1.0, KI=1.0, mas
     if density >= 1:
         raise ValueError("invalid density = %r: must be a relative density in (0, 1)" % (density,))
     D = _pos("D", D)
-    dist = LengthDistribution(lengths)
+    dist = LengthDistribution(lengths, _name)
     if dist.kind == "monodisperse":
         return _monodisperse(nFibers=nFibers, alpha=int(dist.values[0]), density=density, seed=seed, D=D,
                                    KS=KS, KB=KB, KI=KI, mass=mass)
