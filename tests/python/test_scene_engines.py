@@ -224,6 +224,28 @@ def test_iter_period_spreads_the_fiber_time_over_the_period(yade, O):
     assert O.time == pytest.approx(e.fiberTime, rel=1e-14) and e.fiberTime == pytest.approx(20 * q.timeStep(net))
 
 
+def test_cross_links_go_through_save_and_load(yade, O, tmp_path):
+    """A cross-linked network in a saved scene: restore() brings back its bonds, and the run goes
+    on bit for bit as it did in the session that saved it."""
+    from yadefiber import engines
+    net = yadefiber.FiberNetwork.random(30, 10, 0.25, seed=1)
+    yadefiber.FireIntegrator(tolerance=1e-3).run(net, 2000)
+    assert net.crossLink(fraction=1.0, KX=1.0, seed=0) > 0
+    links = [tuple(l) for l in net.crossLinks]
+    O.engines = [engines.FiberRelaxer(net, yadefiber.QuenchedVerletIntegrator(tolerance=0.0), stepsPerIteration=50,
+                                      label="fr")]
+    O.run(2, True)
+    fn = str(tmp_path / "x.yade.gz")
+    O.save(fn)
+    O.run(2, True)
+    ref, eref = np.array(net.pos), net.energy()["crosslink"]
+    O.load(fn)
+    (e,) = engines.restore()
+    assert [tuple(l) for l in e.net.crossLinks] == links
+    O.run(2, True)
+    assert np.array_equal(np.array(e.net.pos), ref) and e.net.energy()["crosslink"] == eref > 0
+
+
 def test_load_in_the_same_session_needs_restore_and_goes_back(yade, O, tmp_path):
     """O.save, run on, O.load: the engine does not run on from the session's later state (its PyRunner
     asks for restore()); restore() brings back the saved network."""
