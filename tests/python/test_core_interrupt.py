@@ -4,6 +4,7 @@ which a later run continues bit for bit; a progress callback is called at a boun
 it changes the trajectory. The SIGINT tests send the signal to a separate process (python3 and
 `yade -n -x`). Runs in /usr/bin/python3 and inside yade (tests/python/run_in_yade.py)."""
 import hashlib
+import json
 import os
 import re
 import shutil
@@ -190,3 +191,60 @@ def test_sigint_stops_a_long_run_in_another_process(tmp_path, interpreter, kind,
     stopped = float(re.search(r"stopped at (\S+)", out).group(1))
     assert 0 <= stopped - t0 < 2.0, stopped - t0
     assert latency < 20, latency
+
+
+SCENE_CHILD = textwrap.dedent("""
+    import json, sys, time
+    import yadefiber
+    from yadefiber import engines
+    net = yadefiber.FiberNetwork.random(nFibers=10, alpha=8, density=0.05, seed=4)
+    O.engines = [engines.FiberPeriIsoCompressor(net, goal=0.5, increment=0.02, relax="quench", tolerance=1e-6,
+                                                maxSteps=600, label="fiberComp"),
+                 PyRunner(command="import time; time.sleep(0.4); lastSlowIter = O.iter", iterPeriod=1)]
+    print("ready", flush=True)
+    try:
+        O.run(1000, True)
+        print("finished", flush=True)
+    except KeyboardInterrupt:
+        stopped = time.monotonic()
+        O.save(sys.argv[-1])
+        print(json.dumps({"stopped": stopped, "iter": O.iter, "subStep": O.subStep, "running": O.running,
+                          "lastSlowIter": lastSlowIter, "rows": len(fiberComp.rows)}), flush=True)
+""")
+
+
+def test_sigint_stops_yades_run_at_an_iterations_end(tmp_path):
+    """Ctrl-C during O.run(n, True) with a fiber engine in the scene (YADE's own wait sees it only when
+    the run ends): the loop pauses at the end of the current iteration, KeyboardInterrupt comes once
+    the thread is out of it (every engine of that iteration ran), the scene saves, and the process
+    ends normally instead of aborting under a thread still in a PyRunner."""
+    yade = shutil.which("yade")
+    if not yade:
+        pytest.skip("no yade")
+    script = tmp_path / "scene.py"
+    script.write_text(SCENE_CHILD)
+    p = subprocess.Popen([yade, "-n", "-x", str(script), str(tmp_path / "s.yade.gz")], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True, env=dict(os.environ, OMP_NUM_THREADS="1"),
+                         preexec_fn=default_sigint)
+    try:
+        line, deadline = "", time.monotonic() + 120
+        while "ready" not in line and time.monotonic() < deadline:
+            line = p.stdout.readline()
+            if not line and p.poll() is not None:
+                break
+        assert "ready" in line, p.stderr.read()
+        time.sleep(1.5)  # a few iterations into O.run
+        t0 = time.monotonic()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    assert p.returncode == 0, (p.returncode, out[-2000:], err[-2000:])
+    assert "Ctrl-C: the simulation stops at the end of its current iteration" in err
+    r = json.loads(out.strip().splitlines()[-1])
+    assert r["subStep"] == -1 and r["running"] is False and r["lastSlowIter"] == r["iter"] - 1
+    assert 2 <= r["iter"] < 100 and r["rows"] == r["iter"]
+    assert 0 <= r["stopped"] - t0 < 5.0  # within one iteration (0.4 s and an increment) of the signal
+    assert (tmp_path / "s.yade.gz").stat().st_size > 1000

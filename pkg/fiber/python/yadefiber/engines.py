@@ -648,10 +648,55 @@ def _settle(O):
     the engines after it in that iteration still run. Until they end, the script's next line (``O.save``, a
     read of the network, the end of the script, which finalizes Python under a thread still in a PyRunner
     and aborts the process) would race them. ``O.subStep`` is -1 outside the loop (with ``O.subStepping``
-    off, which this leaves alone)."""
+    off, which this leaves alone). A Ctrl-C meanwhile is kept and raised once the thread is out."""
     import time
+    interrupted = None
     while O.subStep != -1 and not O.subStepping and not O.running:
-        time.sleep(0.005)
+        try:
+            time.sleep(0.005)
+        except KeyboardInterrupt as e:
+            interrupted = e
+    if interrupted is not None:
+        raise interrupted
+
+
+def _wait(O, origWait):
+    """YADE's ``O.wait()``, made to end cleanly on Ctrl-C and to return only outside the engine loop.
+
+    YADE's wait polls the running flag in C++ with the interpreter's lock released, so Ctrl-C is seen only
+    when the run ends. Here it runs in a helper thread while the main thread waits interruptibly. On Ctrl-C
+    the simulation is paused, which takes effect at the end of the current iteration (for a fiber compressor,
+    its increment); once the thread is out of the loop KeyboardInterrupt is raised, with the scene at an
+    iteration's end (O.save then saves a state that restore() continues). Otherwise the helper's result is
+    returned or its exception (an engine's error) raised, as YADE's own wait does."""
+    import sys
+    import threading
+    out = {}
+
+    def helper():
+        try:
+            origWait(O)
+        except BaseException as e:  # handed to the main thread
+            out["error"] = e
+    t = threading.Thread(target=helper, name="yadefiber-wait", daemon=True)
+    t.start()
+    try:
+        while t.is_alive():
+            t.join(0.05)
+    except KeyboardInterrupt:
+        sys.stderr.write("yadefiber.engines: Ctrl-C: the simulation stops at the end of its current iteration "
+                         "(iteration %d)\n" % O.iter)
+        O.pause()
+        while t.is_alive():
+            try:
+                t.join(0.05)
+            except KeyboardInterrupt:
+                pass
+        _settle(O)
+        raise
+    if "error" in out:
+        raise out["error"]
+    _settle(O)
 
 
 def _installOmegaHooks():
@@ -662,15 +707,16 @@ def _installOmegaHooks():
     origWait, origRun = Om.wait, Om.run
 
     def wait(self, _orig=origWait):
-        _orig(self)
-        _settle(self)
+        _wait(self, _orig)
 
     def run(self, nSteps=-1, wait=False, _orig=origRun):
         _orig(self, nSteps, False)
         if wait:
             self.wait()
     wait.__doc__ = (origWait.__doc__ or "") + ("\n(yadefiber: also waits until the iteration in progress, "
-                                               "paused from within by an engine, has run its last engine.)")
+                                               "paused from within by an engine, has run its last engine; "
+                                               "Ctrl-C pauses at the end of the current iteration and raises "
+                                               "KeyboardInterrupt.)")
     run.__doc__ = (origRun.__doc__ or "") + "\n(yadefiber: with wait, as O.wait().)"
     _omegaHooks["wait"], _omegaHooks["run"] = origWait, origRun
     Om.wait, Om.run = wait, run
