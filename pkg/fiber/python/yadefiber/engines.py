@@ -38,7 +38,8 @@ What an engine does at each of its iterations, in this order:
 
 Waiting: once an engine exists, ``O.wait`` and ``O.run(n, True)`` are wrapped to return only when
 YADE's simulation thread has left its engine loop, not as soon as ``O.pause()`` (a ``doneHook``) drops
-the loop's flag with the iteration's later engines still to run (docs/YADE.md).
+the loop's flag with the iteration's later engines still to run; Ctrl-C there pauses the loop at the end
+of the current iteration and raises KeyboardInterrupt once the thread is out (docs/YADE.md).
 
 Save and load: the engines' state (network, integrator, compressor record, counters, the mirrored body
 ids) is written into ``O.tags`` (key ``'yadefiber:'`` + the engine's key, JSON with the arrays' raw bytes
