@@ -162,3 +162,47 @@ def test_writer_refuses_bad_input(tmp_path):
         w.write(time=1.0)
     with pytest.raises(ValueError, match="time"):
         w.write(time=float("nan"))
+
+
+def readLinks(path):
+    r = vtk.vtkXMLPolyDataReader()
+    r.SetFileName(path)
+    r.Update()
+    pd = r.GetOutput()
+    cd = pd.GetCellData()
+    return (ns.vtk_to_numpy(pd.GetPoints().GetData()), pd.GetNumberOfLines(),
+            {cd.GetArrayName(k): ns.vtk_to_numpy(cd.GetArray(k)) for k in range(cd.GetNumberOfArrays())})
+
+
+@pytest.mark.parametrize("mode", ["split", "unwrapped"])
+def test_cross_links_are_drawn_as_bonds_with_their_lengths_and_energy(tmp_path, mode):
+    net = tilted()
+    yadefiber.FireIntegrator(tolerance=1e-3).run(net, 2000)
+    assert net.crossLink(fraction=1.0, KX=2.0, seed=0) >= 5
+    h = arr(net.hSize)
+    net.deformCell((h @ np.diag([1.03, 0.98, 1.0])).tolist(), "nodes")  # stretch and squeeze the bonds
+    e = net.energy()["crosslink"]
+    assert e > 0
+    w = paraview.FiberVTKWriter(net, str(tmp_path), mode=mode)
+    w.write()
+    assert w.linkFiles == ["fibers_links_000000.vtp"]
+    P, nLines, cell = readLinks(str(tmp_path / w.linkFiles[0]))
+    links, pos, H = np.asarray(net.crossLinks), np.asarray(net.pos), arr(net.hSize)
+    assert nLines == net.numCrossLinks == len(links)
+    np.testing.assert_array_equal(cell["node"], links[:, 0])
+    np.testing.assert_array_equal(cell["partner"], links[:, 1])
+    a, b = P[0::2], P[1::2]
+    # each segment is the bond: its length is the core's, and its ends are images of the two nodes
+    assert np.linalg.norm(b - a, axis=1) == pytest.approx(np.asarray(net.crossLinkLengths()), rel=1e-12)
+    for end, node in ((a, links[:, 0]), (b, links[:, 1])):
+        f = np.linalg.solve(H, (end - pos[node]).T).T
+        assert np.abs(f - np.round(f)).max() < 1e-9
+    fa = np.linalg.solve(H, a.T).T
+    if mode == "split":
+        assert fa.min() >= 0 and fa.max() < 1
+    else:
+        np.testing.assert_array_equal(a, pos[links[:, 0]])
+    assert cell["energy"].sum() == pytest.approx(e, rel=1e-12)
+    assert cell["extension"] == pytest.approx((cell["length"] - cell["restLength"]) / net.D, rel=1e-12)
+    ds = ET.parse(w.pvd).getroot().find("Collection").findall("DataSet")
+    assert [(d.get("part"), d.get("file")) for d in ds][2] == ("2", "fibers_links_000000.vtp")

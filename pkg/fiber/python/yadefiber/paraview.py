@@ -10,8 +10,13 @@ XML formats (binary, compressed):
   and any numbers given to :meth:`FiberVTKWriter.write` (e.g. a compression row: density, pressure, ...).
 * ``<name>_cell_NNNNNN.vtu`` (vtkUnstructuredGrid): the periodic cell as one hexahedron with corners
   0, a, a+b, b, c, a+c, a+b+c, b+c (a, b, c the columns of ``net.hSize``).
-* ``<name>.pvd``: the collection (ParaView's time series) of all frames written so far, parts 0 (fibers)
-  and 1 (cell); rewritten atomically after every frame. Open it in ParaView.
+* ``<name>_links_NNNNNN.vtp`` (vtkPolyData), for a frame of a cross-linked network: each bond as a line
+  from its first node to the nearest image of its second (:func:`crossLinkSegments`), with the cell data
+  ``node``, ``partner``, ``restLength``, ``length`` (D), ``extension`` ((r - r0)/D) and ``energy``
+  (K_X/2 extension^2, units of K; the fibers file's ``energy`` leaves the bonds out).
+* ``<name>.pvd``: the collection (ParaView's time series) of all frames written so far, parts 0 (fibers),
+  1 (cell) and 2 (cross-links, where there are any); rewritten atomically after every frame. Open it in
+  ParaView.
 
 Two ways to draw fibers that leave the cell (``mode``):
 
@@ -41,7 +46,7 @@ import xml.etree.ElementTree as ET
 
 import numpy as np
 
-__all__ = ["FiberVTKWriter", "fiberPolylines", "nodeEnergies", "cellGrid"]
+__all__ = ["FiberVTKWriter", "fiberPolylines", "nodeEnergies", "cellGrid", "crossLinkSegments"]
 
 MODES = ("split", "unwrapped")
 
@@ -58,6 +63,13 @@ def _vtk():
 def _h(net):
     return np.array([[float(net.hSize[i][j]) if isinstance(net.hSize, np.ndarray) else float(net.hSize[i, j])
                       for j in range(3)] for i in range(3)])
+
+
+def _minImage(h, d):
+    """The images of the vectors d (rows) nearest in fractional coordinates, as the core's minimum
+    image (exact for vectors shorter than half the cell's width)."""
+    f = np.linalg.solve(h, np.asarray(d, dtype=float).T).T
+    return (f - np.round(f)) @ h.T
 
 
 def _checkNetwork(net):
@@ -97,10 +109,7 @@ def nodeEnergies(net):
         fiber = np.searchsorted(off, np.arange(n), side="right") - 1
         keep = ~((q == p + 1) & (fiber[p] == fiber[q]))
         p, q = p[keep], q[keep]
-        h = _h(net)
-        d = pos[q] - pos[p]
-        s = np.linalg.solve(h, d.T).T
-        d = (s - np.round(s)) @ h.T
+        d = _minImage(_h(net), pos[q] - pos[p])
         r = np.linalg.norm(d, axis=1)
         c = r < D
         ec = 0.5 * KI * (1.0 - r[c] / D) ** 2.5
@@ -188,6 +197,46 @@ def fiberPolylines(net, mode="split"):
     return out
 
 
+def crossLinkSegments(net, mode="split"):
+    """The cross-links of ``net`` as segments: (P, link) with P (2M, 3) the end points of bond k at rows
+    2k, 2k + 1. A bond (i, j) runs from node i to the nearest image of node j; in ``'split'`` mode node i
+    is first wrapped into the cell, so a bond across a cell face reaches out of the box by less than its
+    length."""
+    links = np.asarray(net.crossLinks, dtype=np.int64).reshape(-1, 2)
+    pos = np.asarray(net.pos, dtype=float)
+    h = _h(net)
+    a = pos[links[:, 0]]
+    if mode == "split":
+        a = a - np.floor(np.linalg.solve(h, a.T).T) @ h.T
+    P = np.empty((2 * len(links), 3))
+    P[0::2], P[1::2] = a, a + _minImage(h, pos[links[:, 1]] - pos[links[:, 0]])
+    return P, links
+
+
+def _linkPolydata(net, mode):
+    vtk, ns = _vtk()
+    P, links = crossLinkSegments(net, mode)
+    r = np.asarray(net.crossLinkLengths(), dtype=float)
+    r0 = np.asarray(net.crossLinkRestLengths, dtype=float)
+    ext = (r - r0) / net.D
+    pd = vtk.vtkPolyData()
+    pts = vtk.vtkPoints()
+    pts.SetData(ns.numpy_to_vtk(np.ascontiguousarray(P), deep=True))
+    pd.SetPoints(pts)
+    cells = vtk.vtkCellArray()
+    for k in range(len(links)):
+        cells.InsertNextCell(2)
+        cells.InsertCellPoint(2 * k)
+        cells.InsertCellPoint(2 * k + 1)
+    pd.SetLines(cells)
+    for name, X in (("node", links[:, 0].copy()), ("partner", links[:, 1].copy()), ("restLength", r0),
+                    ("length", r), ("extension", ext), ("energy", 0.5 * float(net.KX) * ext ** 2)):
+        arr = ns.numpy_to_vtk(np.ascontiguousarray(X), deep=True)
+        arr.SetName(name)
+        pd.GetCellData().AddArray(arr)
+    return pd
+
+
 def cellGrid(net):
     """The cell of ``net`` as a vtkUnstructuredGrid holding one hexahedron."""
     vtk, _ = _vtk()
@@ -259,8 +308,9 @@ class FiberVTKWriter(object):
     :param str directory: output directory.
     :param str name: file name stem (default ``'fibers'``).
     :param str mode: ``'split'`` (default) or ``'unwrapped'`` (module doc).
-    Attributes: ``frames``, the list of (time, fibers file, cell file) written so far; ``pvd``, the path of
-    the collection file. A writer is also an ``onIncrement`` callback of
+    Attributes: ``frames``, the list of (time, fibers file, cell file) written so far; ``linkFiles``, each
+    frame's cross-links file (None for a frame without cross-links); ``pvd``, the path of the collection
+    file. A writer is also an ``onIncrement`` callback of
     :class:`yadefiber.compress.FiberIsoCompressor`: called with a row, it writes a frame at
     time = the row's increment number, with the row's numbers as field data.
     """
@@ -279,6 +329,7 @@ class FiberVTKWriter(object):
         self.name = name
         self.mode = mode
         self.frames = []
+        self.linkFiles = []
         os.makedirs(self.directory, exist_ok=True)
         self.pvd = os.path.join(self.directory, name + ".pvd")
 
@@ -306,10 +357,18 @@ class FiberVTKWriter(object):
         wc = vtk.vtkXMLUnstructuredGridWriter()
         wc.SetFileName(os.path.join(self.directory, cel))
         wc.SetInputData(cellGrid(self.net))
-        for w in (wp, wc):
+        writers, links = [wp, wc], None
+        if self.net.numCrossLinks:
+            links = "%s_links_%06d.vtp" % (self.name, k)
+            wl = vtk.vtkXMLPolyDataWriter()
+            wl.SetFileName(os.path.join(self.directory, links))
+            wl.SetInputData(_linkPolydata(self.net, self.mode))
+            writers.append(wl)
+        for w in writers:
             if w.Write() != 1:
                 raise OSError("yadefiber.paraview: VTK could not write %s" % w.GetFileName())
         self.frames.append((t, fib, cel))
+        self.linkFiles.append(links)
         self._writePvd()
         return os.path.join(self.directory, fib), os.path.join(self.directory, cel)
 
@@ -320,9 +379,11 @@ class FiberVTKWriter(object):
     def _writePvd(self):
         root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
         coll = ET.SubElement(root, "Collection")
-        for t, fib, cel in self.frames:
+        for (t, fib, cel), links in zip(self.frames, self.linkFiles):
             ET.SubElement(coll, "DataSet", timestep=repr(t), group="", part="0", file=fib)
             ET.SubElement(coll, "DataSet", timestep=repr(t), group="", part="1", file=cel)
+            if links:
+                ET.SubElement(coll, "DataSet", timestep=repr(t), group="", part="2", file=links)
         tmp = self.pvd + ".tmp.%d" % os.getpid()
         try:
             ET.ElementTree(root).write(tmp, xml_declaration=True, encoding="utf-8")
