@@ -248,3 +248,17 @@ def test_sigint_stops_yades_run_at_an_iterations_end(tmp_path):
     assert 2 <= r["iter"] < 100 and r["rows"] == r["iter"]
     assert 0 <= r["stopped"] - t0 < 5.0  # within one iteration (0.4 s and an increment) of the signal
     assert (tmp_path / "s.yade.gz").stat().st_size > 1000
+
+
+def test_a_script_that_ends_with_the_loop_running_exits_normally(tmp_path):
+    """yade -x with O.run(n) and no wait: at the interpreter's exit the loop is paused and its iteration
+    let end (Python finalized under the simulation thread in a PyRunner aborts the process)."""
+    yade = shutil.which("yade")
+    if not yade:
+        pytest.skip("no yade")
+    script = tmp_path / "ends.py"
+    script.write_text(SCENE_CHILD.split("print(\"ready\"")[0] + "O.run(1000)\nprint('script ends', flush=True)\n")
+    r = subprocess.run([yade, "-n", "-x", str(script), str(tmp_path / "unused.yade.gz")], capture_output=True,
+                       text=True, timeout=120, env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert r.returncode == 0 and "script ends" in r.stdout, (r.returncode, r.stdout[-2000:], r.stderr[-2000:])
+    assert "the script ended with the simulation running" in r.stderr

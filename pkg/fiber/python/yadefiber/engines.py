@@ -700,12 +700,31 @@ def _wait(O, origWait):
     _settle(O)
 
 
+def _pauseAtExit():
+    """At the interpreter's exit with the loop still running (a script that ended after ``O.run(n)``
+    without waiting): pause it and let the iteration end, so that Python is not finalized under the
+    simulation thread in a PyRunner (which aborts the process, as with YADE's own engines)."""
+    import builtins
+    import sys
+    import time
+    O = getattr(builtins, "O", None)
+    if O is None or not O.running:
+        return
+    sys.stderr.write("yadefiber.engines: the script ended with the simulation running: it stops at the end of "
+                     "its current iteration (iteration %d)\n" % O.iter)
+    O.pause()
+    while O.subStep != -1 and not O.subStepping:
+        time.sleep(0.005)
+
+
 def _installOmegaHooks():
     if _omegaHooks:
         return
+    import atexit
     import yade.wrapper
     Om = yade.wrapper.Omega
     origWait, origRun = Om.wait, Om.run
+    atexit.register(_pauseAtExit)
 
     def wait(self, _orig=origWait):
         _wait(self, _orig)
