@@ -55,7 +55,8 @@ def budgetCheck(run, traces):
         k, steps = r["increment"], r.get("steps")
         if r.get("early_stop"):
             early += 1
-            if not (r.get("contacts_per_fiber") == 0 and (r.get("residual") or math.inf) < spec["freeStop"]
+            res = r.get("residual")
+            if not (r.get("contacts_per_fiber") == 0 and res is not None and res < spec["freeStop"]
                     and steps is not None and steps <= spec["steps"]):
                 problems.append("increment %d: stopped early at %s steps with z = %s and residual %s"
                                 % (k, steps, r.get("contacts_per_fiber"), r.get("residual")))

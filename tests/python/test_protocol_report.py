@@ -37,8 +37,9 @@ def _trace(*ends):
 
 
 def test_budget_check_accepts_the_protocol_and_names_each_departure(proto):
-    kept = {"spec": SPEC, "rows": [_row(1, 1250000, True, 0.0, 4e-11), _row(2, 2000000, z=3.1)]}
-    assert proto.budgetCheck(kept, _trace(1250000, 2000000)) == (1, 1, [])
+    kept = {"spec": SPEC, "rows": [_row(1, 1250000, True, 0.0, 4e-11), _row(2, 2000000, z=3.1),
+                                   _row(3, 1000000, True, 0.0, 0.0)]}  # exactly zero forces
+    assert proto.budgetCheck(kept, _trace(1250000, 2000000, 1000000)) == (1, 2, [])
     broken = {"spec": SPEC, "rows": [_row(1, 1250000, True, 0.0, 2e-10),  # residual above freeStop
                                      _row(2, 800000, True, 0.5, 1e-11),  # contacts left
                                      _row(3, 1999999),  # a short budget
