@@ -487,13 +487,12 @@ def _makeCompressor(net, goal=None, stresses=None, increment=0.05, relax="fire",
     if keepProportions is not True:
         raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: keepProportions=%r; allowed: True (the fiber "
                          "compressor scales the cell isotropically, keeping its proportions)" % (keepProportions,))
-    if not (isinstance(increment, (int, float)) and math.isfinite(increment) and 0 < increment < 1):
-        raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: increment=%r; allowed: a relative density step "
-                         "in (0, 1)" % (increment,))
+
     def number(name, v, ok, allowed):
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or not ok(v):
             raise ValueError("yadefiber.engines.FiberPeriIsoCompressor: %s=%r; allowed: %s" % (name, v, allowed))
         return float(v)
+    number("increment", increment, lambda v: 0 < v < 1, "a relative density step in (0, 1)")
     if goal is not None:
         goal = number("goal", goal, lambda v: 0 < v < 1, "a relative density in (0, 1)")
     if maxUnbalanced is not None:
@@ -706,15 +705,13 @@ def _pauseAtExit():
     simulation thread in a PyRunner (which aborts the process, as with YADE's own engines)."""
     import builtins
     import sys
-    import time
     O = getattr(builtins, "O", None)
     if O is None or not O.running:
         return
     sys.stderr.write("yadefiber.engines: the script ended with the simulation running: it stops at the end of "
                      "its current iteration (iteration %d)\n" % O.iter)
     O.pause()
-    while O.subStep != -1 and not O.subStepping:
-        time.sleep(0.005)
+    _settle(O)
 
 
 def _installOmegaHooks():
