@@ -59,7 +59,7 @@ def budgetCheck(run, traces):
             if not (r.get("contacts_per_fiber") == 0 and res is not None and res < spec["freeStop"]
                     and steps is not None and steps <= spec["steps"]):
                 problems.append("increment %d: stopped early at %s steps with z = %s and residual %s"
-                                % (k, steps, r.get("contacts_per_fiber"), r.get("residual")))
+                                % (k, steps, r.get("contacts_per_fiber"), res))
         elif steps == spec["steps"]:
             full += 1
         else:
